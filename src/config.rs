@@ -11,6 +11,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+mod runtime;
+pub use runtime::{DepthSource, Engine, Isolation, RuntimeConfig, TransportKind};
+
 /// A config that cannot be used, with the file and field it concerns.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConfigError {
@@ -537,6 +540,12 @@ pub struct ExperimentConfig {
     pub eval: crate::eval::EvalConfig,
     /// The training run.
     pub train: TrainConfig,
+    /// The actor runtime's layout.
+    pub runtime: RuntimeConfig,
+    /// Baseline methods (expert, C-PPO, HI-PPO); omitted from the resolved
+    /// config while at its defaults.
+    #[serde(skip_serializing_if = "crate::baselines::BaselineConfig::is_default")]
+    pub baseline: crate::baselines::BaselineConfig,
 }
 
 impl Default for ExperimentConfig {
@@ -554,6 +563,8 @@ impl Default for ExperimentConfig {
             ppo: Default::default(),
             eval: Default::default(),
             train: TrainConfig::default(),
+            runtime: RuntimeConfig::default(),
+            baseline: Default::default(),
         }
     }
 }
@@ -647,6 +658,7 @@ impl ExperimentConfig {
         self.reward.validate()?;
         self.ppo.validate()?;
         self.eval.validate()?;
+        self.baseline.validate()?;
 
         let t = &self.train;
         check_count("train.envs", t.envs, 1, 4096)?;
@@ -665,6 +677,7 @@ impl ExperimentConfig {
                 ),
             ));
         }
+        self.runtime.validate(t.envs)?;
         Ok(())
     }
 

@@ -27,7 +27,7 @@ use crate::nav::{
 use crate::reward::{RewardConfig, RewardState, RewardTerms, Termination, termination};
 use crate::sim::camera::RenderError;
 use crate::sim::colon::ColonModel;
-use crate::sim::env::{ColonEnv, EnvState};
+use crate::sim::env::{ColonEnv, EnvState, EnvStep};
 
 /// A step of the task could not be computed.
 #[derive(Debug, thiserror::Error)]
@@ -100,6 +100,7 @@ pub struct NavTask {
     record_episodes: bool,
     record: EpisodeRecord,
     dt_s: f64,
+    last_env_step: Option<EnvStep>,
 }
 
 impl NavTask {
@@ -129,6 +130,7 @@ impl NavTask {
             record_episodes,
             record: EpisodeRecord::default(),
             dt_s: cfg.robot.dt_s as f64,
+            last_env_step: None,
         };
         task.begin_episode()?;
         Ok(task)
@@ -136,13 +138,18 @@ impl NavTask {
 
     /// Resets counters and the env, renders the first frame.
     fn begin_episode(&mut self) -> Result<(), TaskError> {
+        self.reset_episode();
+        self.perceive()
+    }
+
+    /// Resets counters and the env to a new start (not rendered).
+    fn reset_episode(&mut self) {
         self.env.reset();
         self.reward.reset();
         self.steps = 0;
         self.collision_steps = 0;
         self.episode_return = 0.0;
         self.record = EpisodeRecord { colon_length_mm: self.env.model().length(), ..EpisodeRecord::default() };
-        self.perceive()
     }
 
     /// Renders the tip camera and extracts the navigation target.
@@ -191,6 +198,13 @@ impl NavTask {
         observation(&self.target, self.nav.literal_paper_delta)
     }
 
+    /// What the env did in the most recent [`NavTask::step`] (contacts, the tip's
+    /// centerline projection and local radius), from before any episode reset;
+    /// `None` before the first step.
+    pub fn last_env_step(&self) -> Option<&EnvStep> {
+        self.last_env_step.as_ref()
+    }
+
     /// The current navigation target.
     pub fn target(&self) -> &NavTarget {
         &self.target
@@ -207,46 +221,169 @@ impl NavTask {
     }
 
     /// Applies `action` (clamped to `[-1, 1]³`) and advances one step; see the module docs.
+    ///
+    /// Equals [`NavTask::advance`], then [`NavTask::perceive`] of the state
+    /// reached, then [`NavTask::complete`] with its target — the path the
+    /// actor runtime takes with the target computed elsewhere.
     pub fn step(&mut self, action: [f32; 3]) -> Result<TaskStep, TaskError> {
+        let advanced = self.advance(action);
+        self.perceive()?;
+        let target = self.target;
+        let episode = self.complete(advanced, target);
+        let final_obs = observation(&target, self.nav.literal_paper_delta);
+        if episode.is_some() {
+            self.perceive()?;
+        }
+        Ok(TaskStep { reward: advanced.reward, termination: advanced.termination, final_obs, episode })
+    }
+
+    /// Phase 1 of a step (steps 2, 3 and 5 of the module docs): the action,
+    /// gated by the current target `c_t`, moves the robot; `r_t = R(s_t, a_t)`
+    /// is computed from `c_t`; termination is decided. The frame of the state
+    /// reached is not rendered: call [`NavTask::render_into`] (or let
+    /// [`NavTask::step`] do it), find its target, then [`NavTask::complete`].
+    pub fn advance(&mut self, action: [f32; 3]) -> Advanced {
         let a = action.map(|x| if x.is_finite() { x.clamp(-1.0, 1.0) } else { 0.0 });
         let gate = forward_gate(&self.target, self.nav.gate_threshold);
         let out = self.env.step(a, gate);
+        self.last_env_step = Some(out);
         let reward = self.reward.step(&self.reward_cfg, &self.target, a);
         self.steps += 1;
         let contact = out.robot.tip_contact || out.robot.body_contacts > 0;
         self.collision_steps += contact as usize;
         self.episode_return += reward.total as f64;
-        self.perceive()?;
-        if self.record_episodes {
-            // p_i and d_i of the same state: the one this step reached.
-            let cam = self.env.camera();
-            self.record.steps.push(StepRecord {
-                t_s: self.steps as f64 * self.dt_s,
-                tip_mm: self.env.robot().tip_position(),
-                target_px: [self.target.x, self.target.y],
-                image_size: [cam.width, cam.height],
-                d_px: target_centre_distance(&self.target),
-                d_max_px: half_diagonal(cam.width, cam.height),
-                tip_contacts: out.robot.tip_contact as u32,
-                body_contacts: out.robot.body_contacts,
-                centerline_point_mm: out.tip.closest,
-                s_mm: out.tip.s,
-                radius_mm: out.local_radius,
-            });
-        }
-        let final_obs = self.observation();
-        let done = termination(&self.reward_cfg, out.tip.s, self.env.model().length(), self.collision_steps, self.steps);
-        let episode = match done {
-            Some(t) => {
-                let mut record = std::mem::take(&mut self.record);
-                record.success = t.is_success();
-                record.termination = Some(t);
-                let fin = FinishedEpisode { episode_return: self.episode_return, length: self.steps, termination: t, record };
-                self.begin_episode()?;
-                Some(fin)
-            }
-            None => None,
+        let termination =
+            termination(&self.reward_cfg, out.tip.s, self.env.model().length(), self.collision_steps, self.steps);
+        let cam = self.env.camera();
+        let pending = StepRecord {
+            t_s: self.steps as f64 * self.dt_s,
+            tip_mm: self.env.robot().tip_position(),
+            target_px: [0.0, 0.0],
+            image_size: [cam.width, cam.height],
+            d_px: 0.0,
+            d_max_px: half_diagonal(cam.width, cam.height),
+            tip_contacts: out.robot.tip_contact as u32,
+            body_contacts: out.robot.body_contacts,
+            centerline_point_mm: out.tip.closest,
+            s_mm: out.tip.s,
+            radius_mm: out.local_radius,
         };
-        Ok(TaskStep { reward, termination: done, final_obs, episode })
+        Advanced { reward, termination, pending }
     }
+
+    /// Phase 2 of a step: `target` is `c_{t+1}`, the navigation target of the
+    /// frame of the state [`NavTask::advance`] reached. It becomes the current
+    /// target and completes the step's record. If the step ended the episode,
+    /// the episode is returned and the env reset to a new start, whose frame
+    /// the caller must perceive next (its target replaces this one).
+    pub fn complete(&mut self, advanced: Advanced, target: NavTarget) -> Option<FinishedEpisode> {
+        match self.end_episode(advanced) {
+            Ok(ending) => Some(ending.finish(target)),
+            Err(advanced) => {
+                self.continue_episode(advanced, target);
+                None
+            }
+        }
+    }
+
+    /// Phase 2 of a step that did not end the episode: `target` is the target
+    /// of the frame of the state reached; it becomes current and completes the
+    /// step's record.
+    pub fn continue_episode(&mut self, advanced: Advanced, target: NavTarget) {
+        debug_assert!(advanced.termination.is_none(), "the step ended the episode: use end_episode");
+        self.target = target;
+        if self.record_episodes {
+            self.record.steps.push(advanced.pending.with_target(&target));
+        }
+    }
+
+    /// Phase 2 of a step that ended the episode, before the target of its
+    /// last frame is known: the episode is taken out and the env reset to a
+    /// new start (render it next). The last step's record is completed by
+    /// [`EndingEpisode::finish`] once that target is known. Hands `advanced`
+    /// back when the step did not end the episode.
+    pub fn end_episode(&mut self, advanced: Advanced) -> Result<EndingEpisode, Advanced> {
+        let Some(termination) = advanced.termination else {
+            return Err(advanced);
+        };
+        let ending = EndingEpisode {
+            record: std::mem::take(&mut self.record),
+            pending: self.record_episodes.then_some(advanced.pending),
+            episode_return: self.episode_return,
+            length: self.steps,
+            termination,
+        };
+        self.reset_episode();
+        Ok(ending)
+    }
+
+    /// Sets the navigation target of the current frame (e.g. after a reset or
+    /// a restore, from the actor runtime's inference).
+    pub fn set_target(&mut self, target: NavTarget) {
+        self.target = target;
+    }
+
+    /// Renders the current state's frame into caller buffers: RGB8 `[H·W·3]`,
+    /// depth in mm `[H·W]` (the actor runtime renders into shared memory).
+    pub fn render_into(&mut self, rgb: &mut [u8], depth: &mut [f32]) -> Result<(), TaskError> {
+        self.env.render(rgb, depth)?;
+        Ok(())
+    }
+
+    /// Extracts the navigation target of a frame with this task's settings
+    /// (ground-truth depth or dark lumen, by `nav`), using `scratch`.
+    pub fn target_of(nav: &NavConfig, width: usize, height: usize, rgb: &[u8], depth: &[f32], scratch: &mut NavScratch) -> Result<NavTarget, TaskError> {
+        let input = TargetInput { width, height, depth: Some(depth), rgb: Some(rgb) };
+        Ok(extract_target(nav, input, scratch)?)
+    }
+}
+
+/// An episode whose last step is done but whose last frame's target is not yet known.
+#[derive(Debug, Clone, PartialEq)]
+#[must_use = "the episode is finished by EndingEpisode::finish"]
+pub struct EndingEpisode {
+    record: EpisodeRecord,
+    pending: Option<StepRecord>,
+    episode_return: f64,
+    length: usize,
+    termination: Termination,
+}
+
+impl EndingEpisode {
+    /// Why the episode ended.
+    pub fn termination(&self) -> Termination {
+        self.termination
+    }
+
+    /// Completes the record with `target`, the target of the episode's last frame.
+    pub fn finish(self, target: NavTarget) -> FinishedEpisode {
+        let mut record = self.record;
+        if let Some(p) = self.pending {
+            record.steps.push(p.with_target(&target));
+        }
+        record.success = self.termination.is_success();
+        record.termination = Some(self.termination);
+        FinishedEpisode { episode_return: self.episode_return, length: self.length, termination: self.termination, record }
+    }
+}
+
+impl StepRecord {
+    /// The record with the target `p_i` and its distance `d_i` to the image centre.
+    fn with_target(mut self, target: &NavTarget) -> Self {
+        self.target_px = [target.x, target.y];
+        self.d_px = target_centre_distance(target);
+        self
+    }
+}
+
+/// What [`NavTask::advance`] did; hand it to [`NavTask::complete`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[must_use = "a step is finished only by NavTask::complete"]
+pub struct Advanced {
+    /// The reward terms of `r_t`.
+    pub reward: RewardTerms,
+    /// Why the episode ends at this step, if it does.
+    pub termination: Option<Termination>,
+    /// The step's record, lacking the target of the state reached.
+    pending: StepRecord,
 }

@@ -16,9 +16,10 @@ use rand_chacha::ChaCha8Rng;
 use rand::SeedableRng;
 use serde::{Deserialize, Serialize};
 
+use crate::baselines::{BaselineTraining, Controller};
 use crate::checkpoint::{Checkpoint, CheckpointError, Counters};
 use crate::config::ExperimentConfig;
-use crate::eval::{EpisodeMetrics, EvalSummary, episode_metrics, summarize};
+use crate::eval::{EpisodeMetrics, EpisodeRecord, EvalSummary, episode_metrics, summarize};
 use crate::nav::OBS_DIM;
 use crate::ppo::{ActOut, Policy, PpoError, PpoLearner, RngState, RolloutBuffer, UpdateStats};
 use crate::sim::colon::ColonModel;
@@ -32,6 +33,8 @@ pub const ACT_DIM: usize = 3;
 const TASKS_BLOB: &str = "tasks";
 /// Name of the action-sampling RNG stream in a checkpoint.
 const ACTIONS_RNG: &str = "actions";
+/// Name of the baseline-training blob (C-PPO's λ, HI-PPO's visit counts) in a checkpoint.
+const BASELINE_BLOB: &str = "baselines";
 
 /// Why training could not go on.
 #[derive(Debug, thiserror::Error)]
@@ -169,6 +172,7 @@ pub struct SyncTrainer {
     obs: Vec<f32>,
     counters: Counters,
     recent: VecDeque<EpisodeStat>,
+    baseline: Option<BaselineTraining>,
 }
 
 /// Length of the recent-episode window.
@@ -177,6 +181,12 @@ const WINDOW: usize = 100;
 impl SyncTrainer {
     /// A fresh run of `cfg` (already validated), all streams derived from `cfg.seed`.
     pub fn new(cfg: &ExperimentConfig) -> Result<Self, TrainError> {
+        Self::build(cfg, true)
+    }
+
+    /// A fresh run; `pretrain` runs HI-PPO's behaviour cloning (skipped when the
+    /// learner is about to be replaced by a checkpoint's).
+    fn build(cfg: &ExperimentConfig, pretrain: bool) -> Result<Self, TrainError> {
         let n = cfg.train.envs;
         // Mesh paths were made absolute by `ExperimentConfig::load`.
         let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
@@ -184,7 +194,11 @@ impl SyncTrainer {
         let tasks = (0..n)
             .map(|i| NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(cfg.seed, "env", i as u64), true))
             .collect::<Result<Vec<_>, _>>()?;
-        let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
+        let mut learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
+        let baseline = BaselineTraining::new(cfg)?;
+        if let (Some(b), true) = (&baseline, pretrain) {
+            b.pretrain(&mut learner, cfg.seed)?;
+        }
         let policy = learner.policy();
         let buffer = learner.new_buffer();
         Ok(Self {
@@ -199,6 +213,7 @@ impl SyncTrainer {
             obs: vec![0.0; n * OBS_DIM],
             counters: Counters::default(),
             recent: VecDeque::with_capacity(WINDOW),
+            baseline,
         })
     }
 
@@ -215,7 +230,7 @@ impl SyncTrainer {
                 config_differences(&ckpt.config_toml, &toml)
             )));
         }
-        let mut t = Self::new(cfg)?;
+        let mut t = Self::build(cfg, false)?;
         t.learner = PpoLearner::from_state(&cfg.ppo, cfg.train.envs, ckpt.learner.clone())?;
         t.policy = t.learner.policy();
         t.counters = ckpt.counters;
@@ -232,18 +247,28 @@ impl SyncTrainer {
                 return Err(TrainError::Incompatible(format!("env {i}: empty robot trail")));
             }
         }
+        if let Some(b) = &mut t.baseline {
+            let blob = ckpt.blob(BASELINE_BLOB).ok_or_else(|| TrainError::Incompatible("no baseline state (λ, visit counts)".into()))?;
+            let state = serde_json::from_slice(blob)
+                .map_err(|e| TrainError::Incompatible(format!("baseline state does not decode: {e}")))?;
+            b.restore(state).map_err(TrainError::Incompatible)?;
+        }
         Ok(t)
     }
 
     /// The complete state at this update boundary.
     pub fn checkpoint(&self) -> Checkpoint {
         let states: Vec<TaskState> = self.tasks.iter().map(NavTask::state).collect();
+        let mut blobs = vec![(TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise"))];
+        if let Some(b) = &self.baseline {
+            blobs.push((BASELINE_BLOB.to_string(), serde_json::to_vec(b.state()).expect("baseline state serialises")));
+        }
         Checkpoint {
             config_toml: self.config_toml.clone(),
             counters: self.counters,
             learner: self.learner.state(),
             rngs: vec![(ACTIONS_RNG.to_string(), RngState::capture(&self.act_rng))],
-            blobs: vec![(TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise"))],
+            blobs,
         }
     }
 
@@ -262,6 +287,9 @@ impl SyncTrainer {
         let mut reward_sum = 0.0f64;
         let mut episodes = 0u64;
         let mut finished = Vec::new();
+        if let Some(b) = &mut self.baseline {
+            b.begin_rollout();
+        }
         for _ in 0..self.cfg.ppo.horizon {
             for (e, task) in self.tasks.iter().enumerate() {
                 self.obs[e * OBS_DIM..(e + 1) * OBS_DIM].copy_from_slice(&task.observation());
@@ -273,6 +301,10 @@ impl SyncTrainer {
                 let out = task.step([a[0], a[1], a[2]])?;
                 rewards[e] = out.reward.total;
                 reward_sum += out.reward.total as f64;
+                if let Some(b) = &mut self.baseline {
+                    let step = task.last_env_step().expect("the task just stepped");
+                    rewards[e] += b.on_step(e, step, out.episode.is_some());
+                }
                 truncated[e] = out.termination.is_some_and(|t| t.is_truncation());
                 terminated[e] = out.termination.is_some() && !truncated[e];
                 if truncated[e] {
@@ -319,7 +351,14 @@ impl SyncTrainer {
 
     /// One PPO update on the collected rollout; the acting policy then takes the new weights.
     pub fn update(&mut self) -> Result<UpdateStats, TrainError> {
-        let stats = self.learner.update(&self.buffer)?;
+        let stats = match &mut self.baseline {
+            Some(b) => {
+                b.before_update();
+                let extras = b.extras(self.learner.updates());
+                self.learner.update_with(&self.buffer, &extras)?
+            }
+            None => self.learner.update(&self.buffer)?,
+        };
         self.policy.load(&self.learner.policy_weights())?;
         Ok(stats)
     }
@@ -378,6 +417,88 @@ impl SyncTrainer {
     pub fn config(&self) -> &ExperimentConfig {
         &self.cfg
     }
+
+    /// The C-PPO / HI-PPO terms of this run (`None` for plain PPO).
+    pub fn baseline(&self) -> Option<&BaselineTraining> {
+        self.baseline.as_ref()
+    }
+}
+
+/// The result of an evaluation: every episode's metrics, their summary and
+/// the step records of the first episodes (for trajectory plots).
+#[derive(Debug, Clone)]
+pub struct EvalRun {
+    /// Per-episode metrics.
+    pub metrics: Vec<EpisodeMetrics>,
+    /// Mean ± std of each metric.
+    pub summary: EvalSummary,
+    /// Records of the first `keep_records` episodes.
+    pub records: Vec<EpisodeRecord>,
+}
+
+/// Runs `episodes` episodes on the colon `cfg.colon` selects, episode `k`
+/// starting from `derive_seed(seed, "eval", k)`; `act(task, k)` gives each action
+/// (`k` the episode index). Keeps the step records of the first `keep_records` episodes.
+pub fn evaluate_with(
+    cfg: &ExperimentConfig,
+    episodes: usize,
+    seed: u64,
+    keep_records: usize,
+    act: &mut dyn FnMut(&NavTask, usize) -> Result<[f32; 3], TrainError>,
+) -> Result<EvalRun, TrainError> {
+    let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
+    let wall = wall_shape(&model)?;
+    let mut metrics = Vec::with_capacity(episodes);
+    let mut records = Vec::new();
+    for k in 0..episodes {
+        let mut task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(seed, "eval", k as u64), true)?;
+        loop {
+            let a = act(&task, k)?;
+            if let Some(ep) = task.step(a)?.episode {
+                metrics.push(episode_metrics(&ep.record, &cfg.eval));
+                if k < keep_records {
+                    records.push(ep.record);
+                }
+                break;
+            }
+        }
+    }
+    let summary = summarize(&metrics);
+    Ok(EvalRun { metrics, summary, records })
+}
+
+/// [`evaluate_with`] for a [`Controller`] (e.g. the scripted expert), reset
+/// before episode `k` with `derive_seed(seed, "eval-controller", k)`.
+pub fn evaluate_controller(
+    cfg: &ExperimentConfig,
+    controller: &mut dyn Controller,
+    episodes: usize,
+    seed: u64,
+    keep_records: usize,
+) -> Result<EvalRun, TrainError> {
+    let mut current = usize::MAX;
+    evaluate_with(cfg, episodes, seed, keep_records, &mut |task, k| {
+        if k != current {
+            controller.reset(derive_seed(seed, "eval-controller", k as u64));
+            current = k;
+        }
+        Ok(controller.act(task))
+    })
+}
+
+/// [`evaluate`] that also keeps the first `keep_records` episode records.
+pub fn evaluate_policy(
+    cfg: &ExperimentConfig,
+    policy: &mut Policy,
+    episodes: usize,
+    seed: u64,
+    keep_records: usize,
+) -> Result<EvalRun, TrainError> {
+    let mut out = ActOut::default();
+    evaluate_with(cfg, episodes, seed, keep_records, &mut |task, _| {
+        policy.act_deterministic(&task.observation(), &mut out)?;
+        Ok([out.actions[0], out.actions[1], out.actions[2]])
+    })
 }
 
 /// Runs `episodes` evaluation episodes of `policy` (deterministic: the

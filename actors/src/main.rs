@@ -5,6 +5,7 @@
 //! 2 invalid command-line usage (printed by clap).
 
 mod cli;
+mod runtime;
 
 use std::process::ExitCode;
 

@@ -51,44 +51,55 @@ impl Fnv1a64 {
 
 /// Appends little-endian values to a byte vector.
 #[derive(Debug, Default)]
-pub(crate) struct Writer {
-    pub(crate) buf: Vec<u8>,
+pub struct Writer {
+    /// The bytes written so far.
+    pub buf: Vec<u8>,
 }
 
 impl Writer {
-    pub(crate) fn u8(&mut self, v: u8) {
+    /// Appends one byte.
+    pub fn u8(&mut self, v: u8) {
         self.buf.push(v);
     }
-    pub(crate) fn u32(&mut self, v: u32) {
+    /// Appends a little-endian `u32`.
+    pub fn u32(&mut self, v: u32) {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    pub(crate) fn u64(&mut self, v: u64) {
+    /// Appends a little-endian `u64`.
+    pub fn u64(&mut self, v: u64) {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    pub(crate) fn u128(&mut self, v: u128) {
+    /// Appends a little-endian `u128`.
+    pub fn u128(&mut self, v: u128) {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    pub(crate) fn f32(&mut self, v: f32) {
+    /// Appends a little-endian `f32`.
+    pub fn f32(&mut self, v: f32) {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    pub(crate) fn f64(&mut self, v: f64) {
+    /// Appends a little-endian `f64`.
+    pub fn f64(&mut self, v: f64) {
         self.buf.extend_from_slice(&v.to_le_bytes());
     }
-    pub(crate) fn bytes(&mut self, v: &[u8]) {
+    /// Appends a `u64` length, then the bytes.
+    pub fn bytes(&mut self, v: &[u8]) {
         self.u64(v.len() as u64);
         self.buf.extend_from_slice(v);
     }
-    pub(crate) fn str(&mut self, v: &str) {
+    /// Appends a string as length-prefixed UTF-8.
+    pub fn str(&mut self, v: &str) {
         self.bytes(v.as_bytes());
     }
-    pub(crate) fn f32s(&mut self, v: &[f32]) {
+    /// Appends a `u64` length, then the `f32`s.
+    pub fn f32s(&mut self, v: &[f32]) {
         self.u64(v.len() as u64);
         self.buf.reserve(v.len() * 4);
         for x in v {
             self.buf.extend_from_slice(&x.to_le_bytes());
         }
     }
-    pub(crate) fn f64s(&mut self, v: &[f64]) {
+    /// Appends a `u64` length, then the `f64`s.
+    pub fn f64s(&mut self, v: &[f64]) {
         self.u64(v.len() as u64);
         for x in v {
             self.buf.extend_from_slice(&x.to_le_bytes());
@@ -98,20 +109,22 @@ impl Writer {
 
 /// Reads little-endian values; every read fails cleanly on truncated input.
 #[derive(Debug)]
-pub(crate) struct Reader<'a> {
+pub struct Reader<'a> {
     buf: &'a [u8],
     pos: usize,
 }
 
 /// A read past the end, or a length that cannot be right.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub(crate) struct DecodeError(pub(crate) String);
+pub struct DecodeError(pub String);
 
 impl<'a> Reader<'a> {
-    pub(crate) fn new(buf: &'a [u8]) -> Self {
+    /// A reader at the start of `buf`.
+    pub fn new(buf: &'a [u8]) -> Self {
         Self { buf, pos: 0 }
     }
-    pub(crate) fn remaining(&self) -> usize {
+    /// Bytes not read yet.
+    pub fn remaining(&self) -> usize {
         self.buf.len() - self.pos
     }
     fn take(&mut self, n: usize, what: &str) -> Result<&'a [u8], DecodeError> {
@@ -126,22 +139,28 @@ impl<'a> Reader<'a> {
         self.pos += n;
         Ok(s)
     }
-    pub(crate) fn u8(&mut self, what: &str) -> Result<u8, DecodeError> {
+    /// Reads one byte; `what` names the field in errors.
+    pub fn u8(&mut self, what: &str) -> Result<u8, DecodeError> {
         Ok(self.take(1, what)?[0])
     }
-    pub(crate) fn u32(&mut self, what: &str) -> Result<u32, DecodeError> {
+    /// Reads a little-endian `u32`; `what` names the field in errors.
+    pub fn u32(&mut self, what: &str) -> Result<u32, DecodeError> {
         Ok(u32::from_le_bytes(self.take(4, what)?.try_into().expect("4 bytes")))
     }
-    pub(crate) fn u64(&mut self, what: &str) -> Result<u64, DecodeError> {
+    /// Reads a little-endian `u64`; `what` names the field in errors.
+    pub fn u64(&mut self, what: &str) -> Result<u64, DecodeError> {
         Ok(u64::from_le_bytes(self.take(8, what)?.try_into().expect("8 bytes")))
     }
-    pub(crate) fn u128(&mut self, what: &str) -> Result<u128, DecodeError> {
+    /// Reads a little-endian `u128`; `what` names the field in errors.
+    pub fn u128(&mut self, what: &str) -> Result<u128, DecodeError> {
         Ok(u128::from_le_bytes(self.take(16, what)?.try_into().expect("16 bytes")))
     }
-    pub(crate) fn f32(&mut self, what: &str) -> Result<f32, DecodeError> {
+    /// Reads a little-endian `f32`; `what` names the field in errors.
+    pub fn f32(&mut self, what: &str) -> Result<f32, DecodeError> {
         Ok(f32::from_le_bytes(self.take(4, what)?.try_into().expect("4 bytes")))
     }
-    pub(crate) fn f64(&mut self, what: &str) -> Result<f64, DecodeError> {
+    /// Reads a little-endian `f64`; `what` names the field in errors.
+    pub fn f64(&mut self, what: &str) -> Result<f64, DecodeError> {
         Ok(f64::from_le_bytes(self.take(8, what)?.try_into().expect("8 bytes")))
     }
     fn len(&mut self, elem: usize, what: &str) -> Result<usize, DecodeError> {
@@ -151,20 +170,24 @@ impl<'a> Reader<'a> {
         }
         Ok(n as usize)
     }
-    pub(crate) fn bytes(&mut self, what: &str) -> Result<&'a [u8], DecodeError> {
+    /// Reads a `u64` length, then the bytes; `what` names the field in errors.
+    pub fn bytes(&mut self, what: &str) -> Result<&'a [u8], DecodeError> {
         let n = self.len(1, what)?;
         self.take(n, what)
     }
-    pub(crate) fn string(&mut self, what: &str) -> Result<String, DecodeError> {
+    /// Reads a length-prefixed UTF-8 string; `what` names the field in errors.
+    pub fn string(&mut self, what: &str) -> Result<String, DecodeError> {
         let b = self.bytes(what)?;
         String::from_utf8(b.to_vec()).map_err(|_| DecodeError(format!("{what}: not UTF-8")))
     }
-    pub(crate) fn f32s(&mut self, what: &str) -> Result<Vec<f32>, DecodeError> {
+    /// Reads a `u64` length, then the `f32`s; `what` names the field in errors.
+    pub fn f32s(&mut self, what: &str) -> Result<Vec<f32>, DecodeError> {
         let n = self.len(4, what)?;
         let b = self.take(n * 4, what)?;
         Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes(c.try_into().expect("4 bytes"))).collect())
     }
-    pub(crate) fn f64s(&mut self, what: &str) -> Result<Vec<f64>, DecodeError> {
+    /// Reads a `u64` length, then the `f64`s; `what` names the field in errors.
+    pub fn f64s(&mut self, what: &str) -> Result<Vec<f64>, DecodeError> {
         let n = self.len(8, what)?;
         let b = self.take(n * 8, what)?;
         Ok(b.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().expect("8 bytes"))).collect())

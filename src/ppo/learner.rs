@@ -139,6 +139,45 @@ pub struct UpdateStats {
     pub policy_version: u64,
 }
 
+/// Optional terms of [`PpoLearner::update_with`] used by the baselines (all off by default,
+/// and then the update is bitwise [`PpoLearner::update`]).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct UpdateExtras<'a> {
+    /// Per-step costs `c_t`, `[horizon, n_envs]` like the rewards (C-PPO). With costs the
+    /// reward and cost advantages are standardised over the batch and combined as
+    /// `Â = (A − λ·A_c)/(1 + λ)`, `A_c` the GAE of the costs against a zero cost baseline
+    /// (the `(γλ)`-discounted cost-to-go) — the penalised advantage of PPO-Lagrangian.
+    pub costs: Option<&'a [f32]>,
+    /// The Lagrange multiplier λ ≥ 0 of the cost advantage.
+    pub lambda: f32,
+    /// Behaviour-cloning demonstrations (HI-PPO): raw observations `[n, obs_dim]`
+    /// and expert actions `[n, act_dim]`; empty = no BC term.
+    pub bc_obs: &'a [f32],
+    /// Expert actions of `bc_obs`.
+    pub bc_actions: &'a [f32],
+    /// Coefficient `β` of the BC term `β·mean Σ_a (μ_a(x̂) − a*_a)²` added to every
+    /// minibatch loss, on a demonstration minibatch of the same size (at most all demos).
+    pub bc_coef: f32,
+}
+
+impl UpdateExtras<'_> {
+    fn bc_active(&self) -> bool {
+        self.bc_coef > 0.0 && !self.bc_obs.is_empty()
+    }
+}
+
+/// Diagnostics of the extra terms of the last [`PpoLearner::update_with`] / [`PpoLearner::bc_pretrain`].
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct ExtraStats {
+    /// Mean BC loss `mean Σ_a (μ_a − a*_a)²` over the update's minibatches (or the
+    /// last pre-training epoch); 0 without BC.
+    pub bc_loss: f32,
+    /// Mean per-step cost of the rollout; 0 without costs.
+    pub mean_cost: f32,
+    /// λ the advantages were penalised with.
+    pub lambda: f32,
+}
+
 /// The PPO learner: parameters, Adam, normalisers, adaptive lr and shuffle RNG.
 ///
 /// Deterministic: given the seed and the same rollouts, every update is bitwise
@@ -150,6 +189,7 @@ pub struct PpoLearner {
     state: LearnerState,
     device: Device,
     constants: Device,
+    extra: ExtraStats,
 }
 
 impl PpoLearner {
@@ -196,7 +236,7 @@ impl PpoLearner {
         }
         let constants = Device::flex();
         let device = constants.clone().autodiff();
-        Ok(Self { cfg: cfg.clone(), n_envs, state, device, constants })
+        Ok(Self { cfg: cfg.clone(), n_envs, state, device, constants, extra: ExtraStats::default() })
     }
 
     fn check(cfg: &PpoConfig, shape: &NetShape, n_envs: usize) -> Result<(), PpoError> {
@@ -281,6 +321,17 @@ impl PpoLearner {
     ///    `loss = pg_loss + ½·c_v·v_loss − c_e·H + c_b·b_loss`; backward; clip ‖g‖; Adam;
     ///    adaptive lr from the analytic KL of that minibatch.
     pub fn update(&mut self, buf: &RolloutBuffer) -> Result<UpdateStats, PpoError> {
+        self.update_with(buf, &UpdateExtras::default())
+    }
+
+    /// Diagnostics of the extra terms of the last update or BC pre-training.
+    pub fn extra_stats(&self) -> ExtraStats {
+        self.extra
+    }
+
+    /// [`PpoLearner::update`] with the baselines' optional terms ([`UpdateExtras`]):
+    /// cost-penalised advantages (C-PPO) and a behaviour-cloning loss (HI-PPO).
+    pub fn update_with(&mut self, buf: &RolloutBuffer, extras: &UpdateExtras<'_>) -> Result<UpdateStats, PpoError> {
         let started = Instant::now();
         let cfg = self.cfg.clone();
         let (o, a) = (self.state.shape.obs_dim, self.state.shape.act_dim);
@@ -314,6 +365,49 @@ impl PpoLearner {
             cfg.bootstrap_truncated,
         );
         let explained_var = explained_variance(&buf.values, &b_returns);
+        self.extra = ExtraStats::default();
+        let mut b_advantages = b_advantages;
+        if let Some(costs) = extras.costs {
+            if costs.len() != batch_size {
+                return Err(PpoError::shape("update costs", batch_size, costs.len()));
+            }
+            let zeros = vec![0.0f32; batch_size];
+            let (cost_adv, _) = compute_gae(
+                costs,
+                &zeros,
+                &buf.terminated,
+                &buf.truncated,
+                &zeros,
+                &vec![0.0; self.n_envs],
+                cfg.gamma,
+                cfg.gae_lambda,
+                cfg.bootstrap_truncated,
+            );
+            let mut cost_adv = cost_adv;
+            standardize(&mut b_advantages);
+            standardize(&mut cost_adv);
+            crate::baselines::lagrangian::penalised_advantage(&mut b_advantages, &cost_adv, extras.lambda);
+            self.extra.mean_cost = (costs.iter().map(|&c| c as f64).sum::<f64>() / batch_size as f64) as f32;
+            self.extra.lambda = extras.lambda;
+        }
+        let bc = if extras.bc_active() {
+            let n = extras.bc_obs.len() / o;
+            if extras.bc_obs.len() != n * o || extras.bc_actions.len() != n * a {
+                return Err(PpoError::shape("update bc_actions", n * a, extras.bc_actions.len()));
+            }
+            let mut x = extras.bc_obs.to_vec();
+            if cfg.normalize_input {
+                self.state.obs_rms.normalize_in_place(&mut x, cfg.obs_clip);
+            }
+            Some((x, n))
+        } else {
+            None
+        };
+        // Demonstration minibatches come from their own stream, seeded by the update count,
+        // so the PPO shuffle stream is the same with and without BC.
+        let mut bc_rng = ChaCha8Rng::seed_from_u64(0xb0c1_0000_0000_0000 ^ self.state.updates);
+        let mut bc_rows = BcRows::default();
+        let mut bc_sum = 0.0f64;
 
         // 3. Value normalisation: the critic regresses normalised returns.
         let (b_values_n, b_returns_n): (Vec<f32>, Vec<f32>) = if cfg.normalize_value {
@@ -347,7 +441,12 @@ impl PpoLearner {
                     cfg.normalize_advantage,
                     cfg.debug_flip_advantage,
                 );
-                let s = self.step(&mb, &cfg);
+                if let Some((x, n)) = &bc {
+                    bc_rows.draw(&mut bc_rng, x, extras.bc_actions, *n, mb_size.min(*n), o, a);
+                }
+                let bc_mb = bc.as_ref().map(|_| (&bc_rows, extras.bc_coef));
+                let (s, bc_value) = self.step(&mb, &cfg, bc_mb);
+                bc_sum += bc_value as f64;
                 sums.pg_loss += s.pg_loss;
                 sums.v_loss += s.v_loss;
                 sums.bounds_loss += s.bounds_loss;
@@ -364,6 +463,9 @@ impl PpoLearner {
         self.state.updates += 1;
 
         let k = (cfg.mini_epochs * n_mb) as f32;
+        if bc.is_some() {
+            self.extra.bc_loss = (bc_sum / k as f64) as f32;
+        }
         let wall_s = started.elapsed().as_secs_f32();
         let n = batch_size as f64;
         Ok(UpdateStats {
@@ -391,7 +493,7 @@ impl PpoLearner {
     /// [`GRAD_CHUNK`] as `Σ_chunks (Σ_rows ℓ)/m` with the gradients summed: the same
     /// gradient (up to float summation order) with every intermediate tensor small
     /// enough to stay in cache. Data-independent terms (entropy) enter once.
-    fn step(&mut self, mb: &Minibatch, cfg: &PpoConfig) -> UpdateStats {
+    fn step(&mut self, mb: &Minibatch, cfg: &PpoConfig, bc: Option<(&BcRows, f32)>) -> (UpdateStats, f32) {
         let shape = &self.state.shape;
         let (m, o, a) = (mb.len, shape.obs_dim, shape.act_dim);
         let specs = shape.param_specs();
@@ -403,6 +505,7 @@ impl PpoLearner {
         let mut flat_grads = vec![0.0f32; self.state.params.len()];
         let (mut pg_loss_sum, mut v_loss_sum) = (0.0f64, 0.0f64);
         let (mut approx_kl, mut clip_frac, mut kl, mut b_loss) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
+        let mut bc_value = 0.0f32;
 
         for start in (0..m).step_by(GRAD_CHUNK) {
             let c = GRAD_CHUNK.min(m - start);
@@ -457,6 +560,13 @@ impl PpoLearner {
                 loss = loss + b_loss.mul_scalar(cfg.bounds_loss_coef);
             }
 
+            if let (Some((rows, coef)), 0) = (bc, start) {
+                // HI-PPO: β·mean Σ_a (μ_a(x̂_demo) − a*_a)², once per minibatch.
+                let bc_loss = bc_loss(shape, &params, rows, &self.constants);
+                bc_value = bc_loss.clone().into_scalar::<f32>();
+                loss = loss + bc_loss.mul_scalar(coef);
+            }
+
             let grads = loss.backward();
             for (p, s) in params.iter().zip(&specs) {
                 if let Some(g) = p.grad(&grads) {
@@ -492,7 +602,7 @@ impl PpoLearner {
         let grad_norm = clip_grad_norm(&mut flat_grads, cfg.max_grad_norm);
         self.state.adam.step(&mut self.state.params, &flat_grads, self.state.lr);
 
-        UpdateStats {
+        let stats = UpdateStats {
             pg_loss: pg_loss_sum as f32,
             v_loss: v_loss_sum as f32,
             bounds_loss: (b_loss / mf) as f32,
@@ -501,7 +611,71 @@ impl PpoLearner {
             clip_frac: (clip_frac / mf) as f32,
             grad_norm,
             ..UpdateStats::default()
+        };
+        (stats, bc_value)
+    }
+
+    /// Behaviour-cloning pre-training of the actor mean (HI-PPO): the observation
+    /// statistics absorb the demonstrations, then `epochs` passes of shuffled minibatches
+    /// minimise `L_BC = mean Σ_a (μ_a(x̂) − a*_a)²` with a fresh Adam at `lr` (gradient
+    /// norm clipped at `ppo.max_grad_norm`); the PPO optimiser state, lr, shuffle stream
+    /// and update count are untouched. `seed` drives the shuffles. Returns the mean loss
+    /// of the last epoch (NaN for zero epochs).
+    pub fn bc_pretrain(
+        &mut self,
+        obs: &[f32],
+        actions: &[f32],
+        epochs: usize,
+        minibatch: usize,
+        lr: f32,
+        seed: u64,
+    ) -> Result<f32, PpoError> {
+        let (o, a) = (self.state.shape.obs_dim, self.state.shape.act_dim);
+        let n = obs.len() / o;
+        if n == 0 || obs.len() != n * o {
+            return Err(PpoError::shape("bc_pretrain obs", format!("[n > 0, {o}]"), obs.len()));
         }
+        if actions.len() != n * a {
+            return Err(PpoError::shape("bc_pretrain actions", n * a, actions.len()));
+        }
+        let mut x = obs.to_vec();
+        if self.cfg.normalize_input {
+            self.state.obs_rms.update(obs);
+            self.state.obs_rms.normalize_in_place(&mut x, self.cfg.obs_clip);
+        }
+        let mut adam = Adam::new(self.state.params.len());
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut inds: Vec<usize> = (0..n).collect();
+        let mut rows = BcRows::default();
+        let mut last = f32::NAN;
+        let specs = self.state.shape.param_specs();
+        for _ in 0..epochs {
+            inds.shuffle(&mut rng);
+            let (mut sum, mut count) = (0.0f64, 0usize);
+            for chunk in inds.chunks(minibatch.max(1)) {
+                rows.gather(chunk, &x, actions, o, a);
+                let params: Vec<Tensor<2>> = param_tensors(&self.state.shape, &self.state.params, &self.device)
+                    .into_iter()
+                    .map(|p| p.require_grad())
+                    .collect();
+                let loss = bc_loss(&self.state.shape, &params, &rows, &self.constants);
+                let grads = loss.backward();
+                let mut flat = vec![0.0f32; self.state.params.len()];
+                for (p, s) in params.iter().zip(&specs) {
+                    if let Some(g) = p.grad(&grads) {
+                        let g = g.into_data();
+                        flat[s.range()].copy_from_slice(g.as_slice::<f32>().expect("f32 gradients"));
+                    }
+                }
+                clip_grad_norm(&mut flat, self.cfg.max_grad_norm);
+                adam.step(&mut self.state.params, &flat, lr);
+                sum += loss.into_scalar::<f32>() as f64;
+                count += 1;
+            }
+            last = (sum / count as f64) as f32;
+        }
+        self.extra = ExtraStats { bc_loss: last, ..ExtraStats::default() };
+        Ok(last)
     }
 }
 
@@ -590,4 +764,55 @@ impl Minibatch {
         }
         self.neg_advantages.extend(self.advantages.iter().map(|&x| -x));
     }
+}
+
+/// `x ← (x − mean)/(std + 1e-8)` over the whole slice (population std).
+fn standardize(x: &mut [f32]) {
+    let n = x.len() as f64;
+    if n == 0.0 {
+        return;
+    }
+    let mean = x.iter().map(|&v| v as f64).sum::<f64>() / n;
+    let var = x.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
+    let denom = var.sqrt() + 1e-8;
+    for v in x {
+        *v = ((*v as f64 - mean) / denom) as f32;
+    }
+}
+
+/// Rows of a behaviour-cloning minibatch: normalised observations and expert actions.
+#[derive(Debug, Default)]
+struct BcRows {
+    len: usize,
+    obs: Vec<f32>,
+    actions: Vec<f32>,
+}
+
+impl BcRows {
+    fn gather(&mut self, inds: &[usize], x: &[f32], actions: &[f32], o: usize, a: usize) {
+        self.obs.clear();
+        self.actions.clear();
+        for &i in inds {
+            self.obs.extend_from_slice(&x[i * o..(i + 1) * o]);
+            self.actions.extend_from_slice(&actions[i * a..(i + 1) * a]);
+        }
+        self.len = inds.len();
+    }
+
+    /// `m` rows drawn uniformly with replacement from `n` demonstrations.
+    #[allow(clippy::too_many_arguments)]
+    fn draw(&mut self, rng: &mut ChaCha8Rng, x: &[f32], actions: &[f32], n: usize, m: usize, o: usize, a: usize) {
+        use rand::Rng;
+        let inds: Vec<usize> = (0..m).map(|_| rng.random_range(0..n)).collect();
+        self.gather(&inds, x, actions, o, a);
+    }
+}
+
+/// `L_BC = mean_rows Σ_a (μ_a(x̂) − a*_a)²` of the actor mean on `rows` (a scalar tensor).
+fn bc_loss(shape: &NetShape, params: &[Tensor<2>], rows: &BcRows, constants: &Device) -> Tensor<1> {
+    let (o, a) = (shape.obs_dim, shape.act_dim);
+    let x = Tensor::<2>::from_data(TensorData::new(rows.obs.clone(), [rows.len, o]), constants);
+    let target = Tensor::<2>::from_data(TensorData::new(rows.actions.clone(), [rows.len, a]), constants);
+    let mu = forward(shape, params, x).narrow(1, 0, a);
+    (mu - target).square().sum().mul_scalar(1.0 / rows.len as f32)
 }

@@ -32,7 +32,7 @@ pub use config::{Activation, LrSchedule, PpoConfig};
 pub use error::PpoError;
 pub use gae::compute_gae;
 pub use learner::{
-    GRAD_CHUNK, LearnerState, MAX_LR, MIN_LR, PpoLearner, RngState, SOFT_BOUND, UpdateStats, adaptive_lr,
+    ExtraStats, GRAD_CHUNK, LearnerState, MAX_LR, MIN_LR, PpoLearner, RngState, SOFT_BOUND, UpdateExtras, UpdateStats, adaptive_lr,
     explained_variance,
 };
 pub use network::{HALF_LN_2PI, NetShape, ParamSpec, gaussian_entropy, gaussian_kl, gaussian_log_prob};

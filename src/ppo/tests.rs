@@ -235,3 +235,90 @@ fn learner_and_policy_can_move_to_actor_threads() {
     is_send::<PolicyWeights>();
     is_send::<RolloutBuffer>();
 }
+
+/// Runs `updates` updates on the point task; `extras(buf)` gives each update's
+/// costs and λ (as owned vectors) plus optional BC data; returns the learner.
+fn train_with(
+    cfg: &PpoConfig,
+    updates: usize,
+    seed: u64,
+    costs: &dyn Fn(&RolloutBuffer) -> Option<Vec<f32>>,
+    lambda: f32,
+    bc: (&[f32], &[f32], f32),
+) -> PpoLearner {
+    let mut learner = PpoLearner::new(cfg, 2, 2, TOY_ENVS, seed).unwrap();
+    let mut env_rng = ChaCha8Rng::seed_from_u64(seed + 1);
+    let mut act_rng = ChaCha8Rng::seed_from_u64(seed + 2);
+    let mut env = PointEnv::new(TOY_ENVS, &mut env_rng);
+    let mut buf = learner.new_buffer();
+    let mut policy = learner.policy();
+    for _ in 0..updates {
+        collect(&mut policy, &mut env, &mut buf, &mut env_rng, &mut act_rng);
+        let c = costs(&buf);
+        let extras = UpdateExtras { costs: c.as_deref(), lambda, bc_obs: bc.0, bc_actions: bc.1, bc_coef: bc.2 };
+        learner.update_with(&buf, &extras).unwrap();
+        policy.load(&learner.policy_weights()).unwrap();
+    }
+    learner
+}
+
+/// Mean Gaussian mean `μ` of the learner's policy over a grid of observations.
+fn mean_mu(learner: &PpoLearner) -> [f32; 2] {
+    let obs: Vec<f32> = (0..11).flat_map(|i| (0..11).flat_map(move |j| [i as f32 / 5.0 - 1.0, j as f32 / 5.0 - 1.0])).collect();
+    let mut p = learner.policy();
+    let mut out = ActOut::default();
+    p.act_deterministic(&obs, &mut out).unwrap();
+    let n = obs.len() / 2;
+    let sx = out.mus.iter().step_by(2).sum::<f32>() / n as f32;
+    let sy = out.mus.iter().skip(1).step_by(2).sum::<f32>() / n as f32;
+    [sx, sy]
+}
+
+#[test]
+fn update_with_no_extras_is_bitwise_the_plain_update() {
+    let cfg = PpoConfig { hidden: vec![16, 16], horizon: 8, minibatch_size: 128, ..PpoConfig::default() };
+    let run = |extras: bool| {
+        let mut learner = PpoLearner::new(&cfg, 2, 2, 32, 5).unwrap();
+        let mut env_rng = ChaCha8Rng::seed_from_u64(6);
+        let mut act_rng = ChaCha8Rng::seed_from_u64(7);
+        let mut env = PointEnv::new(32, &mut env_rng);
+        let mut buf = learner.new_buffer();
+        for _ in 0..3 {
+            let mut policy = learner.policy();
+            collect(&mut policy, &mut env, &mut buf, &mut env_rng, &mut act_rng);
+            if extras {
+                learner.update_with(&buf, &UpdateExtras::default()).unwrap();
+            } else {
+                learner.update(&buf).unwrap();
+            }
+        }
+        learner.state()
+    };
+    assert_eq!(run(true), run(false));
+}
+
+#[test]
+fn cost_penalised_advantage_moves_the_policy_away_from_costly_actions() {
+    // Cost of moving right: c_t = max(0, clip(a_x)). With a large λ the policy's
+    // mean x-action falls well below the unconstrained one (the reward is symmetric in x).
+    let cfg = PpoConfig { horizon: 16, minibatch_size: 512, ..toy_config() };
+    let cost = |b: &RolloutBuffer| Some(b.actions.chunks_exact(2).map(|a| a[0].clamp(-1.0, 1.0).max(0.0)).collect());
+    let free = train_with(&cfg, 12, 3, &|_| None, 0.0, (&[], &[], 0.0));
+    let constrained = train_with(&cfg, 12, 3, &cost, 4.0, (&[], &[], 0.0));
+    let (f, c) = (mean_mu(&free), mean_mu(&constrained));
+    eprintln!("mean μ_x: free {:.3}, constrained {:.3}", f[0], c[0]);
+    assert!(c[0] < f[0] - 0.1, "free {f:?} constrained {c:?}");
+}
+
+#[test]
+fn bc_term_pulls_the_actor_mean_toward_the_demonstrations() {
+    let cfg = PpoConfig { horizon: 16, minibatch_size: 512, ..toy_config() };
+    let demo_obs: Vec<f32> = (0..64).flat_map(|i| [(i % 8) as f32 / 4.0 - 1.0, (i / 8) as f32 / 4.0 - 1.0]).collect();
+    let demo_act: Vec<f32> = (0..64).flat_map(|_| [0.8f32, -0.8]).collect();
+    let plain = train_with(&cfg, 6, 4, &|_| None, 0.0, (&[], &[], 0.0));
+    let bc = train_with(&cfg, 6, 4, &|_| None, 0.0, (&demo_obs, &demo_act, 5.0));
+    let (p, b) = (mean_mu(&plain), mean_mu(&bc));
+    eprintln!("mean μ: plain {p:?}, with BC {b:?}");
+    assert!(b[0] > p[0] + 0.1 && b[1] < p[1] - 0.1, "plain {p:?} bc {b:?}");
+    assert!(bc.extra_stats().bc_loss.is_finite() && bc.extra_stats().bc_loss > 0.0);
+}

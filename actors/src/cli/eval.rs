@@ -7,13 +7,23 @@ use clap::Args;
 use colonav::checkpoint::Checkpoint;
 use colonav::config::{ColonModelName, ExperimentConfig};
 use colonav::ppo::Policy;
-use colonav::train::evaluate;
+use colonav::baselines::expert::Expert;
+use colonav::train::{evaluate, evaluate_controller};
 
 /// Arguments of `colonav eval`.
 #[derive(Debug, Args)]
 pub struct EvalArgs {
     /// Checkpoint file (`.cnav`), or a run directory (its newest checkpoint).
-    checkpoint: PathBuf,
+    /// Not used with `--expert`.
+    #[arg(required_unless_present = "expert")]
+    checkpoint: Option<PathBuf>,
+    /// Evaluate the scripted centerline-following expert (`[baseline.expert]`
+    /// of `--config`) instead of a trained policy.
+    #[arg(long, conflicts_with = "checkpoint")]
+    expert: bool,
+    /// Experiment config of the expert evaluation (default: the built-in defaults).
+    #[arg(long, requires = "expert")]
+    config: Option<PathBuf>,
     /// Built-in colon model to evaluate on (default: the training model).
     #[arg(long, value_parser = super::parse_model)]
     model: Option<ColonModelName>,
@@ -30,9 +40,12 @@ pub struct EvalArgs {
 
 /// Runs deterministic episodes and prints D_geo, S_nav, J, success and collisions.
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
-    let path = resolve_checkpoint(&a.checkpoint)?;
+    let Some(checkpoint) = a.checkpoint.clone() else {
+        return run_expert(&a);
+    };
+    let path = resolve_checkpoint(&checkpoint)?;
     let ckpt = Checkpoint::load(&path)?;
-    let mut cfg = ExperimentConfig::from_toml_str(&ckpt.config_toml, &a.checkpoint)
+    let mut cfg = ExperimentConfig::from_toml_str(&ckpt.config_toml, &checkpoint)
         .with_context(|| format!("{}: the embedded config is not valid for this version", path.display()))?;
     if let Some(m) = a.model {
         cfg.colon.set_builtin(m);
@@ -42,16 +55,45 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         ..ckpt_weights(&ckpt, &cfg)
     })?;
     let (episodes, summary) = evaluate(&cfg, &mut policy, a.episodes as usize, a.seed)?;
-    if let Some(path) = &a.out {
+    write_episodes(a.out.as_deref(), &episodes)?;
+    println!("evaluated {} episodes on {} (policy version {})", a.episodes, cfg.colon.label(), ckpt.learner.updates);
+    println!("{summary}");
+    Ok(())
+}
+
+/// `--expert`: the scripted expert through the same task and metrics.
+fn run_expert(a: &EvalArgs) -> anyhow::Result<()> {
+    let mut cfg = super::load_config(a.config.as_deref())?;
+    if let Some(m) = a.model {
+        cfg.colon.set_builtin(m);
+    }
+    let mut expert = Expert::new(&cfg.baseline.expert, &cfg.robot, a.seed);
+    let run = evaluate_controller(&cfg, &mut expert, a.episodes as usize, a.seed, 0)?;
+    write_episodes(a.out.as_deref(), &run.metrics)?;
+    let e = &cfg.baseline.expert;
+    println!(
+        "evaluated {} episodes of the scripted expert on {} (delay {} steps, noise σ {}, look-ahead {} mm, gain {})",
+        a.episodes,
+        cfg.colon.label(),
+        e.delay_steps,
+        e.noise_std,
+        e.lookahead_mm,
+        e.gain
+    );
+    println!("{}", run.summary);
+    Ok(())
+}
+
+/// Per-episode metrics as JSON lines (atomically), if `--out` was given.
+fn write_episodes(out: Option<&std::path::Path>, episodes: &[colonav::eval::EpisodeMetrics]) -> anyhow::Result<()> {
+    if let Some(path) = out {
         let mut text = String::new();
-        for m in &episodes {
+        for m in episodes {
             text.push_str(&serde_json::to_string(m)?);
             text.push('\n');
         }
         colonav::datagen::write_atomic(path, text.as_bytes())?;
     }
-    println!("evaluated {} episodes on {} (policy version {})", a.episodes, cfg.colon.label(), ckpt.learner.updates);
-    println!("{summary}");
     Ok(())
 }
 
@@ -66,7 +108,7 @@ pub fn resolve_checkpoint(path: &std::path::Path) -> anyhow::Result<PathBuf> {
 }
 
 /// The acting-policy snapshot of a checkpoint's learner state.
-fn ckpt_weights(ckpt: &Checkpoint, cfg: &ExperimentConfig) -> colonav::ppo::PolicyWeights {
+pub(crate) fn ckpt_weights(ckpt: &Checkpoint, cfg: &ExperimentConfig) -> colonav::ppo::PolicyWeights {
     let l = &ckpt.learner;
     colonav::ppo::PolicyWeights {
         version: l.updates,

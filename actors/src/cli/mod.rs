@@ -1,11 +1,15 @@
 //! Subcommands of `colonav`. Each module turns its arguments into a validated
 //! configuration in one step and calls the domain library to do the work.
 
+mod actor;
 mod datagen;
+mod depth;
 mod eval;
 mod inspect;
 mod model;
 mod render;
+mod report;
+mod sweep;
 mod train;
 
 use std::path::{Path, PathBuf};
@@ -26,6 +30,12 @@ pub struct Cli {
 enum Command {
     /// Generate a synthetic RGB + depth data set from randomised views of a colon model.
     Datagen(datagen::DatagenArgs),
+    /// Run one image through a DepthColNet / Depth Anything V2 checkpoint and write the depth as .npy.
+    DepthPredict(depth::PredictArgs),
+    /// Train DepthColNet (or the synthetic foundation) on `colonav datagen` sets.
+    DepthTrain(depth::TrainArgs),
+    /// Depth metrics (Abs.Rel, Sq.Rel, RMSE, RMSE log, δ1–3; median scaling) on held-out sets.
+    DepthEval(depth::EvalArgs),
     /// Render one view (RGB and depth side by side) to a PNG file.
     Render(render::RenderArgs),
     /// Train the navigation policy with PPO.
@@ -39,18 +49,31 @@ enum Command {
     InspectModel(model::InspectModelArgs),
     /// Write a colon model's wall mesh to an OBJ, STL or PLY file.
     ExportModel(model::ExportModelArgs),
+    /// One env actor process of a running `colonav train` (started by its supervisor).
+    #[command(hide = true)]
+    ActorEnv(actor::ActorEnvArgs),
+    /// Train and evaluate a grid of variants × seeds (resumable, one CSV row per cell).
+    Sweep(sweep::SweepArgs),
+    /// Tables (mean ± std) and PNG plots of a sweep's results.
+    Report(report::ReportArgs),
 }
 
 /// Runs the parsed command.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Datagen(a) => datagen::run(a),
+        Command::DepthPredict(a) => depth::predict(a),
+        Command::DepthTrain(a) => depth::train(a),
+        Command::DepthEval(a) => depth::eval(a),
         Command::Render(a) => render::run(a),
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
         Command::InspectModel(a) => model::inspect(a),
         Command::ExportModel(a) => model::export(a),
+        Command::ActorEnv(a) => actor::run(a),
+        Command::Sweep(a) => sweep::run(a),
+        Command::Report(a) => report::run(a),
     }
 }
 

@@ -1,0 +1,504 @@
+//! `colonav report DIR`: the tables and plots of a sweep's output directory.
+//!
+//! - `report.md`: per evaluation model, the paper's navigation-comparison
+//!   layout — one row per variant, `mean ± std` of D_geo (↓), S_nav (↑),
+//!   J (↓), success rate and collision steps; the mean is over seeds of each
+//!   seed's episode mean, the std is over seeds (over episodes for a variant
+//!   with one seed, e.g. the expert);
+//! - `plots/learning_success.png`, `plots/learning_progress.png`: the training
+//!   window's success rate and centerline progress against env steps, mean over
+//!   seeds with a ± std band;
+//! - `plots/trajectories_<model>.png`: top-down tip paths of the first
+//!   evaluation episode (first seed) of every variant against the centerline;
+//! - `plots/bars_<model>.png`: per-variant bars of S_nav, D_geo and success with ± std whiskers.
+//!
+//! Text is drawn with a TrueType font (`--font`, else DejaVu/Liberation from
+//! the usual system folders).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, bail};
+use clap::Args;
+use colonav::checkpoint::write_atomic;
+use plotters::prelude::*;
+
+use super::sweep::EvalFile;
+
+/// Arguments of `colonav report`.
+#[derive(Debug, Args)]
+pub struct ReportArgs {
+    /// A sweep's output directory (holds `results.csv`).
+    dir: PathBuf,
+    /// TrueType font for plot text (default: a system DejaVu/Liberation Sans).
+    #[arg(long)]
+    font: Option<PathBuf>,
+}
+
+/// One row of `results.csv`.
+#[derive(Debug, Clone)]
+struct Row {
+    variant: String,
+    label: String,
+    seed: String,
+    eval_model: String,
+    env_steps: f64,
+    train_wall_s: f64,
+    v: BTreeMap<String, f64>,
+}
+
+fn read_results(path: &Path) -> anyhow::Result<Vec<Row>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read (run `colonav sweep` first)", path.display()))?;
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().context("results.csv is empty")?.split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).with_context(|| format!("{}: no column `{name}`", path.display()));
+    let (iv, il, is, ie, ist, iw) = (col("variant")?, col("label")?, col("seed")?, col("eval_model")?, col("env_steps")?, col("train_wall_s")?);
+    let mut rows = Vec::new();
+    for (n, line) in lines.enumerate() {
+        let f: Vec<&str> = line.split(',').collect();
+        if f.len() != header.len() {
+            bail!("{}: line {}: {} fields, header has {}", path.display(), n + 2, f.len(), header.len());
+        }
+        let v = header.iter().zip(&f).filter_map(|(h, x)| x.parse::<f64>().ok().map(|x| (h.to_string(), x))).collect();
+        rows.push(Row {
+            variant: f[iv].into(),
+            label: f[il].into(),
+            seed: f[is].into(),
+            eval_model: f[ie].into(),
+            env_steps: f[ist].parse().unwrap_or(0.0),
+            train_wall_s: f[iw].parse().unwrap_or(0.0),
+            v,
+        });
+    }
+    Ok(rows)
+}
+
+/// Mean and population std.
+fn mean_std(x: &[f64]) -> (f64, f64) {
+    let x: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
+    if x.is_empty() {
+        return (f64::NAN, f64::NAN);
+    }
+    let n = x.len() as f64;
+    let m = x.iter().sum::<f64>() / n;
+    (m, (x.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n).sqrt())
+}
+
+/// Mean ± std of `metric` over a variant's rows (seeds); one row → its episode std.
+fn stat(rows: &[&Row], metric: &str) -> (f64, f64) {
+    let vals: Vec<f64> = rows.iter().filter_map(|r| r.v.get(metric).copied()).collect();
+    if rows.len() == 1 {
+        let std = rows[0].v.get(&format!("{metric}_std")).copied().unwrap_or(f64::NAN);
+        return (vals.first().copied().unwrap_or(f64::NAN), std);
+    }
+    mean_std(&vals)
+}
+
+fn fmt(ms: (f64, f64), digits: usize) -> String {
+    match ms {
+        (m, _) if !m.is_finite() => "—".into(),
+        (m, s) if !s.is_finite() => format!("{m:.digits$}"),
+        (m, s) => format!("{m:.digits$} ± {s:.digits$}"),
+    }
+}
+
+/// Variants in their first-appearance order, with labels.
+fn variants(rows: &[Row]) -> Vec<(String, String)> {
+    let mut out: Vec<(String, String)> = Vec::new();
+    for r in rows {
+        if !out.iter().any(|(v, _)| *v == r.variant) {
+            out.push((r.variant.clone(), r.label.clone()));
+        }
+    }
+    out
+}
+
+/// Writes report.md and the plots.
+pub fn run(a: ReportArgs) -> anyhow::Result<()> {
+    let rows = read_results(&a.dir.join("results.csv"))?;
+    if rows.is_empty() {
+        bail!("{}: no finished cells yet", a.dir.join("results.csv").display());
+    }
+    load_font(a.font.as_deref())?;
+    let plots = a.dir.join("plots");
+    std::fs::create_dir_all(&plots).with_context(|| format!("cannot create {}", plots.display()))?;
+    let vars = variants(&rows);
+    let mut models: Vec<String> = Vec::new();
+    for r in &rows {
+        if !models.contains(&r.eval_model) {
+            models.push(r.eval_model.clone());
+        }
+    }
+
+    let mut md = String::new();
+    md.push_str(&format!("# Results of `{}`\n\n", a.dir.display()));
+    md.push_str("Generated by `colonav report` from `results.csv`. Mean over seeds of each seed's \
+        episode mean; ± is the std over seeds (over episodes for a single-seed row). \
+        S_nav is the path-excess variant (DESIGN.md), the paper's printed formula in its own column.\n\n");
+    for m in &models {
+        md.push_str(&format!("## Evaluation on {}\n\n", m.to_uppercase()));
+        md.push_str("| Method | seeds | env steps | D_geo (↓) | S_nav (↑) | S_nav literal | J (↓, mm/s³) | success | collision steps | progress |\n");
+        md.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+        for (v, label) in &vars {
+            let rs: Vec<&Row> = rows.iter().filter(|r| &r.variant == v && &r.eval_model == m).collect();
+            if rs.is_empty() {
+                continue;
+            }
+            md.push_str(&format!(
+                "| {label} | {} | {:.0} | {} | {} | {} | {} | {} | {} | {} |\n",
+                rs.len(),
+                rs.iter().map(|r| r.env_steps).sum::<f64>() / rs.len() as f64,
+                fmt(stat(&rs, "d_geo"), 2),
+                fmt(stat(&rs, "s_nav"), 2),
+                fmt(mean_std(&rs.iter().filter_map(|r| r.v.get("s_nav_literal").copied()).collect::<Vec<_>>()), 2),
+                fmt(stat(&rs, "jerk"), 1),
+                fmt(mean_std(&rs.iter().filter_map(|r| r.v.get("success").copied()).collect::<Vec<_>>()), 2),
+                fmt(stat(&rs, "collisions"), 1),
+                fmt(stat(&rs, "progress"), 2),
+            ));
+        }
+        md.push('\n');
+        md.push_str(&format!("![bars]({})\n\n![trajectories]({})\n\n", format_args!("plots/bars_{m}.png"), format_args!("plots/trajectories_{m}.png")));
+    }
+    let wall: f64 = {
+        let mut seen = std::collections::BTreeSet::new();
+        rows.iter().filter(|r| seen.insert((r.variant.clone(), r.seed.clone()))).map(|r| r.train_wall_s).sum()
+    };
+    md.push_str(&format!("Training wall time summed over runs: {wall:.0} s.\n\n"));
+    md.push_str("![learning: success](plots/learning_success.png)\n\n![learning: progress](plots/learning_progress.png)\n");
+
+    // Learning curves.
+    let curves = learning_curves(&a.dir, &vars)?;
+    if !curves.is_empty() {
+        line_plot(&plots.join("learning_success.png"), "Training success rate (window of 100 episodes)", "env steps", "success rate", &curves, "success_rate")?;
+        line_plot(&plots.join("learning_progress.png"), "Training centerline progress (fraction of L_c)", "env steps", "progress", &curves, "progress")?;
+    }
+    for m in &models {
+        bar_plot(&plots.join(format!("bars_{m}.png")), m, &rows, &vars)?;
+        trajectory_plot(&plots.join(format!("trajectories_{m}.png")), &a.dir, m, &vars)?;
+    }
+    write_atomic(&a.dir.join("report.md"), md.as_bytes())?;
+    println!("wrote {} and {}", a.dir.join("report.md").display(), plots.display());
+    Ok(())
+}
+
+fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow::anyhow!("plot: {e:?}")
+}
+
+fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
+    let candidates: Vec<PathBuf> = match path {
+        Some(p) => vec![p.to_path_buf()],
+        None => [
+            "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf",
+            "/usr/share/fonts/TTF/DejaVuSans.ttf",
+            "/usr/share/fonts/dejavu/DejaVuSans.ttf",
+            "/usr/share/fonts/truetype/liberation/LiberationSans-Regular.ttf",
+            "/Library/Fonts/Arial.ttf",
+            "C:\\Windows\\Fonts\\arial.ttf",
+        ]
+        .iter()
+        .map(PathBuf::from)
+        .collect(),
+    };
+    for p in &candidates {
+        if let Ok(bytes) = std::fs::read(p) {
+            let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
+            plotters::style::register_font("sans-serif", FontStyle::Normal, bytes)
+                .map_err(|_| anyhow::anyhow!("{}: not a TrueType font", p.display()))?;
+            return Ok(());
+        }
+    }
+    bail!("no TrueType font found for plot text (tried {}); pass --font FILE.ttf", candidates[0].display())
+}
+
+fn palette(i: usize) -> RGBColor {
+    const C: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+    ];
+    C[i % C.len()]
+}
+
+/// Encodes an RGB8 buffer as PNG and writes it atomically.
+fn save_png(path: &Path, buf: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
+    let mut bytes = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut bytes, w, h);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.write_header()?.write_image_data(buf)?;
+    }
+    write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// Per trained variant: its index among all variants (its colour), label, and per
+/// seed the `metrics.csv` columns (`env_steps`, `success_rate`, `progress`, …).
+type Curves = Vec<(usize, String, Vec<BTreeMap<String, Vec<f64>>>)>;
+
+fn learning_curves(dir: &Path, vars: &[(String, String)]) -> anyhow::Result<Curves> {
+    let mut out = Vec::new();
+    for (index, (v, label)) in vars.iter().enumerate() {
+        let vdir = dir.join("runs").join(v);
+        let Ok(entries) = std::fs::read_dir(&vdir) else { continue };
+        let mut seeds = Vec::new();
+        let mut paths: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path().join("metrics.csv"))).filter(|p| p.exists()).collect();
+        paths.sort();
+        for p in paths {
+            let text = std::fs::read_to_string(&p)?;
+            let mut lines = text.lines();
+            let header: Vec<String> = lines.next().unwrap_or("").split(',').map(str::to_string).collect();
+            let mut cols: BTreeMap<String, Vec<f64>> = header.iter().map(|h| (h.clone(), Vec::new())).collect();
+            for l in lines {
+                for (h, x) in header.iter().zip(l.split(',')) {
+                    cols.get_mut(h).expect("header column").push(x.parse().unwrap_or(f64::NAN));
+                }
+            }
+            seeds.push(cols);
+        }
+        if !seeds.is_empty() {
+            out.push((index, label.clone(), seeds));
+        }
+    }
+    Ok(out)
+}
+
+fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metric: &str) -> anyhow::Result<()> {
+    let (w, h) = (900u32, 560u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let x_max = curves
+        .iter()
+        .flat_map(|(_, _, s)| s.iter().flat_map(|c| c.get("env_steps").into_iter().flatten().copied()))
+        .fold(1.0f64, f64::max);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0f64..x_max, 0f64..1.05f64)
+            .map_err(pe)?;
+        chart.configure_mesh().x_desc(xl).y_desc(yl).label_style(("sans-serif", 14)).draw().map_err(pe)?;
+        for (i, label, seeds) in curves {
+            let color = palette(*i);
+            let n = seeds.iter().map(|c| c.get(metric).map_or(0, Vec::len)).min().unwrap_or(0);
+            if n == 0 {
+                continue;
+            }
+            let xs = &seeds[0]["env_steps"];
+            let stats: Vec<(f64, f64, f64)> = (0..n)
+                .map(|k| {
+                    let vals: Vec<f64> = seeds.iter().map(|c| c[metric][k]).collect();
+                    let (m, s) = mean_std(&vals);
+                    (xs[k], m, s)
+                })
+                .collect();
+            let mut band: Vec<(f64, f64)> = stats.iter().map(|&(x, m, s)| (x, (m + s).min(1.05))).collect();
+            band.extend(stats.iter().rev().map(|&(x, m, s)| (x, (m - s).max(0.0))));
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(pe)?;
+            chart
+                .draw_series(LineSeries::new(stats.iter().map(|&(x, m, _)| (x, m)), color.stroke_width(2)))
+                .map_err(pe)?
+                .label(format!("{label} ({} seeds)", seeds.len()))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperLeft)
+            .label_font(("sans-serif", 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(pe)?;
+        root.present().map_err(pe)?;
+    }
+    save_png(path, &buf, w, h)
+}
+
+fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -> anyhow::Result<()> {
+    let metrics = [("s_nav", "S_nav (↑)"), ("d_geo", "D_geo (↓)"), ("success", "success rate (↑)")];
+    let (w, h) = (1200u32, 460u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        let panels = root.split_evenly((1, metrics.len()));
+        for (panel, (key, title)) in panels.iter().zip(metrics) {
+            let stats: Vec<(String, f64, f64)> = vars
+                .iter()
+                .filter_map(|(v, label)| {
+                    let rs: Vec<&Row> = rows.iter().filter(|r| &r.variant == v && r.eval_model == model).collect();
+                    (!rs.is_empty()).then(|| {
+                        let (m, s) = if key == "success" {
+                            mean_std(&rs.iter().filter_map(|r| r.v.get("success").copied()).collect::<Vec<_>>())
+                        } else {
+                            stat(&rs, key)
+                        };
+                        (label.clone(), m, s)
+                    })
+                })
+                .collect();
+            let y_max = stats.iter().map(|(_, m, s)| m + s.max(0.0)).filter(|x| x.is_finite()).fold(1.0f64, f64::max) * 1.1;
+            let names: Vec<String> = stats.iter().map(|s| s.0.clone()).collect();
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("{title} on {}", model.to_uppercase()), ("sans-serif", 18))
+                .margin(12)
+                .x_label_area_size(50)
+                .y_label_area_size(45)
+                .build_cartesian_2d(-0.5f64..(stats.len() as f64 - 0.5), 0f64..y_max)
+                .map_err(pe)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(stats.len().max(1))
+                .x_label_formatter(&|x| {
+                    let i = x.round();
+                    if (x - i).abs() < 1e-6 && i >= 0.0 { names.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
+                })
+                .label_style(("sans-serif", 12))
+                .draw()
+                .map_err(pe)?;
+            for (i, (_, m, s)) in stats.iter().enumerate() {
+                if !m.is_finite() {
+                    continue;
+                }
+                let x = i as f64;
+                let c = palette(i);
+                chart.draw_series(std::iter::once(Rectangle::new([(x - 0.35, 0.0), (x + 0.35, *m)], c.filled()))).map_err(pe)?;
+                if s.is_finite() && *s > 0.0 {
+                    let (lo, hi) = ((m - s).max(0.0), m + s);
+                    chart
+                        .draw_series([
+                            PathElement::new(vec![(x, lo), (x, hi)], BLACK.stroke_width(2)),
+                            PathElement::new(vec![(x - 0.1, hi), (x + 0.1, hi)], BLACK.stroke_width(2)),
+                            PathElement::new(vec![(x - 0.1, lo), (x + 0.1, lo)], BLACK.stroke_width(2)),
+                        ])
+                        .map_err(pe)?;
+                }
+            }
+        }
+        root.present().map_err(pe)?;
+    }
+    save_png(path, &buf, w, h)
+}
+
+fn read_xyz(path: &Path) -> anyhow::Result<Vec<[f64; 3]>> {
+    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
+    Ok(text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
+            (v.len() == 3).then(|| [v[0], v[1], v[2]])
+        })
+        .collect())
+}
+
+fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<()> {
+    let center = read_xyz(&dir.join("centerlines").join(format!("{model}.csv")))?;
+    if center.is_empty() {
+        return Ok(());
+    }
+    // Top-down: the two axes along which the centerline extends most.
+    let ext: Vec<f64> = (0..3)
+        .map(|k| center.iter().map(|p| p[k]).fold(f64::NEG_INFINITY, f64::max) - center.iter().map(|p| p[k]).fold(f64::INFINITY, f64::min))
+        .collect();
+    let mut axes = [0usize, 1, 2];
+    axes.sort_by(|&a, &b| ext[b].partial_cmp(&ext[a]).unwrap_or(std::cmp::Ordering::Equal));
+    let (ax, ay) = (axes[0], axes[1]);
+    let mut paths: Vec<(usize, String, Vec<(f64, f64)>)> = Vec::new();
+    for (index, (v, label)) in vars.iter().enumerate() {
+        let vdir = dir.join("runs").join(v);
+        let Ok(entries) = std::fs::read_dir(&vdir) else { continue };
+        let mut seeds: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        seeds.sort();
+        if let Some(f) = seeds.iter().map(|s| s.join(format!("eval-{model}.json"))).find(|p| p.exists()) {
+            let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&f)?).with_context(|| format!("{}: corrupt", f.display()))?;
+            if let Some(t) = e.trajectories.first() {
+                paths.push((index, label.clone(), t.iter().map(|p| (p[ax] as f64, p[ay] as f64)).collect()));
+            }
+        }
+    }
+    let pts = center.iter().map(|p| (p[ax], p[ay])).chain(paths.iter().flat_map(|(_, _, t)| t.iter().copied()));
+    let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
+    for (x, y) in pts {
+        (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
+    }
+    let pad = 0.05 * (x1 - x0).max(y1 - y0);
+    let (w, h) = (900u32, 800u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        let names = ["x", "y", "z"];
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("Tip trajectories on {} (top-down, first evaluation episode)", model.to_uppercase()), ("sans-serif", 20))
+            .margin(14)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d((x0 - pad)..(x1 + pad), (y0 - pad)..(y1 + pad))
+            .map_err(pe)?;
+        chart
+            .configure_mesh()
+            .x_desc(format!("{} (mm)", names[ax]))
+            .y_desc(format!("{} (mm)", names[ay]))
+            .label_style(("sans-serif", 14))
+            .draw()
+            .map_err(pe)?;
+        chart
+            .draw_series(LineSeries::new(center.iter().map(|p| (p[ax], p[ay])), BLACK.stroke_width(3)))
+            .map_err(pe)?
+            .label("centerline")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+        for (i, label, t) in &paths {
+            let c = palette(*i);
+            chart
+                .draw_series(LineSeries::new(t.iter().copied(), c.stroke_width(2)))
+                .map_err(pe)?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(("sans-serif", 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(pe)?;
+        root.present().map_err(pe)?;
+    }
+    save_png(path, &buf, w, h)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn stats_use_seed_spread_or_episode_spread_for_one_seed() {
+        let row = |seed: &str, v: f64, s: f64| Row {
+            variant: "a".into(),
+            label: "a".into(),
+            seed: seed.into(),
+            eval_model: "c1".into(),
+            env_steps: 0.0,
+            train_wall_s: 0.0,
+            v: [("d_geo".to_string(), v), ("d_geo_std".to_string(), s)].into_iter().collect(),
+        };
+        let (a, b) = (row("1", 1.0, 0.5), row("2", 3.0, 0.5));
+        assert_eq!(stat(&[&a, &b], "d_geo"), (2.0, 1.0));
+        assert_eq!(stat(&[&a], "d_geo"), (1.0, 0.5));
+        assert_eq!(fmt((2.0, 1.0), 2), "2.00 ± 1.00");
+        assert_eq!(fmt((f64::NAN, 1.0), 2), "—");
+    }
+}

@@ -1,0 +1,662 @@
+//! `colonav sweep FILE.toml`: a grid of training runs — variants × seeds —
+//! each trained with one engine and evaluated on the configured colon models.
+//!
+//! A sweep file names a base config, the seeds, the evaluation and a list of
+//! `[[variant]]`s; a variant is a config preset (`config`), a reward-ablation
+//! stage (`reward_stage`, see `RewardConfig::ablation_stage`), TOML
+//! `overrides` merged into its config, or the scripted expert
+//! (`method = "expert"`, evaluated, not trained).
+//!
+//! Layout of the output directory (`out`, relative to the sweep file):
+//! `runs/<variant>/seed-<s>/` holds the run (config.toml, run.json,
+//! checkpoints/, metrics.csv), `eval-<model>.json` per evaluation model (the
+//! summary, per-episode metrics and the first episodes' trajectories) and
+//! `done.json` once all are written; `centerlines/<model>.csv`; `results.csv`
+//! with one row per cell (variant × seed × evaluation model); `sweep.json`
+//! (the sweep file, commit, and the wall time of every invocation).
+//! Finished runs are skipped; an interrupted run resumes from its newest
+//! checkpoint (bitwise, with the sync engine). Every file is written atomically.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::time::Instant;
+
+use anyhow::{Context, bail};
+use clap::Args;
+use colonav::baselines::expert::Expert;
+use colonav::checkpoint::{Checkpoint, CheckpointDir, write_atomic};
+use colonav::config::{ColonModelName, ExperimentConfig};
+use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary};
+use colonav::ppo::Policy;
+use colonav::reward::RewardConfig;
+use colonav::sim::colon::ColonModel;
+use colonav::train::{EvalRun, IterationStats, SyncTrainer, evaluate_controller, evaluate_policy};
+use serde::{Deserialize, Serialize};
+
+/// Arguments of `colonav sweep`.
+#[derive(Debug, Args)]
+pub struct SweepArgs {
+    /// Sweep file (TOML): base config, seeds, evaluation, `[[variant]]`s.
+    file: PathBuf,
+    /// Cells trained in parallel (threads), 1–64.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    jobs: u64,
+    /// Only these variants (comma-separated names).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+    /// List the runs and their state, train nothing.
+    #[arg(long)]
+    list: bool,
+}
+
+/// Which trainer runs a cell. The actor runtime will be a second engine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Engine {
+    /// The deterministic synchronous trainer (`colonav train --deterministic`).
+    #[default]
+    Sync,
+}
+
+/// What a variant is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Method {
+    /// PPO (any preset: ours, L-PPO, C-PPO, HI-PPO): trained, then evaluated.
+    #[default]
+    Ppo,
+    /// The scripted expert: evaluated only.
+    Expert,
+}
+
+/// `[eval]` of a sweep file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalSpec {
+    /// Built-in colon models every run is evaluated on.
+    pub models: Vec<String>,
+    /// Deterministic episodes per model, 1–100000.
+    pub episodes: usize,
+    /// Seed of the evaluation episode starts.
+    pub seed: u64,
+    /// Episodes whose trajectories are kept for plots, 0–episodes.
+    pub trajectories: usize,
+}
+
+impl Default for EvalSpec {
+    fn default() -> Self {
+        Self { models: vec!["c1".into()], episodes: 10, seed: 1000, trajectories: 1 }
+    }
+}
+
+/// One `[[variant]]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Variant {
+    /// Name (directory and table row), `[A-Za-z0-9_.-]+`.
+    pub name: String,
+    /// Label in tables and plots (default: the name).
+    #[serde(default)]
+    pub label: Option<String>,
+    /// PPO (default) or the scripted expert.
+    #[serde(default)]
+    pub method: Method,
+    /// Config preset, relative to the sweep file (default: the sweep's `base`).
+    #[serde(default)]
+    pub config: Option<PathBuf>,
+    /// Reward-ablation stage 1–5: sets `reward.use_*` as `RewardConfig::ablation_stage`.
+    #[serde(default)]
+    pub reward_stage: Option<usize>,
+    /// TOML merged into the config (tables merge key by key, values replace).
+    #[serde(default)]
+    pub overrides: Option<toml::Table>,
+}
+
+/// A sweep file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// Sweep name.
+    pub name: String,
+    /// Base experiment config, relative to the sweep file.
+    pub base: PathBuf,
+    /// Output directory, relative to the sweep file.
+    pub out: PathBuf,
+    /// Seeds; every variant runs once per seed.
+    pub seeds: Vec<u64>,
+    /// Training engine.
+    #[serde(default)]
+    pub engine: Engine,
+    /// Overrides `train.total_steps` of every variant.
+    #[serde(default)]
+    pub total_steps: Option<u64>,
+    /// Evaluation.
+    #[serde(default)]
+    pub eval: EvalSpec,
+    /// The variants.
+    #[serde(rename = "variant")]
+    pub variants: Vec<Variant>,
+}
+
+impl SweepFile {
+    /// Reads and checks a sweep file; errors name the file and field.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("{}: cannot read sweep file", path.display()))?;
+        let de = toml::Deserializer::parse(&text).map_err(|e| anyhow::anyhow!("{}: invalid TOML: {e}", path.display()))?;
+        let s: Self = serde_path_to_error::deserialize(de)
+            .map_err(|e| anyhow::anyhow!("{}: field `{}`: {}", path.display(), e.path(), e.inner()))?;
+        let fail = |field: &str, msg: String| anyhow::anyhow!("{}: field `{field}`: {msg}", path.display());
+        if s.seeds.is_empty() {
+            return Err(fail("seeds", "is empty".into()));
+        }
+        if s.variants.is_empty() {
+            return Err(fail("variant", "no [[variant]] given".into()));
+        }
+        if s.total_steps == Some(0) {
+            return Err(fail("total_steps", "= 0 must be ≥ 1".into()));
+        }
+        if !(1..=100_000).contains(&s.eval.episodes) {
+            return Err(fail("eval.episodes", format!("= {} is outside [1, 100000]", s.eval.episodes)));
+        }
+        if s.eval.trajectories > s.eval.episodes {
+            return Err(fail("eval.trajectories", format!("= {} exceeds eval.episodes = {}", s.eval.trajectories, s.eval.episodes)));
+        }
+        for (i, m) in s.eval.models.iter().enumerate() {
+            m.parse::<ColonModelName>().map_err(|e| fail(&format!("eval.models[{i}]"), e))?;
+        }
+        let mut names = std::collections::BTreeSet::new();
+        for (i, v) in s.variants.iter().enumerate() {
+            if v.name.is_empty() || !v.name.chars().all(|c| c.is_ascii_alphanumeric() || "_.-".contains(c)) {
+                return Err(fail(&format!("variant[{i}].name"), format!("`{}` must be non-empty [A-Za-z0-9_.-]", v.name)));
+            }
+            if !names.insert(v.name.clone()) {
+                return Err(fail(&format!("variant[{i}].name"), format!("`{}` is used twice", v.name)));
+            }
+            if let Some(k) = v.reward_stage.filter(|k| !(1..=5).contains(k)) {
+                return Err(fail(&format!("variant[{i}].reward_stage"), format!("= {k} is outside [1, 5]")));
+            }
+        }
+        Ok(s)
+    }
+}
+
+/// Deep merge: tables merge key by key, other values replace.
+fn merge(into: &mut toml::Table, from: &toml::Table) {
+    for (k, v) in from {
+        match (into.get_mut(k), v) {
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            _ => {
+                into.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+/// One training run of the sweep: a variant with a seed.
+#[derive(Debug, Clone)]
+struct Run {
+    variant: Variant,
+    seed: u64,
+    cfg: ExperimentConfig,
+    dir: PathBuf,
+}
+
+/// The resolved config of `variant` with `seed`.
+fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize, seed: u64) -> anyhow::Result<ExperimentConfig> {
+    let dir = sweep_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let file = dir.join(variant.config.as_ref().unwrap_or(&sweep.base));
+    let text = std::fs::read_to_string(&file).with_context(|| {
+        format!("{}: field `variant[{index}].config`: cannot read {}", sweep_path.display(), file.display())
+    })?;
+    let mut table: toml::Table = text.parse().map_err(|e| anyhow::anyhow!("{}: invalid TOML: {e}", file.display()))?;
+    if let Some(o) = &variant.overrides {
+        merge(&mut table, o);
+    }
+    let merged = toml::to_string(&table).expect("a TOML table serialises");
+    let mut cfg = ExperimentConfig::from_toml_str(&merged, &file)
+        .with_context(|| format!("{}: variant `{}` (config and overrides)", sweep_path.display(), variant.name))?;
+    let cfg_dir = std::path::absolute(file.parent().unwrap_or(Path::new("."))).unwrap_or_default();
+    cfg.colon.resolve_paths(&cfg_dir);
+    if let Some(k) = variant.reward_stage {
+        let st = RewardConfig::ablation_stage(k);
+        let r = &mut cfg.reward;
+        (r.use_dis, r.use_dir, r.use_succ, r.use_penalty, r.use_step) = (st.use_dis, st.use_dir, st.use_succ, st.use_penalty, st.use_step);
+    }
+    if let Some(t) = sweep.total_steps {
+        cfg.train.total_steps = t;
+    }
+    cfg.seed = seed;
+    cfg.name = format!("{}-{}-s{seed}", sweep.name, variant.name);
+    cfg.validate().map_err(|(field, msg)| {
+        anyhow::anyhow!("{}: variant `{}`: field `{field}`: {msg}", sweep_path.display(), variant.name)
+    })?;
+    Ok(cfg)
+}
+
+/// What `eval-<model>.json` holds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct EvalFile {
+    /// Evaluation model.
+    pub model: String,
+    /// Summary over the episodes.
+    pub summary: EvalSummary,
+    /// Per-episode metrics.
+    pub episodes: Vec<colonav::eval::EpisodeMetrics>,
+    /// Tip positions (mm) of the first episodes.
+    pub trajectories: Vec<Vec<[f32; 3]>>,
+}
+
+/// What `done.json` holds: the run finished training and every evaluation.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct DoneFile {
+    /// Variant.
+    pub variant: String,
+    /// Label.
+    pub label: String,
+    /// Method.
+    pub method: Method,
+    /// Seed.
+    pub seed: u64,
+    /// Training colon.
+    pub train_model: String,
+    /// Env steps trained (0 for the expert).
+    pub env_steps: u64,
+    /// PPO updates (0 for the expert).
+    pub updates: u64,
+    /// Wall time of training in this and earlier invocations, s.
+    pub train_wall_s: f64,
+    /// Wall time of the evaluations, s.
+    pub eval_wall_s: f64,
+    /// FNV-1a hash of the resolved config.
+    pub config_hash: String,
+    /// Commit of the binary.
+    pub commit: String,
+}
+
+fn config_hash(cfg: &ExperimentConfig) -> String {
+    format!("{:016x}", colonav::ppo::codec::fnv1a64(cfg.to_toml_string().as_bytes()))
+}
+
+/// Runs the sweep.
+pub fn run(a: SweepArgs) -> anyhow::Result<()> {
+    let started = Instant::now();
+    let sweep = SweepFile::load(&a.file)?;
+    let base_dir = a.file.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let out = base_dir.join(&sweep.out);
+    for n in &a.only {
+        if !sweep.variants.iter().any(|v| &v.name == n) {
+            bail!("--only: no variant `{n}` in {}", a.file.display());
+        }
+    }
+    let mut runs = Vec::new();
+    for (i, v) in sweep.variants.iter().enumerate() {
+        if !a.only.is_empty() && !a.only.contains(&v.name) {
+            continue;
+        }
+        let seeds: &[u64] = if v.method == Method::Expert { &sweep.seeds[..1] } else { &sweep.seeds };
+        for &seed in seeds {
+            let cfg = resolve(&sweep, &a.file, v, i, seed)?;
+            let dir = out.join("runs").join(&v.name).join(format!("seed-{seed}"));
+            runs.push(Run { variant: v.clone(), seed, cfg, dir });
+        }
+    }
+    let pending: Vec<&Run> = runs.iter().filter(|r| !is_done(r)).collect();
+    println!("sweep {}: {} runs, {} done, {} to do ({:?} engine, {} job(s)) → {}", sweep.name, runs.len(), runs.len() - pending.len(), pending.len(), sweep.engine, a.jobs, out.display());
+    if a.list {
+        for r in &runs {
+            println!("  {:<24} seed {:<6} {}", r.variant.name, r.seed, if is_done(r) { "done" } else { "to do" });
+        }
+        return Ok(());
+    }
+    std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
+    write_centerlines(&out, &sweep.eval.models)?;
+
+    let next = AtomicUsize::new(0);
+    let failed = AtomicBool::new(false);
+    let errors = Mutex::new(Vec::<String>::new());
+    let results_lock = Mutex::new(());
+    let jobs = (a.jobs as usize).min(pending.len()).max(1);
+    std::thread::scope(|scope| {
+        for _ in 0..jobs {
+            scope.spawn(|| {
+                loop {
+                    if failed.load(Ordering::SeqCst) {
+                        break;
+                    }
+                    let i = next.fetch_add(1, Ordering::SeqCst);
+                    let Some(r) = pending.get(i) else { break };
+                    match run_cell(&sweep, r) {
+                        Ok(()) => {
+                            let _g = results_lock.lock().expect("results lock");
+                            if let Err(e) = write_results(&out, &runs) {
+                                errors.lock().expect("errors lock").push(format!("{e:#}"));
+                                failed.store(true, Ordering::SeqCst);
+                            }
+                        }
+                        Err(e) => {
+                            errors.lock().expect("errors lock").push(format!("{} seed {}: {e:#}", r.variant.name, r.seed));
+                            failed.store(true, Ordering::SeqCst);
+                        }
+                    }
+                }
+            });
+        }
+    });
+    write_results(&out, &runs)?;
+    record_invocation(&out, &a, &sweep, started.elapsed().as_secs_f64(), pending.len())?;
+    let errors = errors.into_inner().expect("errors lock");
+    if let Some(first) = errors.first() {
+        bail!("{first}");
+    }
+    println!("sweep {} finished in {:.1} s; results in {}", sweep.name, started.elapsed().as_secs_f64(), out.join("results.csv").display());
+    Ok(())
+}
+
+fn is_done(r: &Run) -> bool {
+    let Ok(text) = std::fs::read_to_string(r.dir.join("done.json")) else { return false };
+    serde_json::from_str::<DoneFile>(&text).is_ok_and(|d| d.config_hash == config_hash(&r.cfg))
+}
+
+/// Trains (unless the expert) and evaluates one run, then writes `done.json`.
+fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
+    std::fs::create_dir_all(&r.dir).with_context(|| format!("cannot create {}", r.dir.display()))?;
+    let toml = r.cfg.to_toml_string();
+    write_atomic(&r.dir.join("config.toml"), toml.as_bytes())?;
+    let commit = super::train::current_commit();
+    let (policy, env_steps, updates, train_wall_s) = match r.variant.method {
+        Method::Expert => (None, 0, 0, 0.0),
+        Method::Ppo => {
+            let (p, steps, ups, wall) = match sweep.engine {
+                Engine::Sync => train_sync(r, &commit)?,
+            };
+            (Some(p), steps, ups, wall)
+        }
+    };
+    let t_eval = Instant::now();
+    let mut policy = policy;
+    for m in &sweep.eval.models {
+        let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+        let mut cfg = r.cfg.clone();
+        cfg.colon.set_builtin(name);
+        let (e, k) = (&sweep.eval, sweep.eval.trajectories);
+        let run: EvalRun = match &mut policy {
+            Some(p) => evaluate_policy(&cfg, p, e.episodes, e.seed, k)?,
+            None => {
+                let mut expert = Expert::new(&cfg.baseline.expert, &cfg.robot, e.seed);
+                evaluate_controller(&cfg, &mut expert, e.episodes, e.seed, k)?
+            }
+        };
+        let file = EvalFile {
+            model: m.to_ascii_lowercase(),
+            summary: run.summary,
+            episodes: run.metrics,
+            trajectories: run.records.iter().map(trajectory).collect(),
+        };
+        write_atomic(&r.dir.join(format!("eval-{}.json", file.model)), serde_json::to_string(&file)?.as_bytes())?;
+        eprintln!(
+            "{} seed {} on {}: success {:.2} D_geo {} S_nav {} J {}",
+            r.variant.name, r.seed, file.model, file.summary.success_rate.mean, file.summary.d_geo, file.summary.s_nav, file.summary.jerk_mm_s3
+        );
+    }
+    let done = DoneFile {
+        variant: r.variant.name.clone(),
+        label: r.variant.label.clone().unwrap_or_else(|| r.variant.name.clone()),
+        method: r.variant.method,
+        seed: r.seed,
+        train_model: r.cfg.colon.label(),
+        env_steps,
+        updates,
+        train_wall_s,
+        eval_wall_s: t_eval.elapsed().as_secs_f64(),
+        config_hash: config_hash(&r.cfg),
+        commit,
+    };
+    write_atomic(&r.dir.join("done.json"), serde_json::to_string_pretty(&done)?.as_bytes())?;
+    Ok(())
+}
+
+fn trajectory(rec: &EpisodeRecord) -> Vec<[f32; 3]> {
+    rec.steps.iter().map(|s| s.tip_mm.to_array()).collect()
+}
+
+/// Header of a run's `metrics.csv`.
+const METRICS_HEADER: &str = "update,env_steps,episodes,mean_return,success_rate,progress,mean_length,mean_reward,kl,lambda,episode_cost,bc_loss,wall_s";
+
+/// Trains one run with the synchronous trainer to `train.total_steps`, resuming
+/// from its newest checkpoint; returns the final policy, env steps, updates and
+/// the training wall time summed over invocations.
+fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> {
+    let cfg = &r.cfg;
+    let ckpts = CheckpointDir::new(r.dir.join("checkpoints"), cfg.train.keep_checkpoints)?;
+    let metrics_path = r.dir.join("metrics.csv");
+    let wall_path = r.dir.join("train_wall_s.txt");
+    let (mut trainer, mut rows, mut wall_before) = match ckpts.latest()? {
+        Some(path) => {
+            let ckpt = Checkpoint::load(&path)?;
+            let t = SyncTrainer::resume(cfg, ckpt).with_context(|| format!("cannot resume {}", path.display()))?;
+            let upto = t.updates();
+            let rows: Vec<String> = std::fs::read_to_string(&metrics_path)
+                .unwrap_or_default()
+                .lines()
+                .skip(1)
+                .filter(|l| l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u <= upto))
+                .map(str::to_string)
+                .collect();
+            let wall: f64 = std::fs::read_to_string(&wall_path).ok().and_then(|s| s.trim().parse().ok()).unwrap_or(0.0);
+            eprintln!("{} seed {}: resuming at update {upto}", r.variant.name, r.seed);
+            (t, rows, wall)
+        }
+        None => (SyncTrainer::new(cfg)?, Vec::new(), 0.0),
+    };
+    let run = serde_json::json!({
+        "name": cfg.name, "seed": cfg.seed, "commit": commit, "engine": "sync",
+        "config_hash": config_hash(cfg), "variant": r.variant.name,
+    });
+    write_atomic(&r.dir.join("run.json"), serde_json::to_string_pretty(&run)?.as_bytes())?;
+    let per_update = (cfg.train.envs * cfg.ppo.horizon) as u64;
+    let total = cfg.train.total_steps.div_ceil(per_update);
+    let started = Instant::now();
+    let save = |trainer: &SyncTrainer, rows: &[String], wall: f64| -> anyhow::Result<()> {
+        let mut text = String::from(METRICS_HEADER);
+        text.push('\n');
+        for row in rows {
+            text.push_str(row);
+            text.push('\n');
+        }
+        write_atomic(&metrics_path, text.as_bytes())?;
+        write_atomic(&wall_path, format!("{wall:.3}\n").as_bytes())?;
+        ckpts.save(&trainer.checkpoint(), false)?;
+        Ok(())
+    };
+    while trainer.updates() < total {
+        let it: IterationStats = trainer.iteration()?;
+        let (lambda, cost, bc) = match trainer.baseline() {
+            Some(b) => (b.lambda(), b.last_episode_cost(), trainer.learner().extra_stats().bc_loss),
+            None => (0.0, 0.0, 0.0),
+        };
+        let w = &it.window;
+        rows.push(format!(
+            "{},{},{},{:.4},{:.4},{:.4},{:.1},{:.5},{:.5},{:.4},{:.4},{:.5},{:.2}",
+            it.updates, it.env_steps, it.episodes, w.mean_return, w.success_rate, w.mean_progress, w.mean_length,
+            it.rollout.mean_reward, it.update.kl, lambda, cost, bc, wall_before + started.elapsed().as_secs_f64()
+        ));
+        if it.updates % cfg.train.checkpoint_every == 0 {
+            save(&trainer, &rows, wall_before + started.elapsed().as_secs_f64())?;
+        }
+    }
+    wall_before += started.elapsed().as_secs_f64();
+    save(&trainer, &rows, wall_before)?;
+    let policy = Policy::new(trainer.learner().policy_weights())?;
+    Ok((policy, trainer.counters().env_steps, trainer.updates(), wall_before))
+}
+
+/// `centerlines/<model>.csv`: `x,y,z` of every centerline station (for trajectory plots).
+fn write_centerlines(out: &Path, models: &[String]) -> anyhow::Result<()> {
+    let dir = out.join("centerlines");
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    for m in models {
+        let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+        let model = ColonModel::builtin(name);
+        let mut text = String::from("x,y,z\n");
+        for f in model.centerline.frames() {
+            text.push_str(&format!("{:.3},{:.3},{:.3}\n", f.pos.x, f.pos.y, f.pos.z));
+        }
+        write_atomic(&dir.join(format!("{}.csv", m.to_ascii_lowercase())), text.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Header of `results.csv`.
+pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,commit";
+
+/// `results.csv`: one row per finished cell (run × evaluation model), in sweep order.
+fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
+    let mut text = String::from(RESULTS_HEADER);
+    text.push('\n');
+    let f = |m: &MetricSummary| if m.mean.is_finite() { format!("{:.5}", m.mean) } else { String::new() };
+    let s = |m: &MetricSummary| if m.std.is_finite() { format!("{:.5}", m.std) } else { String::new() };
+    for r in runs {
+        let Ok(done) = std::fs::read_to_string(r.dir.join("done.json")) else { continue };
+        let Ok(done) = serde_json::from_str::<DoneFile>(&done) else { continue };
+        let mut evals: Vec<PathBuf> = std::fs::read_dir(&r.dir)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("eval-") && n.ends_with(".json")))
+            .collect();
+        evals.sort();
+        for p in evals {
+            let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&p)?).with_context(|| format!("{}: corrupt", p.display()))?;
+            let m = &e.summary;
+            text.push_str(&format!(
+                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                done.variant,
+                done.label.replace(',', ";"),
+                serde_json::to_value(done.method)?.as_str().unwrap_or("ppo"),
+                done.seed,
+                done.train_model,
+                e.model,
+                done.env_steps,
+                done.updates,
+                done.train_wall_s,
+                m.episodes,
+                f(&m.success_rate),
+                f(&m.d_geo),
+                s(&m.d_geo),
+                f(&m.s_nav),
+                s(&m.s_nav),
+                f(&m.s_nav_literal),
+                f(&m.jerk_mm_s3),
+                s(&m.jerk_mm_s3),
+                f(&m.collision_steps),
+                s(&m.collision_steps),
+                f(&m.progress),
+                s(&m.progress),
+                f(&m.path_length_mm),
+                done.commit
+            ));
+        }
+    }
+    write_atomic(&out.join("results.csv"), text.as_bytes())?;
+    Ok(())
+}
+
+/// Appends this invocation (command, commit, runs done, wall time) to `sweep.json`.
+fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, runs: usize) -> anyhow::Result<()> {
+    let path = out.join("sweep.json");
+    let mut doc: serde_json::Value = std::fs::read_to_string(&path)
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok())
+        .unwrap_or_else(|| serde_json::json!({ "invocations": [] }));
+    doc["sweep"] = serde_json::to_value(sweep)?;
+    let cmd: Vec<String> = std::env::args().collect();
+    let inv = serde_json::json!({
+        "command": cmd.join(" "),
+        "commit": super::train::current_commit(),
+        "jobs": a.jobs,
+        "runs_done": runs,
+        "wall_s": (wall_s * 10.0).round() / 10.0,
+    });
+    if let Some(list) = doc["invocations"].as_array_mut() {
+        list.push(inv);
+    }
+    write_atomic(&path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn variants_resolve_presets_stages_and_overrides_and_errors_name_the_field() {
+        let dir = std::env::temp_dir().join(format!("colonav-sweep-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write(&dir, "base.toml", "name = \"b\"\n[reward]\nhorizon_steps = 77\n");
+        let sweep = write(
+            &dir,
+            "s.toml",
+            "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [3]\ntotal_steps = 512\n\
+             [[variant]]\nname = \"stage2\"\nreward_stage = 2\n\
+             [[variant]]\nname = \"ov\"\noverrides = { ppo = { horizon = 8 }, reward = { w_dir = 0.5 } }\n",
+        );
+        let s = SweepFile::load(&sweep).unwrap();
+        let c = resolve(&s, &sweep, &s.variants[0], 0, 3).unwrap();
+        assert!(c.reward.use_dis && c.reward.use_dir && !c.reward.use_succ && !c.reward.use_step && !c.reward.use_penalty);
+        assert_eq!((c.seed, c.train.total_steps, c.reward.horizon_steps), (3, 512, 77));
+        let c = resolve(&s, &sweep, &s.variants[1], 1, 3).unwrap();
+        assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps), (8, 0.5, 77));
+
+        let bad = write(&dir, "bad.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\nreward_stage = 9\n");
+        let e = SweepFile::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("bad.toml") && e.contains("variant[0].reward_stage"), "{e}");
+        let bad = write(&dir, "bad2.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\noverrides = { ppo = { gamma = 2.0 } }\n");
+        let s = SweepFile::load(&bad).unwrap();
+        let e = format!("{:#}", resolve(&s, &bad, &s.variants[0], 0, 1).unwrap_err());
+        assert!(e.contains("ppo.gamma") && e.contains("variant `x`"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn sweep_is_resumable_and_a_resumed_run_gives_the_same_row() {
+        let dir = std::env::temp_dir().join(format!("colonav-sweep-run-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        write(
+            &dir,
+            "base.toml",
+            "name = \"b\"\n[camera]\nwidth = 16\nheight = 16\n[train]\nenvs = 2\ncheckpoint_every = 1\n\
+             [ppo]\nhorizon = 16\nminibatch_size = 32\n[reward]\nhorizon_steps = 30\n",
+        );
+        let file = write(
+            &dir,
+            "s.toml",
+            "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\ntotal_steps = 64\n\
+             [eval]\nmodels = [\"c1\"]\nepisodes = 1\n\
+             [[variant]]\nname = \"a\"\nreward_stage = 2\n[[variant]]\nname = \"e\"\nmethod = \"expert\"\n",
+        );
+        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false };
+        run(args()).unwrap();
+        let results = dir.join("o/results.csv");
+        let first = std::fs::read_to_string(&results).unwrap();
+        assert_eq!(first.lines().count(), 3, "{first}");
+        // Everything done: nothing is rerun, the file is the same.
+        run(args()).unwrap();
+        assert_eq!(std::fs::read_to_string(&results).unwrap(), first);
+        // Interrupted after training: resume from the newest checkpoint, same row.
+        let run_dir = dir.join("o/runs/a/seed-1");
+        std::fs::remove_file(run_dir.join("done.json")).unwrap();
+        std::fs::remove_file(run_dir.join("checkpoints").join(
+            std::fs::read_dir(run_dir.join("checkpoints")).unwrap().filter_map(|e| e.ok()).map(|e| e.file_name()).max().unwrap(),
+        ))
+        .unwrap();
+        run(args()).unwrap();
+        let strip = |t: &str| t.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| *i != 8).map(|(_, x)| x).collect::<Vec<_>>().join(",")).collect::<Vec<_>>();
+        assert_eq!(strip(&std::fs::read_to_string(&results).unwrap()), strip(&first), "only the wall time may differ");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

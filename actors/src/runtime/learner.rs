@@ -1,0 +1,314 @@
+//! The learner actor: assembles the env actors' fragments of rollout `r`
+//! into one PPO batch (envs in global order), runs update `r + 1`, publishes
+//! the new weights (version = updates so far), and checkpoints — on schedule,
+//! on request, on Ctrl-C (drain) and at the end — whenever every fragment of
+//! the rollout carries its env states.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use colonav::checkpoint::{Checkpoint, CheckpointDir, Counters};
+use colonav::nav::OBS_DIM;
+use colonav::ppo::{PpoLearner, RngState};
+use colonav::task::TaskState;
+use colonav::train::{EpisodeWindow, IterationStats, RolloutStats};
+
+use super::RunPlan;
+use super::env_actor::EnvSnapshot;
+use super::transport::{Endpoint, Publisher, Topic};
+use super::wire::{self, ACT, Control, EpisodeSummary, Fragment};
+
+/// Name of the per-env state blob (same as the synchronous trainer's).
+pub const TASKS_BLOB: &str = "tasks";
+/// Name of the blob naming the engine that wrote a checkpoint.
+pub const ENGINE_BLOB: &str = "engine";
+/// The actor engine's value of [`ENGINE_BLOB`].
+pub const ENGINE_ACTORS: &[u8] = b"actors";
+
+/// Progress the supervisor reads to restart an env actor where the learner needs it.
+#[derive(Debug)]
+pub struct LearnerProgress {
+    /// PPO updates done.
+    pub updates: AtomicU64,
+    /// Per env actor: 1 + the newest rollout index received from it (0 = none).
+    pub received: Vec<AtomicU64>,
+}
+
+impl LearnerProgress {
+    /// Progress of a run at `updates` updates with `env_actors` actors.
+    pub fn new(updates: u64, env_actors: usize) -> Arc<Self> {
+        Arc::new(Self { updates: AtomicU64::new(updates), received: (0..env_actors).map(|_| AtomicU64::new(updates)).collect() })
+    }
+
+    /// The rollout a restarted env actor `k` must collect next.
+    pub fn restart_rollout(&self, k: usize) -> u64 {
+        self.received[k].load(Ordering::SeqCst).max(self.updates.load(Ordering::SeqCst))
+    }
+}
+
+/// How the learner finished.
+#[derive(Debug, Clone)]
+pub struct LearnerOutcome {
+    /// Updates done.
+    pub updates: u64,
+    /// Counters at the end.
+    pub counters: Counters,
+    /// The last checkpoint written.
+    pub last_checkpoint: Option<std::path::PathBuf>,
+    /// Recent episodes at the end.
+    pub window: EpisodeWindow,
+    /// Whether the run was interrupted (drained) before its last update.
+    pub interrupted: bool,
+}
+
+const WINDOW: usize = 100;
+
+/// The recent-episode window (as the synchronous trainer's).
+#[derive(Default)]
+struct Recent(VecDeque<EpisodeSummary>);
+
+impl Recent {
+    fn push(&mut self, e: EpisodeSummary) {
+        if self.0.len() == WINDOW {
+            self.0.pop_front();
+        }
+        self.0.push_back(e);
+    }
+    fn window(&self) -> EpisodeWindow {
+        let n = self.0.len();
+        if n == 0 {
+            return EpisodeWindow::default();
+        }
+        let f = n as f64;
+        EpisodeWindow {
+            n,
+            mean_return: self.0.iter().map(|e| e.episode_return).sum::<f64>() / f,
+            mean_length: self.0.iter().map(|e| e.length as f64).sum::<f64>() / f,
+            success_rate: self.0.iter().filter(|e| e.success).count() as f64 / f,
+            mean_progress: self.0.iter().map(|e| e.progress).sum::<f64>() / f,
+        }
+    }
+}
+
+/// Runs the learner until the last update (or a drain) is checkpointed.
+pub fn run(
+    plan: &RunPlan,
+    mut learner: PpoLearner,
+    mut counters: Counters,
+    ckpts: &CheckpointDir,
+    progress: &LearnerProgress,
+    ep: &dyn Endpoint,
+    on_ready: &mut dyn FnMut(),
+) -> anyhow::Result<LearnerOutcome> {
+    let cfg = &plan.cfg;
+    let n_actors = cfg.runtime.env_actors;
+    let m = plan.envs_per_actor;
+    let n = cfg.train.envs;
+    let horizon = cfg.ppo.horizon;
+
+    let mut fragments_sub = ep.subscriber(Topic::Fragments, 2 * n_actors + 2)?;
+    let mut control_sub = ep.subscriber(Topic::Control, 16)?;
+    let mut control_pub = ep.publisher(Topic::Control, 16)?;
+    let mut weights_pub = ep.publisher(Topic::Weights, 64 * 1024)?;
+    let mut stats_pub = ep.publisher(Topic::Stats, 8192)?;
+    let mut waiter = ep.waiter()?;
+    on_ready();
+
+    publish_weights(&learner, &mut *weights_pub)?;
+    let mut pending: BTreeMap<u64, Vec<Option<Fragment>>> = BTreeMap::new();
+    let mut recent = Recent::default();
+    let mut buffer = learner.new_buffer();
+    let mut draining = false;
+    let mut want_checkpoint = false;
+    let mut best = f64::NEG_INFINITY;
+    let mut last_checkpoint = None;
+    let started = Instant::now();
+    let start_steps = counters.env_steps;
+    let mut rollout_started = Instant::now();
+    let mut learner_s = 0.0;
+
+    loop {
+        while let Some(msg) = control_sub.recv_bytes()? {
+            match Control::from_bytes(&msg) {
+                Some(Control::Drain) => draining = true,
+                Some(Control::CheckpointNow) => want_checkpoint = true,
+                // The learner itself sends Stop.
+                _ => {}
+            }
+        }
+        let mut err = None;
+        while fragments_sub.recv_with(&mut |buf| match Fragment::from_bytes(buf) {
+            Ok(f) => {
+                let k = f.actor as usize;
+                if k < n_actors && f.n_envs as usize == m && f.horizon as usize == horizon && f.first_env as usize == k * m {
+                    progress.received[k].fetch_max(f.rollout + 1, Ordering::SeqCst);
+                    let slot = pending.entry(f.rollout).or_insert_with(|| vec![None; n_actors]);
+                    slot[k] = Some(f);
+                } else {
+                    err = Some(anyhow::anyhow!("learner: fragment of actor {k} does not fit the run's layout"));
+                }
+            }
+            Err(e) => err = Some(anyhow::anyhow!("learner: {}", e.0)),
+        })? {
+            if let Some(e) = err.take() {
+                return Err(e);
+            }
+        }
+        // Stale fragments (of rollouts already trained on, e.g. from a restarted actor) are dropped.
+        let next = learner.updates();
+        pending.retain(|&r, _| r >= next);
+        let complete = pending.get(&next).is_some_and(|v| v.iter().all(Option::is_some));
+        if !complete {
+            waiter.wait(Duration::from_millis(100))?;
+            continue;
+        }
+        let frags: Vec<Fragment> = pending.remove(&next).expect("complete").into_iter().map(|f| f.expect("complete")).collect();
+
+        // One batch, envs in global order: row (t, g) with g = k·M + e.
+        let t0 = Instant::now();
+        let mut reward_sum = 0.0f64;
+        let mut episodes = 0u64;
+        let mut max_lag = 0;
+        for (k, f) in frags.iter().enumerate() {
+            for t in 0..horizon {
+                for e in 0..m {
+                    let (src, dst) = (t * m + e, t * n + k * m + e);
+                    buffer.obs[dst * OBS_DIM..(dst + 1) * OBS_DIM].copy_from_slice(&f.obs[src * OBS_DIM..(src + 1) * OBS_DIM]);
+                    buffer.actions[dst * ACT..(dst + 1) * ACT].copy_from_slice(&f.actions[src * ACT..(src + 1) * ACT]);
+                    buffer.mus[dst * ACT..(dst + 1) * ACT].copy_from_slice(&f.mus[src * ACT..(src + 1) * ACT]);
+                    buffer.log_stds[dst * ACT..(dst + 1) * ACT].copy_from_slice(&f.log_stds[src * ACT..(src + 1) * ACT]);
+                    buffer.log_probs[dst] = f.log_probs[src];
+                    buffer.values[dst] = f.values[src];
+                    buffer.rewards[dst] = f.rewards[src];
+                    buffer.terminated[dst] = f.terminated[src];
+                    buffer.truncated[dst] = f.truncated[src];
+                    buffer.bootstrap_values[dst] = f.bootstrap[src];
+                    reward_sum += f.rewards[src] as f64;
+                }
+            }
+            buffer.last_values[k * m..(k + 1) * m].copy_from_slice(&f.last_values);
+            for e in &f.episodes {
+                recent.push(*e);
+                episodes += 1;
+            }
+            max_lag = max_lag.max(f.max_lag);
+        }
+        buffer.steps = horizon;
+        let update = learner.update(&buffer)?;
+        publish_weights(&learner, &mut *weights_pub)?;
+        progress.updates.store(learner.updates(), Ordering::SeqCst);
+        learner_s += t0.elapsed().as_secs_f64();
+        let steps = (n * horizon) as u64;
+        counters.env_steps += steps;
+        counters.episodes += episodes;
+        let it = IterationStats {
+            rollout: RolloutStats {
+                steps,
+                episodes,
+                mean_reward: reward_sum / steps as f64,
+                wall_s: rollout_started.elapsed().as_secs_f64() - t0.elapsed().as_secs_f64(),
+            },
+            update,
+            env_steps: counters.env_steps,
+            episodes: counters.episodes,
+            updates: learner.updates(),
+            window: recent.window(),
+        };
+        rollout_started = Instant::now();
+        let wall = started.elapsed().as_secs_f64();
+        let msg = serde_json::json!({
+            "kind": "update", "it": it, "sps": (counters.env_steps - start_steps) as f64 / wall,
+            "learner_share": learner_s / wall, "max_policy_lag": max_lag, "total_updates": plan.total_updates,
+        });
+        stats_pub.send_bytes(msg.to_string().as_bytes())?;
+
+        let updates = learner.updates();
+        let has_states = frags.iter().all(|f| f.states.is_some());
+        let last = updates >= plan.total_updates;
+        let scheduled = updates % cfg.train.checkpoint_every == 0;
+        if has_states && (scheduled || last || want_checkpoint || draining) {
+            let ckpt = checkpoint(plan, &learner, counters, &frags)?;
+            let w = it.window;
+            let is_best = w.n > 0 && w.mean_return > best;
+            if is_best {
+                best = w.mean_return;
+            }
+            last_checkpoint = Some(ckpts.save(&ckpt, is_best)?);
+            want_checkpoint = false;
+            let msg = serde_json::json!({"kind": "checkpoint", "updates": updates, "path": last_checkpoint});
+            stats_pub.send_bytes(msg.to_string().as_bytes())?;
+        }
+        if last || (draining && has_states) {
+            control_pub.send_bytes(&[Control::Stop.to_byte()])?;
+            return Ok(LearnerOutcome {
+                updates,
+                counters,
+                last_checkpoint,
+                window: recent.window(),
+                interrupted: !last,
+            });
+        }
+    }
+}
+
+/// Broadcasts the current weights as version `learner.updates()`.
+fn publish_weights(learner: &PpoLearner, publ: &mut dyn Publisher) -> anyhow::Result<()> {
+    let w = learner.policy_weights();
+    publ.send_bytes(&wire::weights_message(w.version, &w.to_bytes()))?;
+    Ok(())
+}
+
+/// The run's state after this update: learner, counters, and every env's
+/// state at the rollout boundary (from the fragments, in global env order).
+fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, frags: &[Fragment]) -> anyhow::Result<Checkpoint> {
+    let mut tasks: Vec<TaskState> = Vec::with_capacity(plan.cfg.train.envs);
+    let mut rngs = Vec::with_capacity(plan.cfg.train.envs);
+    for f in frags {
+        let snaps: Vec<EnvSnapshot> =
+            serde_json::from_slice(f.states.as_deref().expect("checked")).context("env states of a fragment do not decode")?;
+        for s in snaps {
+            tasks.push(s.task);
+            rngs.push(s.rng);
+        }
+    }
+    let rngs: Vec<(String, RngState)> = rngs.into_iter().enumerate().map(|(g, r)| (format!("actions/{g}"), r)).collect();
+    Ok(Checkpoint {
+        config_toml: plan.config_toml.clone(),
+        counters,
+        learner: learner.state(),
+        rngs,
+        blobs: vec![
+            (TASKS_BLOB.to_string(), serde_json::to_vec(&tasks)?),
+            (ENGINE_BLOB.to_string(), ENGINE_ACTORS.to_vec()),
+        ],
+    })
+}
+
+/// Splits a checkpoint of the actor engine into the learner and each env's snapshot.
+pub fn restore(plan: &RunPlan, ckpt: &Checkpoint) -> anyhow::Result<(PpoLearner, Counters, Vec<EnvSnapshot>)> {
+    match ckpt.blob(ENGINE_BLOB) {
+        Some(e) if e == ENGINE_ACTORS => {}
+        _ => anyhow::bail!(
+            "the checkpoint was written by the synchronous trainer; resume it with `colonav train --deterministic`"
+        ),
+    }
+    let n = plan.cfg.train.envs;
+    let learner = PpoLearner::from_state(&plan.cfg.ppo, n, ckpt.learner.clone())?;
+    let tasks: Vec<TaskState> =
+        serde_json::from_slice(ckpt.blob(TASKS_BLOB).context("checkpoint has no env states")?).context("env states do not decode")?;
+    if tasks.len() != n {
+        anyhow::bail!("checkpoint holds {} env states, the config runs train.envs = {n}", tasks.len());
+    }
+    let snaps = tasks
+        .into_iter()
+        .enumerate()
+        .map(|(g, task)| {
+            let rng = ckpt.rng(&format!("actions/{g}")).with_context(|| format!("checkpoint lacks the action RNG of env {g}"))?;
+            Ok(EnvSnapshot { task, rng })
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    Ok((learner, ckpt.counters, snaps))
+}

@@ -1,0 +1,360 @@
+//! The supervisor: starts the logger, inference and learner actors as
+//! threads and the env actors as threads or child processes of this binary
+//! (`runtime.isolation`), watches them (thread exits, process exits,
+//! heartbeats), restarts a dead env actor where the learner needs it, turns
+//! Ctrl-C / SIGTERM into a drain (finish the rollout, checkpoint, stop) and
+//! shuts everything down cleanly. Its event loop is a single-threaded tokio
+//! runtime: signals, child processes and the watch timer in one `select!`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::mpsc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use colonav::checkpoint::{CheckpointDir, Counters};
+use colonav::config::{Isolation, TransportKind};
+use colonav::ppo::PpoLearner;
+
+use super::RunPlan;
+use super::env_actor::{self, EnvActorSpec, EnvSnapshot, FaultMode};
+use super::learner::{self, LearnerOutcome, LearnerProgress};
+use super::logger::{self, LoggerSummary};
+use super::transport::ice::{IceTransport, remove_stale_nodes};
+use super::transport::local::LocalTransport;
+use super::transport::{ActorId, Topic, Transport};
+use super::wire::{Control, Heartbeat};
+
+/// Fault injection: env actor `actor` dies when it reaches rollout `rollout` (once).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Fault {
+    /// Which env actor.
+    pub actor: u32,
+    /// At which rollout.
+    pub rollout: u64,
+}
+
+/// How to supervise a run.
+#[derive(Debug, Clone, Default)]
+pub struct SupervisorOptions {
+    /// No progress bar; log lines instead.
+    pub quiet: bool,
+    /// Kill one env actor once (tests, `colonav bench`).
+    pub fault: Option<Fault>,
+    /// The binary to start env actor processes from (default: this one).
+    pub exe: Option<PathBuf>,
+}
+
+/// Where the run starts from.
+pub struct RunStart {
+    /// The learner (fresh or restored).
+    pub learner: PpoLearner,
+    /// Counters so far.
+    pub counters: Counters,
+    /// Every env's state, when resuming.
+    pub snapshots: Option<Vec<EnvSnapshot>>,
+}
+
+/// What a finished run reports.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// The learner's result.
+    pub outcome: LearnerOutcome,
+    /// The logger's observations.
+    pub log: LoggerSummary,
+    /// Env actor restarts.
+    pub restarts: u32,
+    /// Wall time, s.
+    pub wall_s: f64,
+}
+
+enum EnvHandle {
+    Thread(JoinHandle<anyhow::Result<()>>),
+    Process(tokio::process::Child),
+    Done,
+}
+
+/// Runs a training run to its end (or a drain); see the module docs.
+pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: SupervisorOptions) -> anyhow::Result<RunSummary> {
+    let started = Instant::now();
+    let plan = Arc::new(plan);
+    let rt = &plan.cfg.runtime;
+    let n = rt.env_actors;
+    let transport: Arc<dyn Transport> = match rt.transport {
+        TransportKind::Iceoryx2 => {
+            let stale = remove_stale_nodes()?;
+            if stale > 0 && !opts.quiet {
+                eprintln!("removed the shared-memory resources of {stale} dead iceoryx2 node(s)");
+            }
+            Arc::new(IceTransport::new(&plan.prefix, n))
+        }
+        TransportKind::Crossbeam => Arc::new(LocalTransport::new(n as u32)),
+    };
+    if rt.isolation == Isolation::Process && rt.transport != TransportKind::Iceoryx2 {
+        bail!("runtime.isolation = \"process\" needs runtime.transport = \"iceoryx2\"");
+    }
+
+    let (ready_tx, ready_rx) = mpsc::channel::<ActorId>();
+    let spawn = |name: &str, f: Box<dyn FnOnce() -> anyhow::Result<()> + Send>| -> anyhow::Result<JoinHandle<anyhow::Result<()>>> {
+        std::thread::Builder::new().name(name.into()).spawn(f).with_context(|| format!("cannot start the {name} thread"))
+    };
+
+    // Logger, inference, learner: each is up (ports created) before the next starts.
+    let (log_tx, log_rx) = mpsc::channel::<LoggerSummary>();
+    let logger_handle = {
+        let (plan, t, ready) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone());
+        let quiet = opts.quiet;
+        spawn(
+            "logger",
+            Box::new(move || {
+                let ep = t.endpoint(ActorId::Logger)?;
+                let sum = logger::run(&plan, &*ep, quiet, &mut || {
+                    let _ = ready.send(ActorId::Logger);
+                })?;
+                let _ = log_tx.send(sum);
+                Ok(())
+            }),
+        )?
+    };
+    await_ready(&ready_rx, ActorId::Logger, &logger_handle)?;
+    let inference_handle = {
+        let (plan, t, ready) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone());
+        spawn(
+            "inference",
+            Box::new(move || {
+                let ep = t.endpoint(ActorId::Inference)?;
+                super::inference::run(&plan, &*ep, &mut || {
+                    let _ = ready.send(ActorId::Inference);
+                })
+            }),
+        )?
+    };
+    await_ready(&ready_rx, ActorId::Inference, &inference_handle)?;
+    let progress = LearnerProgress::new(start.learner.updates(), n);
+    let (out_tx, out_rx) = mpsc::channel::<LearnerOutcome>();
+    let learner_handle = {
+        let (plan, t, ready, progress) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone(), Arc::clone(&progress));
+        let (l, counters) = (start.learner, start.counters);
+        spawn(
+            "learner",
+            Box::new(move || {
+                let ep = t.endpoint(ActorId::Learner)?;
+                let out = learner::run(&plan, l, counters, &ckpts, &progress, &*ep, &mut || {
+                    let _ = ready.send(ActorId::Learner);
+                })?;
+                let _ = out_tx.send(out);
+                Ok(())
+            }),
+        )?
+    };
+    await_ready(&ready_rx, ActorId::Learner, &learner_handle)?;
+
+    let ep = transport.endpoint(ActorId::Supervisor)?;
+    let mut control = ep.publisher(Topic::Control, 16)?;
+    let mut heartbeats = ep.subscriber(Topic::Heartbeat, 8 * n + 8)?;
+
+    // Env actors.
+    let m = plan.envs_per_actor;
+    let mut snapshots: Vec<Option<Vec<EnvSnapshot>>> = match start.snapshots {
+        Some(all) => all.chunks(m).map(|c| Some(c.to_vec())).collect(),
+        None => vec![None; n],
+    };
+    let mut generations = vec![0u32; n];
+    let mut fault = opts.fault;
+    let start_rollout = plan.start_updates;
+    let rt_runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("cannot start the supervisor's event loop")?;
+    let _guard = rt_runtime.enter();
+    let mut envs: Vec<EnvHandle> = Vec::with_capacity(n);
+    for k in 0..n {
+        let f = fault.filter(|f| f.actor as usize == k);
+        envs.push(start_env(&plan, &transport, &opts, k, start_rollout, snapshots[k].take(), 0, f.map(|f| f.rollout))?);
+    }
+    let mut last_beat: Vec<Instant> = vec![Instant::now(); n];
+    let timeout = Duration::from_secs_f32(rt.heartbeat_timeout_s);
+    let mut restarts = 0u32;
+    let mut draining = false;
+
+    let result: anyhow::Result<()> = rt_runtime.block_on(async {
+        let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
+        let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        let mut tick = tokio::time::interval(Duration::from_millis(100));
+        loop {
+            let signal = tokio::select! {
+                _ = sigint.recv() => true,
+                _ = sigterm.recv() => true,
+                _ = tick.tick() => false,
+            };
+            if signal {
+                if draining {
+                    eprintln!("second interrupt: stopping now; the last scheduled checkpoint is kept");
+                    control.send_bytes(&[Control::Stop.to_byte()])?;
+                    return Ok(());
+                }
+                eprintln!("interrupt: finishing the current rollout and writing a checkpoint (Ctrl-C again to stop at once)");
+                control.send_bytes(&[Control::Drain.to_byte()])?;
+                draining = true;
+            }
+            while let Some(msg) = heartbeats.recv_bytes()? {
+                if let Some(hb) = Heartbeat::from_bytes(&msg).filter(|h| (h.actor as usize) < n) {
+                    last_beat[hb.actor as usize] = Instant::now();
+                }
+            }
+            if learner_handle.is_finished() || inference_handle.is_finished() || logger_handle.is_finished() {
+                return Ok(());
+            }
+            for k in 0..n {
+                let dead = match &mut envs[k] {
+                    EnvHandle::Thread(h) if h.is_finished() => Some("thread ended".to_string()),
+                    EnvHandle::Process(c) => match c.try_wait()? {
+                        Some(status) => Some(format!("process exited with {status}")),
+                        None if last_beat[k].elapsed() > timeout => {
+                            let _ = c.start_kill();
+                            Some(format!("no heartbeat for {:.0} s; killed", timeout.as_secs_f32()))
+                        }
+                        None => None,
+                    },
+                    EnvHandle::Thread(_) if last_beat[k].elapsed() > timeout => {
+                        bail!("env actor {k} (thread) sent no heartbeat for {:.0} s", timeout.as_secs_f32())
+                    }
+                    _ => None,
+                };
+                let Some(reason) = dead else { continue };
+                let why = match std::mem::replace(&mut envs[k], EnvHandle::Done) {
+                    EnvHandle::Thread(h) => match h.join() {
+                        Ok(Ok(())) => {
+                            // A clean exit: it saw Stop.
+                            continue;
+                        }
+                        Ok(Err(e)) => format!("{reason}: {e:#}"),
+                        Err(p) => format!("{reason}: panicked: {}", panic_message(&p)),
+                    },
+                    _ => reason,
+                };
+                if restarts >= plan.cfg.runtime.max_restarts {
+                    control.send_bytes(&[Control::Stop.to_byte()])?;
+                    bail!("env actor {k} died ({why}) and runtime.max_restarts = {} restarts are used up", plan.cfg.runtime.max_restarts);
+                }
+                restarts += 1;
+                generations[k] += 1;
+                if plan.cfg.runtime.transport == TransportKind::Iceoryx2 {
+                    remove_stale_nodes()?;
+                }
+                let r = progress.restart_rollout(k);
+                eprintln!("env actor {k} died ({why}); restarting it at rollout {r} with fresh envs (restart {restarts})");
+                if fault.is_some_and(|f| f.actor as usize == k) {
+                    fault = None;
+                }
+                envs[k] = start_env(&plan, &transport, &opts, k, r, None, generations[k], None)?;
+                last_beat[k] = Instant::now();
+            }
+        }
+    });
+
+    // Shutdown: the learner sent Stop (or we do now); everyone exits on it.
+    let learner_result = learner_handle.join();
+    control.send_bytes(&[Control::Stop.to_byte()])?;
+    let inference_result = inference_handle.join();
+    let logger_result = logger_handle.join();
+    for (k, h) in envs.into_iter().enumerate() {
+        match h {
+            EnvHandle::Thread(h) => match h.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => eprintln!("env actor {k}: {e:#}"),
+                Err(p) => eprintln!("env actor {k} panicked: {}", panic_message(&p)),
+            },
+            EnvHandle::Process(mut c) => {
+                let status = rt_runtime.block_on(async { tokio::time::timeout(Duration::from_secs(10), c.wait()).await });
+                if status.is_err() {
+                    let _ = rt_runtime.block_on(c.kill());
+                }
+            }
+            EnvHandle::Done => {}
+        }
+    }
+    result?;
+    joined("learner", learner_result)?;
+    joined("inference", inference_result)?;
+    joined("logger", logger_result)?;
+    let outcome = out_rx.try_recv().context("the learner ended without a result")?;
+    let log = log_rx.try_recv().unwrap_or_default();
+    Ok(RunSummary { outcome, log, restarts, wall_s: started.elapsed().as_secs_f64() })
+}
+
+fn joined(name: &str, r: std::thread::Result<anyhow::Result<()>>) -> anyhow::Result<()> {
+    match r {
+        Ok(r) => r.with_context(|| format!("{name} actor")),
+        Err(p) => bail!("{name} actor panicked: {}", panic_message(&p)),
+    }
+}
+
+fn panic_message(p: &Box<dyn std::any::Any + Send>) -> String {
+    p.downcast_ref::<String>().cloned().or_else(|| p.downcast_ref::<&str>().map(|s| s.to_string())).unwrap_or_else(|| "unknown panic".into())
+}
+
+/// Waits until `who` has created its ports, or reports why its thread ended.
+fn await_ready(rx: &mpsc::Receiver<ActorId>, who: ActorId, handle: &JoinHandle<anyhow::Result<()>>) -> anyhow::Result<()> {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(a) if a == who => return Ok(()),
+            Ok(_) => {}
+            Err(_) if handle.is_finished() => bail!("the {who} actor ended during start-up"),
+            Err(_) if Instant::now() > deadline => bail!("the {who} actor did not start within 120 s"),
+            Err(_) => {}
+        }
+    }
+}
+
+/// Starts env actor `k` as a thread or child process.
+#[allow(clippy::too_many_arguments)]
+fn start_env(
+    plan: &Arc<RunPlan>,
+    transport: &Arc<dyn Transport>,
+    opts: &SupervisorOptions,
+    k: usize,
+    start_rollout: u64,
+    restore: Option<Vec<EnvSnapshot>>,
+    generation: u32,
+    fault_at_rollout: Option<u64>,
+) -> anyhow::Result<EnvHandle> {
+    match plan.cfg.runtime.isolation {
+        Isolation::Thread => {
+            let spec = EnvActorSpec { actor: k as u32, start_rollout, restore, generation, fault_at_rollout, fault_mode: FaultMode::Panic };
+            let (plan, t) = (Arc::clone(plan), Arc::clone(transport));
+            let h = std::thread::Builder::new().name(format!("env{k}")).spawn(move || {
+                let ep = t.endpoint(ActorId::Env(k as u32))?;
+                env_actor::run(&plan, spec, &*ep, &mut || {})
+            })?;
+            Ok(EnvHandle::Thread(h))
+        }
+        Isolation::Process => {
+            let exe = match &opts.exe {
+                Some(p) => p.clone(),
+                None => std::env::current_exe().context("cannot find this binary to start env actor processes")?,
+            };
+            let mut cmd = tokio::process::Command::new(exe);
+            cmd.arg("actor-env")
+                .arg("--run-dir")
+                .arg(&plan.run_dir)
+                .args(["--prefix", &plan.prefix])
+                .args(["--actor", &k.to_string()])
+                .args(["--start-rollout", &start_rollout.to_string()])
+                .args(["--total-updates", &plan.total_updates.to_string()])
+                .args(["--generation", &generation.to_string()])
+                .kill_on_drop(true);
+            if let Some(r) = fault_at_rollout {
+                cmd.args(["--fault-at-rollout", &r.to_string()]);
+            }
+            if let Some(states) = restore {
+                let dir = plan.run_dir.join("actors");
+                std::fs::create_dir_all(&dir)?;
+                let path = dir.join(format!("env{k}.restore.json"));
+                colonav::checkpoint::write_atomic(&path, &serde_json::to_vec(&states)?)?;
+                cmd.arg("--restore").arg(path);
+            }
+            let child = cmd.spawn().context("cannot start an env actor process")?;
+            Ok(EnvHandle::Process(child))
+        }
+    }
+}

@@ -1,0 +1,126 @@
+//! The same behaviour from both transports.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use super::ice::IceTransport;
+use super::local::LocalTransport;
+use super::{ActorId, Topic, Transport};
+
+fn unique_prefix(tag: &str) -> String {
+    let t = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().as_nanos();
+    format!("test-{tag}-{}-{}", std::process::id(), t % 1_000_000_000)
+}
+
+fn transports(tag: &str) -> Vec<(&'static str, Arc<dyn Transport>)> {
+    vec![
+        ("local", Arc::new(LocalTransport::new(2))),
+        ("iceoryx2", Arc::new(IceTransport::new(&unique_prefix(tag), 2))),
+    ]
+}
+
+#[test]
+fn messages_arrive_in_order_without_loss_through_a_small_queue() {
+    for (name, t) in transports("order") {
+        let rx_ep = t.endpoint(ActorId::Learner).unwrap();
+        let mut sub = rx_ep.subscriber(Topic::Fragments, 2).unwrap();
+        let mut waiter = rx_ep.waiter().unwrap();
+        let t2 = Arc::clone(&t);
+        let sender = std::thread::spawn(move || {
+            let ep = t2.endpoint(ActorId::Env(0)).unwrap();
+            let mut publ = ep.publisher(Topic::Fragments, 1024).unwrap();
+            for i in 0..50u32 {
+                // Sizes vary, some beyond the initial maximum.
+                let len = 8 + (i as usize * 97) % 3000;
+                publ.send_with(len, &mut |buf| {
+                    buf[..4].copy_from_slice(&i.to_le_bytes());
+                    buf[len - 1] = 0xAB;
+                })
+                .unwrap();
+            }
+        });
+        let mut got = Vec::new();
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while got.len() < 50 && Instant::now() < deadline {
+            while sub
+                .recv_with(&mut |b| {
+                    assert_eq!(*b.last().unwrap(), 0xAB, "{name}: payload end");
+                    got.push(u32::from_le_bytes(b[..4].try_into().unwrap()));
+                })
+                .unwrap()
+            {}
+            // A slow receiver: the sender must block, not drop.
+            std::thread::sleep(Duration::from_millis(1));
+            waiter.wait(Duration::from_millis(20)).unwrap();
+        }
+        sender.join().unwrap();
+        assert_eq!(got, (0..50).collect::<Vec<_>>(), "{name}");
+    }
+}
+
+#[test]
+fn a_send_rings_the_receivers_waiter() {
+    for (name, t) in transports("ring") {
+        let rx_ep = t.endpoint(ActorId::Env(1)).unwrap();
+        let mut sub = rx_ep.subscriber(Topic::Replies(1), 4).unwrap();
+        let mut waiter = rx_ep.waiter().unwrap();
+        assert!(!waiter.wait(Duration::from_millis(10)).unwrap(), "{name}: nothing sent yet");
+        let ep = t.endpoint(ActorId::Inference).unwrap();
+        let mut publ = ep.publisher(Topic::Replies(1), 64).unwrap();
+        publ.send_bytes(b"hello").unwrap();
+        assert!(waiter.wait(Duration::from_secs(5)).unwrap(), "{name}: rung");
+        assert_eq!(sub.recv_bytes().unwrap().as_deref(), Some(&b"hello"[..]), "{name}");
+        assert_eq!(sub.recv_bytes().unwrap(), None, "{name}");
+        // Env actor 0 is not a receiver of replies/1.
+        let mut other = t.endpoint(ActorId::Env(0)).unwrap().waiter().unwrap();
+        publ.send_bytes(b"again").unwrap();
+        assert!(!other.wait(Duration::from_millis(20)).unwrap(), "{name}: wrong waiter rung");
+    }
+}
+
+#[test]
+fn a_late_weights_subscriber_gets_the_newest_weights() {
+    for (name, t) in transports("weights") {
+        let ep = t.endpoint(ActorId::Learner).unwrap();
+        let mut publ = ep.publisher(Topic::Weights, 64).unwrap();
+        publ.send_bytes(b"v1").unwrap();
+        publ.send_bytes(b"v2").unwrap();
+        let mut sub = t.endpoint(ActorId::Inference).unwrap().subscriber(Topic::Weights, 2).unwrap();
+        assert_eq!(sub.recv_bytes().unwrap().as_deref(), Some(&b"v2"[..]), "{name}");
+        // Newest wins: the learner never blocks on a slow reader.
+        for i in 0..10u8 {
+            publ.send_bytes(&[i]).unwrap();
+        }
+        let mut last = None;
+        while let Some(m) = sub.recv_bytes().unwrap() {
+            last = Some(m);
+        }
+        assert_eq!(last.as_deref(), Some(&[9u8][..]), "{name}");
+    }
+}
+
+#[test]
+fn control_reaches_every_actor_and_runs_do_not_collide() {
+    let a = IceTransport::new(&unique_prefix("runa"), 2);
+    let b = IceTransport::new(&unique_prefix("runb"), 2);
+    let mut sub_a = a.endpoint(ActorId::Env(0)).unwrap().subscriber(Topic::Control, 4).unwrap();
+    let mut sub_a1 = a.endpoint(ActorId::Env(1)).unwrap().subscriber(Topic::Control, 4).unwrap();
+    let mut sub_b = b.endpoint(ActorId::Env(0)).unwrap().subscriber(Topic::Control, 4).unwrap();
+    let mut publ = a.endpoint(ActorId::Supervisor).unwrap().publisher(Topic::Control, 16).unwrap();
+    publ.send_bytes(b"stop").unwrap();
+    assert_eq!(sub_a.recv_bytes().unwrap().as_deref(), Some(&b"stop"[..]));
+    assert_eq!(sub_a1.recv_bytes().unwrap().as_deref(), Some(&b"stop"[..]));
+    assert_eq!(sub_b.recv_bytes().unwrap(), None, "another run's prefix must not see it");
+}
+
+#[test]
+fn zero_copy_transport_copies_nothing_and_local_counts_its_copies() {
+    for (name, t) in transports("copies") {
+        let ep = t.endpoint(ActorId::Env(0)).unwrap();
+        let _sub = t.endpoint(ActorId::Inference).unwrap().subscriber(Topic::Frames, 4).unwrap();
+        let mut publ = ep.publisher(Topic::Frames, 4096).unwrap();
+        publ.send_with(4096, &mut |b| b.fill(7)).unwrap();
+        let expect = if name == "local" { 4096 } else { 0 };
+        assert_eq!(publ.bytes_copied(), expect, "{name}");
+    }
+}

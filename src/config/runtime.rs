@@ -1,0 +1,144 @@
+//! `[runtime]`: how the actor runtime lays out a training run — how many env
+//! actors, how they are isolated, how inference batches. None of it changes
+//! the maths of an update: with `max_policy_lag = 0` a run is on-policy
+//! exactly as the synchronous trainer.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use super::check_count;
+
+/// Which engine `colonav train` runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Engine {
+    /// Env, inference, learner and logger actors over shared-memory channels (default).
+    #[default]
+    Actors,
+    /// The single-threaded synchronous trainer, bitwise reproducible (`--deterministic`).
+    Sync,
+}
+
+/// How actors are isolated from each other.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Isolation {
+    /// Every actor is a thread of one process (default).
+    #[default]
+    Thread,
+    /// Env actors are child processes of the same binary; inference, learner
+    /// and logger stay threads of the supervising process.
+    Process,
+}
+
+/// The channel implementation between actors.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TransportKind {
+    /// iceoryx2 zero-copy shared memory with event wake-ups (default; threads or processes).
+    #[default]
+    Iceoryx2,
+    /// In-process crossbeam channels (threads only; tests and debugging).
+    Crossbeam,
+}
+
+/// Where the inference actor gets the depth map it extracts the navigation target from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthSource {
+    /// The renderer's ground-truth depth (upper bound; default).
+    #[default]
+    GroundTruth,
+    /// DepthColNet's prediction from the RGB frame (`runtime.depth_weights`).
+    Model,
+}
+
+/// The `[runtime]` section. See the module docs.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RuntimeConfig {
+    /// Engine of `colonav train` (`--deterministic` selects `sync`).
+    pub engine: Engine,
+    /// Env actors; `train.envs` is split evenly between them, in [1, 64].
+    pub env_actors: usize,
+    /// Threads or child processes.
+    pub isolation: Isolation,
+    /// Channel implementation.
+    pub transport: TransportKind,
+    /// Most env frames the inference actor batches into one forward pass,
+    /// in [1, 4096]; 0 = all envs of the run.
+    pub max_batch: usize,
+    /// Longest the inference actor waits for more frames once it has some, µs, ≤ 1 s.
+    pub max_wait_us: u64,
+    /// How many PPO updates the acting policy may lag the learner, in [0, 8].
+    /// 0 = strictly on-policy (env actors wait for the new weights at each
+    /// rollout boundary); then a run does not depend on actor counts or timing.
+    pub max_policy_lag: u64,
+    /// Depth for the navigation target.
+    pub depth_source: DepthSource,
+    /// DepthColNet weights for `depth_source = "model"` (our checkpoint or safetensors).
+    pub depth_weights: Option<PathBuf>,
+    /// Log every this many steps of env 0's frames (RGB, depth, target, pose)
+    /// to the run's MCAP file; 0 = none, ≤ 1e6.
+    pub log_frame_every: u64,
+    /// An actor that sends no heartbeat for this long is declared dead, s, in (0, 3600].
+    pub heartbeat_timeout_s: f32,
+    /// Restarts of failed env actors allowed per run before it aborts, ≤ 1000.
+    pub max_restarts: u32,
+}
+
+impl Default for RuntimeConfig {
+    fn default() -> Self {
+        Self {
+            engine: Engine::Actors,
+            env_actors: 1,
+            isolation: Isolation::Thread,
+            transport: TransportKind::Iceoryx2,
+            max_batch: 0,
+            max_wait_us: 2_000,
+            max_policy_lag: 0,
+            depth_source: DepthSource::GroundTruth,
+            depth_weights: None,
+            log_frame_every: 50,
+            heartbeat_timeout_s: 30.0,
+            max_restarts: 3,
+        }
+    }
+}
+
+impl RuntimeConfig {
+    /// Checks every value against its documented range; `envs` is `train.envs`.
+    pub(crate) fn validate(&self, envs: usize) -> Result<(), (String, String)> {
+        check_count("runtime.env_actors", self.env_actors, 1, 64)?;
+        if envs % self.env_actors != 0 {
+            return Err((
+                "runtime.env_actors".into(),
+                format!("= {} must divide train.envs = {envs} (each env actor runs the same number of envs)", self.env_actors),
+            ));
+        }
+        check_count("runtime.max_batch", self.max_batch, 0, 4096)?;
+        if self.max_wait_us > 1_000_000 {
+            return Err(("runtime.max_wait_us".into(), format!("= {} is outside [0, 1000000]", self.max_wait_us)));
+        }
+        check_count("runtime.max_policy_lag", self.max_policy_lag as usize, 0, 8)?;
+        if self.depth_source == DepthSource::Model && self.depth_weights.is_none() {
+            return Err(("runtime.depth_weights".into(), "is required when runtime.depth_source = \"model\"".into()));
+        }
+        check_count("runtime.log_frame_every", self.log_frame_every as usize, 0, 1_000_000)?;
+        super::check_range("runtime.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.0, 3600.0, false)?;
+        check_count("runtime.max_restarts", self.max_restarts as usize, 0, 1000)?;
+        if self.isolation == Isolation::Process && self.transport == TransportKind::Crossbeam {
+            return Err((
+                "runtime.transport".into(),
+                "= \"crossbeam\" works only between threads; use \"iceoryx2\" with runtime.isolation = \"process\"".into(),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Envs per env actor.
+    pub fn envs_per_actor(&self, envs: usize) -> usize {
+        envs / self.env_actors
+    }
+}

@@ -1,0 +1,183 @@
+//! The depth-training experiment file (`configs/depth_*.toml`), validated once.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+use super::config::DepthModelConfig;
+use super::error::DepthError;
+use super::paths::TrainMode;
+
+/// Where the samples come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    /// Training sets (directories written by `colonav datagen`).
+    pub train: Vec<PathBuf>,
+    /// Held-out set evaluated after each epoch (optional).
+    #[serde(default)]
+    pub val: Option<PathBuf>,
+}
+
+/// Optimisation settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainSection {
+    /// Which parameters train (`full`, `adapt` = DepthColNet, `head_only`).
+    pub mode: TrainMode,
+    /// Weights to start from (ours, official or a Hugging Face directory); random if absent.
+    #[serde(default)]
+    pub init_weights: Option<PathBuf>,
+    /// Passes over the training sets.
+    pub epochs: usize,
+    /// Images per step (paper: 8).
+    pub batch_size: usize,
+    /// Peak AdamW learning rate (paper: 3e-5).
+    pub lr: f64,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f64,
+    /// Linear warm-up steps (paper: 5000; scale down for small runs).
+    pub warmup_steps: u64,
+    /// SILog variance focus λ (paper: 0.85).
+    pub silog_lambda: f32,
+    /// Depth target unit: the network learns `depth_mm / depth_unit_mm`.
+    pub depth_unit_mm: f32,
+    /// Steps between checkpoints (`last.safetensors`), 0 = only at the end.
+    pub checkpoint_every: u64,
+    /// Random horizontal flips.
+    pub hflip: bool,
+    /// Output directory (checkpoints, log); relative to the config file.
+    pub out_dir: PathBuf,
+}
+
+/// A depth-training experiment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DepthTrainConfig {
+    /// Seed of initialisation, shuffling and augmentation.
+    pub seed: u64,
+    /// Architecture preset (`vits`, `cpu`, `tiny`); exclusive with `[model]`.
+    #[serde(default)]
+    pub model_preset: Option<String>,
+    /// Explicit architecture; exclusive with `model_preset`.
+    #[serde(default)]
+    pub model: Option<DepthModelConfig>,
+    /// Data sets.
+    pub data: DataConfig,
+    /// Optimisation.
+    pub train: TrainSection,
+}
+
+impl DepthTrainConfig {
+    /// Parses and validates `path`; relative paths become relative to its directory.
+    pub fn load(path: &Path) -> Result<Self, DepthError> {
+        let text = std::fs::read_to_string(path).map_err(|e| DepthError::io(path, e))?;
+        let de = toml::Deserializer::parse(&text).map_err(|e| DepthError::format(path, e.to_string()))?;
+        let mut cfg: Self = serde_path_to_error::deserialize(de)
+            .map_err(|e| DepthError::format(path, format!("field `{}`: {}", e.path(), e.inner().message())))?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let abs = |p: &mut PathBuf| {
+            if p.is_relative() {
+                *p = base.join(&*p);
+            }
+        };
+        cfg.data.train.iter_mut().for_each(abs);
+        cfg.data.val.as_mut().map(abs);
+        cfg.train.init_weights.as_mut().map(abs);
+        abs(&mut cfg.train.out_dir);
+        cfg.validate().map_err(|e| DepthError::format(path, e.to_string()))?;
+        Ok(cfg)
+    }
+
+    /// The architecture (preset or explicit).
+    pub fn model_config(&self) -> Result<DepthModelConfig, DepthError> {
+        match (&self.model_preset, &self.model) {
+            (Some(_), Some(_)) => Err(DepthError::config("model_preset", "give either model_preset or [model], not both")),
+            (None, None) => Err(DepthError::config("model_preset", "give model_preset or a [model] table")),
+            (Some(p), None) => DepthModelConfig::preset(p)
+                .ok_or_else(|| DepthError::config("model_preset", format!("unknown preset {p:?} (vits, cpu, tiny)"))),
+            (None, Some(m)) => Ok(m.clone()),
+        }
+    }
+
+    /// Checks every field; the error names the first bad one.
+    pub fn validate(&self) -> Result<(), DepthError> {
+        self.model_config()?.validate()?;
+        let t = &self.train;
+        if self.data.train.is_empty() {
+            return Err(DepthError::config("data.train", "needs at least one data set"));
+        }
+        if t.epochs == 0 {
+            return Err(DepthError::config("train.epochs", "must be > 0"));
+        }
+        if t.batch_size == 0 {
+            return Err(DepthError::config("train.batch_size", "must be > 0"));
+        }
+        if !(t.lr > 0.0 && t.lr < 1.0) {
+            return Err(DepthError::config("train.lr", format!("must be in (0, 1), got {}", t.lr)));
+        }
+        if !(0.0..1.0).contains(&t.weight_decay) {
+            return Err(DepthError::config("train.weight_decay", format!("must be in [0, 1), got {}", t.weight_decay)));
+        }
+        if !(0.0..=1.0).contains(&t.silog_lambda) {
+            return Err(DepthError::config("train.silog_lambda", format!("must be in [0, 1], got {}", t.silog_lambda)));
+        }
+        if !(t.depth_unit_mm > 0.0 && t.depth_unit_mm.is_finite()) {
+            return Err(DepthError::config("train.depth_unit_mm", "must be > 0"));
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+seed = 1
+model_preset = "tiny"
+[data]
+train = ["a"]
+[train]
+mode = "adapt"
+epochs = 1
+batch_size = 2
+lr = 3e-5
+weight_decay = 0.01
+warmup_steps = 10
+silog_lambda = 0.85
+depth_unit_mm = 50.0
+checkpoint_every = 0
+hflip = true
+out_dir = "out"
+"#;
+
+    fn write(name: &str, text: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("colonav-dtc-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        p
+    }
+
+    #[test]
+    fn loads_and_resolves_paths() {
+        let p = write("good.toml", GOOD);
+        let c = DepthTrainConfig::load(&p).unwrap();
+        assert_eq!(c.data.train[0], p.parent().unwrap().join("a"));
+        assert_eq!(c.model_config().unwrap(), DepthModelConfig::tiny());
+    }
+
+    #[test]
+    fn errors_name_file_and_field() {
+        let p = write("bad_lr.toml", &GOOD.replace("lr = 3e-5", "lr = 3.0"));
+        let e = DepthTrainConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("bad_lr.toml") && e.contains("train.lr"), "{e}");
+        let p = write("typo.toml", &GOOD.replace("hflip", "hflipp"));
+        let e = DepthTrainConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("typo.toml") && e.contains("hflipp"), "{e}");
+        let p = write("preset.toml", &GOOD.replace("\"tiny\"", "\"huge\""));
+        let e = DepthTrainConfig::load(&p).unwrap_err().to_string();
+        assert!(e.contains("model_preset"), "{e}");
+    }
+}
