@@ -4,4 +4,5 @@
 # the test profile, see Cargo.toml).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+bash scripts/setup.sh
 cargo test --workspace --locked "$@"

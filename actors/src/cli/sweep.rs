@@ -603,14 +603,14 @@ mod tests {
             "s.toml",
             "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [3]\ntotal_steps = 512\n\
              [[variant]]\nname = \"stage2\"\nreward_stage = 2\n\
-             [[variant]]\nname = \"ov\"\noverrides = { ppo = { horizon = 8 }, reward = { w_dir = 0.5 } }\n",
+             [[variant]]\nname = \"ov\"\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n",
         );
         let s = SweepFile::load(&sweep).unwrap();
         let c = resolve(&s, &sweep, &s.variants[0], 0, 3).unwrap();
         assert!(c.reward.use_dis && c.reward.use_dir && !c.reward.use_succ && !c.reward.use_step && !c.reward.use_penalty);
         assert_eq!((c.seed, c.train.total_steps, c.reward.horizon_steps), (3, 512, 77));
         let c = resolve(&s, &sweep, &s.variants[1], 1, 3).unwrap();
-        assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps), (8, 0.5, 77));
+        assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps), (32, 0.5, 77));
 
         let bad = write(&dir, "bad.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\nreward_stage = 9\n");
         let e = SweepFile::load(&bad).unwrap_err().to_string();

@@ -495,7 +495,9 @@ fn send_frames(
         seq: half.seq,
         sent_ns: 0,
     };
-    samples.batches += 1;
+    if hh == 0 {
+        samples.batches += 1;
+    }
     let sample_now = samples.publ.is_some() && hh == 0 && samples.batches % samples.every.max(1) == 0;
     let mut sample: Option<Vec<u8>> = None;
     let mut result: anyhow::Result<()> = Ok(());

@@ -60,7 +60,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
     let mut control = ep.subscriber(Topic::Control, 16)?;
     let mut waiter = ep.waiter()?;
     on_ready();
-    let mut log = McapLog::create(&plan.run_dir.join("run.mcap"))?;
+    let mut log = McapLog::create(&mcap_path(&plan.run_dir))?;
     let mut csv = MetricsCsv::open(&plan.run_dir.join("metrics.csv"))?;
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(plan.total_updates) };
     bar.set_style(
@@ -173,6 +173,15 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
     log.finish()?;
     let _ = cfg;
     Ok(sum)
+}
+
+/// `run.mcap` for a run's first start, `run.2.mcap`, `run.3.mcap`, … for each resume.
+pub fn mcap_path(run_dir: &std::path::Path) -> std::path::PathBuf {
+    let first = run_dir.join("run.mcap");
+    if !first.exists() {
+        return first;
+    }
+    (2..).map(|i| run_dir.join(format!("run.{i}.mcap"))).find(|p| !p.exists()).expect("a free name")
 }
 
 fn extend_u32(dst: &mut Vec<u32>, v: &Value) {

@@ -1,0 +1,233 @@
+//! The actor runtime end to end, through the `colonav` binary: the result of
+//! a run does not depend on how it is laid out (actor counts, threads vs
+//! processes, transport), resume is bitwise, a killed env actor is restarted
+//! without losing learner state, Ctrl-C leaves a resumable checkpoint and a
+//! valid MCAP file that the Python `mcap` reader understands.
+
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+fn colonav(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_colonav")).args(args).output().expect("run colonav")
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("colonav-rt-{name}-{}", std::process::id()));
+    let _ = fs::remove_dir_all(&d);
+    fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// 4 envs of 32×32, horizon 16: an update every 64 steps.
+const TINY: &str = r#"
+name = "tiny-actors"
+seed = 5
+[colon]
+model = "c0"
+[camera]
+width = 32
+height = 32
+[train]
+envs = 4
+total_steps = 100000
+checkpoint_every = 2
+[ppo]
+horizon = 16
+minibatch_size = 64
+[runtime]
+env_actors = 2
+log_frame_every = 4
+"#;
+
+fn tiny_config(d: &Path) -> PathBuf {
+    let cfg = d.join("tiny.toml");
+    fs::write(&cfg, TINY).unwrap();
+    cfg
+}
+
+fn train(cfg: &Path, out: &Path, extra: &[&str]) -> Output {
+    let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = colonav(&args);
+    assert!(o.status.success(), "train {extra:?}: {}", stderr(&o));
+    o
+}
+
+/// `weights hash` and `optimizer hash` lines of `colonav inspect`.
+fn hashes(ckpt: &Path) -> String {
+    let o = colonav(&["inspect", ckpt.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .filter(|l| l.starts_with("weights hash") || l.starts_with("optimizer hash") || l.starts_with("normalizer hash") || l.starts_with("env steps"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
+#[test]
+fn a_run_is_the_same_whatever_its_layout() {
+    let d = scratch("layout");
+    let cfg = tiny_config(&d);
+    let layouts: [(&str, &[&str]); 4] = [
+        ("one-actor", &["--env-actors", "1", "--envs-per-actor", "4"]),
+        ("two-threads", &[]),
+        ("crossbeam", &["--transport", "crossbeam"]),
+        ("two-processes", &["--isolation", "process"]),
+    ];
+    let mut reference = None;
+    for (name, extra) in layouts {
+        let out = d.join(name);
+        let mut args = vec!["--max-updates", "3"];
+        args.extend_from_slice(extra);
+        train(&cfg, &out, &args);
+        let h = hashes(&out.join("checkpoints/ckpt-0000000003.cnav"));
+        match &reference {
+            None => reference = Some(h),
+            Some(r) => assert_eq!(&h, r, "{name} differs from one-actor"),
+        }
+        for f in ["config.toml", "run.json", "metrics.csv", "run.mcap"] {
+            assert!(out.join(f).is_file(), "{name}: {f} missing");
+        }
+    }
+}
+
+#[test]
+fn resume_continues_bitwise_and_refuses_another_config() {
+    let d = scratch("resume");
+    let cfg = tiny_config(&d);
+    let straight = d.join("straight");
+    train(&cfg, &straight, &["--max-updates", "4"]);
+    let split = d.join("split");
+    train(&cfg, &split, &["--max-updates", "2"]);
+    // Actor layout may change on resume; the maths may not.
+    train(&cfg, &split, &["--max-updates", "4", "--resume", "latest", "--env-actors", "1", "--envs-per-actor", "4"]);
+    assert_eq!(hashes(&straight.join("checkpoints/ckpt-0000000004.cnav")), hashes(&split.join("checkpoints/ckpt-0000000004.cnav")));
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--seed", "9", "--resume", "latest", "--out", split.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("seed (5 → 9)"), "{}", stderr(&o));
+    // A checkpoint of one engine is not resumed by the other.
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--deterministic", "--resume", "latest", "--out", split.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("actor runtime"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_killed_env_actor_is_restarted_and_training_goes_on() {
+    let d = scratch("fault");
+    let cfg = tiny_config(&d);
+    for isolation in ["thread", "process"] {
+        let out = d.join(isolation);
+        let o = train(&cfg, &out, &["--max-updates", "5", "--isolation", isolation, "--fault-kill-env-actor", "1@2"]);
+        let e = stderr(&o);
+        assert!(e.contains("env actor 1 died") && e.contains("restarting it at rollout 2"), "{isolation}: {e}");
+        let s = String::from_utf8_lossy(&o.stdout);
+        assert!(s.contains("5 updates") && s.contains("restarts 1"), "{isolation}: {s}");
+        // The learner's counters went on: 5 updates × 64 steps.
+        assert!(hashes(&out.join("checkpoints/ckpt-0000000005.cnav")).contains("env steps       320"), "{isolation}");
+    }
+}
+
+#[test]
+fn bad_runtime_settings_name_the_field() {
+    let d = scratch("badrt");
+    let cfg = d.join("bad.toml");
+    fs::write(&cfg, TINY.replace("env_actors = 2", "env_actors = 3")).unwrap();
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", d.join("r").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("bad.toml") && e.contains("runtime.env_actors") && e.contains("divide train.envs"), "{e}");
+    let o = colonav(&["train", d.join("../nonexistent.toml").to_str().unwrap(), "--fault-kill-env-actor", "x"]);
+    assert_eq!(o.status.code(), Some(1));
+    let good = tiny_config(&d);
+    let o = colonav(&["train", good.to_str().unwrap(), "--quiet", "--fault-kill-env-actor", "7@1", "--out", d.join("r2").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("env actor 7 does not exist"), "{}", stderr(&o));
+}
+
+/// A Python with the `mcap` reader from PyPI, in a venv under `target/`, or why not.
+fn python_with_mcap() -> Result<PathBuf, String> {
+    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/py-mcap");
+    let py = venv.join("bin/python");
+    let has = |py: &Path| Command::new(py).args(["-c", "import mcap.reader"]).output().is_ok_and(|o| o.status.success());
+    if has(&py) {
+        return Ok(py);
+    }
+    let o = Command::new("python3").args(["-m", "venv", venv.to_str().unwrap()]).output().map_err(|e| format!("no python3: {e}"))?;
+    if !o.status.success() {
+        return Err(format!("python3 -m venv failed: {}", String::from_utf8_lossy(&o.stderr)));
+    }
+    let o = Command::new(&py).args(["-m", "pip", "install", "--quiet", "mcap==1.*"]).output().map_err(|e| e.to_string())?;
+    if !o.status.success() || !has(&py) {
+        return Err(format!("pip install mcap failed: {}", String::from_utf8_lossy(&o.stderr)));
+    }
+    Ok(py)
+}
+
+#[test]
+fn ctrl_c_leaves_a_resumable_checkpoint_and_a_valid_mcap_file() {
+    let d = scratch("sigint");
+    let cfg = tiny_config(&d);
+    let out = d.join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_colonav"))
+        .args(["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap()])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Wait for a few updates, then interrupt.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while fs::read_to_string(out.join("metrics.csv")).map_or(0, |s| s.lines().count()) < 4 {
+        assert!(Instant::now() < deadline, "no progress");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
+    assert!(status.success());
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "did not stop after Ctrl-C");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("interrupted: checkpoint written"), "{}", stderr(&o));
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--resume", "latest", "--out", out.to_str().unwrap(), "--max-updates", "12"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("resumed"), "{}", stderr(&o));
+
+    let py = match python_with_mcap() {
+        Ok(p) => p,
+        Err(why) => {
+            eprintln!("SKIPPED the Python mcap reader check: {why}");
+            return;
+        }
+    };
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
+    // The interrupted start's log, and the resumed start's in its own file.
+    assert!(out.join("run.2.mcap").is_file());
+    for log in ["run.mcap", "run.2.mcap"] {
+    let o = Command::new(&py).arg(&script).arg(out.join(log)).output().unwrap();
+    assert!(o.status.success(), "read_mcap.py {log}: {}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
+    let report = String::from_utf8_lossy(&o.stdout);
+    for (topic, schema) in [
+        ("/camera/rgb", "foxglove.RawImage"),
+        ("/camera/depth", "foxglove.RawImage"),
+        ("/camera/target", "foxglove.ImageAnnotations"),
+        ("/robot/tip", "foxglove.PoseInFrame"),
+        ("/robot/body", "foxglove.PosesInFrame"),
+        ("/metrics/update", "colonav.UpdateMetrics"),
+        ("/metrics/episode", "colonav.Episode"),
+        ("/metrics/runtime", "colonav.RuntimeStats"),
+    ] {
+        let line = report.lines().find(|l| l.starts_with(&format!("{topic} {schema} "))).unwrap_or_else(|| panic!("{log} {topic}: {report}"));
+        let count: u64 = line.rsplit(' ').next().unwrap().parse().unwrap();
+        // Episodes may not end in a few updates; everything else is logged from the start.
+        assert!(count > 0 || topic == "/metrics/episode", "{log}: no messages on {topic}");
+    }
+    }
+}
