@@ -2,6 +2,7 @@
 //! configuration in one step and calls the domain library to do the work.
 
 mod actor;
+mod bench;
 mod datagen;
 mod depth;
 mod eval;
@@ -49,6 +50,9 @@ enum Command {
     InspectModel(model::InspectModelArgs),
     /// Write a colon model's wall mesh to an OBJ, STL or PLY file.
     ExportModel(model::ExportModelArgs),
+    /// Measure the runtime: bare simulator loop, synchronous trainer, actor
+    /// pipeline with 1 and 2 env actors (threads, processes, crossbeam).
+    Bench(bench::BenchArgs),
     /// One env actor process of a running `colonav train` (started by its supervisor).
     #[command(hide = true)]
     ActorEnv(actor::ActorEnvArgs),
@@ -72,6 +76,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::InspectModel(a) => model::inspect(a),
         Command::ExportModel(a) => model::export(a),
         Command::ActorEnv(a) => actor::run(a),
+        Command::Bench(a) => bench::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Report(a) => report::run(a),
     }

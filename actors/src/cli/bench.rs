@@ -1,0 +1,336 @@
+//! `colonav bench`: measures the runtime end to end on this machine — the
+//! bare simulator loop, the synchronous trainer, and the actor pipeline with
+//! 1 and 2 env actors as threads and as processes (and over crossbeam) —
+//! and reports steps/s, transport latency p50/p99 per message type, bytes
+//! copied per frame, inference batch occupancy and the learner's share of
+//! wall time, as a markdown table (and JSON with `--json`).
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Args;
+use colonav::checkpoint::CheckpointDir;
+use colonav::config::{ExperimentConfig, Isolation, TransportKind};
+use colonav::nav::OBS_DIM;
+use colonav::ppo::PpoLearner;
+use colonav::sim::colon::ColonModel;
+use colonav::sim::world::wall_shape;
+use colonav::task::NavTask;
+use colonav::train::{ACT_DIM, SyncTrainer, derive_seed};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::runtime::RunPlan;
+use crate::runtime::transport::ice::IceTransport;
+use crate::runtime::transport::local::LocalTransport;
+use crate::runtime::transport::{ActorId, Topic, Transport};
+use crate::runtime::supervisor::{self, RunStart, RunSummary, SupervisorOptions};
+
+/// Arguments of `colonav bench`.
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Experiment config (default: configs/quickstart.toml's settings are a good start).
+    config: PathBuf,
+    /// PPO updates per actor-pipeline variant.
+    #[arg(long, default_value_t = 20)]
+    updates: u64,
+    /// Envs per env actor.
+    #[arg(long, default_value_t = 8)]
+    envs_per_actor: usize,
+    /// Also write the results as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2, latency).
+    #[arg(long)]
+    only: Option<String>,
+}
+
+/// Percentile `q` in [0, 1] of `xs` (µs), 0 if empty.
+fn percentile(xs: &[u32], q: f64) -> u32 {
+    if xs.is_empty() {
+        return 0;
+    }
+    let mut v = xs.to_vec();
+    v.sort_unstable();
+    v[((v.len() - 1) as f64 * q).round() as usize]
+}
+
+/// One measured variant.
+#[derive(Debug, Clone, serde::Serialize)]
+struct Row {
+    variant: String,
+    env_actors: usize,
+    envs: usize,
+    steps_per_s: f64,
+    round_trip_p50_us: u32,
+    round_trip_p99_us: u32,
+    frames_transport_p50_us: u32,
+    frames_transport_p99_us: u32,
+    reply_transport_p50_us: u32,
+    reply_transport_p99_us: u32,
+    transport_share: f64,
+    frame_bytes_copied_per_frame: f64,
+    batch_occupancy: f64,
+    learner_share: f64,
+}
+
+/// Runs the benchmark; see the module docs.
+pub fn run(a: BenchArgs) -> anyhow::Result<()> {
+    let base = ExperimentConfig::load(&a.config)?;
+    let want = |v: &str| a.only.as_deref().is_none_or(|o| o.split(',').any(|x| x.trim() == v));
+    let mut rows = Vec::new();
+    let m = a.envs_per_actor;
+    let horizon = base.ppo.horizon;
+
+    // Transport latency first: the pipeline rows use it for the transport share.
+    let (lat_text, ice_rtt, xb_rtt) = latency_table(&base, m)?;
+    if want("bare") {
+        let steps = bare_loop(&base, m, (a.updates as usize * horizon).max(200))?;
+        rows.push(Row { variant: "bare simulator loop, 1 thread".into(), env_actors: 0, envs: m, steps_per_s: steps, ..empty_row() });
+    }
+    if want("sync") {
+        let mut cfg = base.clone();
+        cfg.train.envs = m;
+        fix_minibatch(&mut cfg);
+        let mut t = SyncTrainer::new(&cfg)?;
+        let t0 = Instant::now();
+        for _ in 0..a.updates {
+            t.iteration()?;
+        }
+        let sps = t.counters().env_steps as f64 / t0.elapsed().as_secs_f64();
+        rows.push(Row { variant: "synchronous trainer, 1 thread".into(), env_actors: 0, envs: m, steps_per_s: sps, ..empty_row() });
+    }
+    let variants: [(&str, &str, usize, Isolation, TransportKind); 5] = [
+        ("t1", "actors: 1 env actor (thread), iceoryx2", 1, Isolation::Thread, TransportKind::Iceoryx2),
+        ("t2", "actors: 2 env actors (threads), iceoryx2", 2, Isolation::Thread, TransportKind::Iceoryx2),
+        ("p1", "actors: 1 env actor (process), iceoryx2", 1, Isolation::Process, TransportKind::Iceoryx2),
+        ("p2", "actors: 2 env actors (processes), iceoryx2", 2, Isolation::Process, TransportKind::Iceoryx2),
+        ("x2", "actors: 2 env actors (threads), crossbeam", 2, Isolation::Thread, TransportKind::Crossbeam),
+    ];
+    for (key, name, k, iso, tr) in variants {
+        if !want(key) {
+            continue;
+        }
+        let mut cfg = base.clone();
+        cfg.runtime.env_actors = k;
+        cfg.runtime.isolation = iso;
+        cfg.runtime.transport = tr;
+        cfg.train.envs = k * m;
+        cfg.train.checkpoint_every = 1_000_000;
+        fix_minibatch(&mut cfg);
+        cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("bench config: field `{f}`: {msg}"))?;
+        let s = actors_run(&cfg, a.updates)?;
+        let rtt = if tr == TransportKind::Iceoryx2 { ice_rtt } else { xb_rtt };
+        rows.push(row_of(name, &cfg, &s, rtt));
+        eprintln!("{name}: {:.0} steps/s", s.log.sps);
+    }
+
+    let mut text = markdown(&rows, &base, a.updates);
+    text.push_str(&lat_text);
+    println!("{text}");
+    if let Some(p) = &a.json {
+        colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+fn empty_row() -> Row {
+    Row {
+        variant: String::new(),
+        env_actors: 0,
+        envs: 0,
+        steps_per_s: 0.0,
+        round_trip_p50_us: 0,
+        round_trip_p99_us: 0,
+        frames_transport_p50_us: 0,
+        frames_transport_p99_us: 0,
+        reply_transport_p50_us: 0,
+        reply_transport_p99_us: 0,
+        transport_share: 0.0,
+        frame_bytes_copied_per_frame: 0.0,
+        batch_occupancy: 0.0,
+        learner_share: 0.0,
+    }
+}
+
+/// Keeps `ppo.minibatch_size` a divisor of the batch when the env count changes.
+fn fix_minibatch(cfg: &mut ExperimentConfig) {
+    let batch = cfg.train.envs * cfg.ppo.horizon;
+    if batch % cfg.ppo.minibatch_size != 0 {
+        cfg.ppo.minibatch_size = (1..=batch).rev().find(|d| batch % d == 0 && *d <= cfg.ppo.minibatch_size).unwrap_or(batch);
+    }
+}
+
+/// Steps/s of `m` tasks stepped with random actions, render + target + physics, one thread.
+fn bare_loop(cfg: &ExperimentConfig, m: usize, steps_per_env: usize) -> anyhow::Result<f64> {
+    let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new(""))?);
+    let wall = wall_shape(&model)?;
+    let mut tasks = (0..m)
+        .map(|i| NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(cfg.seed, "env", i as u64), true))
+        .collect::<Result<Vec<_>, _>>()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let t0 = Instant::now();
+    for _ in 0..steps_per_env {
+        for t in &mut tasks {
+            let a = [rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-0.2..1.0)];
+            t.step(a)?;
+        }
+    }
+    Ok((m * steps_per_env) as f64 / t0.elapsed().as_secs_f64())
+}
+
+fn actors_run(cfg: &ExperimentConfig, updates: u64) -> anyhow::Result<RunSummary> {
+    let dir = std::env::temp_dir().join(format!("colonav-bench-{}-{}", std::process::id(), crate::runtime::wire::now_ns() % 1_000_000_000));
+    std::fs::create_dir_all(&dir)?;
+    colonav::checkpoint::write_atomic(&dir.join("config.toml"), cfg.to_toml_string().as_bytes())?;
+    let ckpts = CheckpointDir::new(dir.join("checkpoints"), 1)?;
+    let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, cfg.train.envs, derive_seed(cfg.seed, "learner", 0))?;
+    let plan = RunPlan::new(cfg.clone(), dir.clone(), 0, updates);
+    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), snapshots: None }, ckpts, SupervisorOptions {
+        quiet: true,
+        fault: None,
+        exe: None,
+    })
+    .context("bench run")?;
+    let _ = std::fs::remove_dir_all(&dir);
+    Ok(s)
+}
+
+/// `rtt_us`: the transport's round trip for one frame batch and its reply
+/// (ping-pong, no queueing); the transport share is that over the time an env
+/// actor spends per half batch.
+fn row_of(name: &str, cfg: &ExperimentConfig, s: &RunSummary, rtt_us: u32) -> Row {
+    let l = &s.log;
+    let frames = (s.outcome.counters.env_steps as f64).max(1.0);
+    // Each env actor sends two half batches per step of its envs.
+    let steps_per_actor_s = s.log.sps / cfg.runtime.env_actors as f64;
+    let period_us = 1e6 / (2.0 * steps_per_actor_s / plan_envs_per_actor(cfg) as f64).max(1e-9);
+    let per_round_trip_us = rtt_us as f64;
+    let max_rows = cfg.train.envs as f64;
+    Row {
+        variant: name.into(),
+        env_actors: cfg.runtime.env_actors,
+        envs: cfg.train.envs,
+        steps_per_s: l.sps,
+        round_trip_p50_us: percentile(&l.round_trip_us, 0.5),
+        round_trip_p99_us: percentile(&l.round_trip_us, 0.99),
+        frames_transport_p50_us: percentile(&l.frames_transport_us, 0.5),
+        frames_transport_p99_us: percentile(&l.frames_transport_us, 0.99),
+        reply_transport_p50_us: percentile(&l.reply_transport_us, 0.5),
+        reply_transport_p99_us: percentile(&l.reply_transport_us, 0.99),
+        transport_share: per_round_trip_us / period_us,
+        frame_bytes_copied_per_frame: l.frame_bytes_copied as f64 * cfg.runtime.env_actors as f64 / frames,
+        batch_occupancy: if l.inference_batches > 0 { l.inference_rows as f64 / l.inference_batches as f64 / max_rows } else { 0.0 },
+        learner_share: l.learner_share,
+    }
+}
+
+fn plan_envs_per_actor(cfg: &ExperimentConfig) -> usize {
+    cfg.runtime.envs_per_actor(cfg.train.envs)
+}
+
+fn markdown(rows: &[Row], cfg: &ExperimentConfig, updates: u64) -> String {
+    let mut s = format!(
+        "camera {}×{}, colon {}, horizon {}, {updates} updates per actor variant\n\n",
+        cfg.camera.width,
+        cfg.camera.height,
+        cfg.colon.label(),
+        cfg.ppo.horizon
+    );
+    s.push_str("Round trip: env actor's frame batch sent → its reply received (includes the other half's stepping: double buffering). \
+Frames / reply: send → taken off the queue (includes waiting for a busy receiver). \
+Transport share: ping-pong round trip of a frame batch (table below) over the env actor's time per half batch. \
+Batch occupancy: rows per policy forward pass over all envs (one half of every actor is in flight at a time, so 50 % is full).\n\n");
+    s.push_str("| variant | envs | steps/s | round trip p50/p99 µs | frames p50/p99 µs | reply p50/p99 µs | transport share | frame bytes copied/frame | batch occupancy | learner share |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+    for r in rows {
+        if r.env_actors == 0 {
+            s.push_str(&format!("| {} | {} | {:.0} | – | – | – | – | – | – | – |\n", r.variant, r.envs, r.steps_per_s));
+        } else {
+            s.push_str(&format!(
+                "| {} | {} | {:.0} | {}/{} | {}/{} | {}/{} | {:.2} % | {:.0} | {:.0} % | {:.1} % |\n",
+                r.variant,
+                r.envs,
+                r.steps_per_s,
+                r.round_trip_p50_us,
+                r.round_trip_p99_us,
+                r.frames_transport_p50_us,
+                r.frames_transport_p99_us,
+                r.reply_transport_p50_us,
+                r.reply_transport_p99_us,
+                100.0 * r.transport_share,
+                r.frame_bytes_copied_per_frame,
+                100.0 * r.batch_occupancy,
+                100.0 * r.learner_share
+            ));
+        }
+    }
+    s
+}
+
+/// Round trips of `bytes` out and a 64-byte answer back between two threads,
+/// each woken by the transport's waiter (no spinning): `(p50, p99)` µs.
+fn ping_pong(transport: Arc<dyn Transport>, bytes: usize, rounds: usize) -> anyhow::Result<(u32, u32)> {
+    let t = Arc::clone(&transport);
+    let echo = std::thread::spawn(move || -> anyhow::Result<()> {
+        let ep = t.endpoint(ActorId::Inference)?;
+        let mut sub = ep.subscriber(Topic::Frames, 4)?;
+        let mut publ = ep.publisher(Topic::Replies(0), 64)?;
+        let mut waiter = ep.waiter()?;
+        let mut seen = 0;
+        while seen < rounds + 1 {
+            let mut got = false;
+            while sub.recv_with(&mut |_| got = true)? {
+                seen += 1;
+                publ.send_with(64, &mut |b| b[0] = 1)?;
+            }
+            if !got {
+                waiter.wait(std::time::Duration::from_millis(100))?;
+            }
+        }
+        Ok(())
+    });
+    let ep = transport.endpoint(ActorId::Env(0))?;
+    let mut publ = ep.publisher(Topic::Frames, bytes)?;
+    let mut sub = ep.subscriber(Topic::Replies(0), 4)?;
+    let mut waiter = ep.waiter()?;
+    // The echo thread's ports must exist before the first send.
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let mut rtt = Vec::with_capacity(rounds);
+    for i in 0..=rounds {
+        let t0 = Instant::now();
+        publ.send_with(bytes, &mut |b| b[0] = 1)?;
+        while !sub.recv_with(&mut |_| {})? {
+            waiter.wait(std::time::Duration::from_millis(100))?;
+        }
+        if i > 0 {
+            rtt.push(t0.elapsed().as_micros() as u32);
+        }
+    }
+    echo.join().map_err(|_| anyhow::anyhow!("echo thread panicked"))??;
+    Ok((percentile(&rtt, 0.5), percentile(&rtt, 0.99)))
+}
+
+/// Ping-pong round trips at the sizes of the runtime's message types.
+fn latency_table(cfg: &ExperimentConfig, m: usize) -> anyhow::Result<(String, u32, u32)> {
+    use crate::runtime::wire::{FrameLayout, reply_len};
+    let half = m.div_ceil(2);
+    let frame = FrameLayout::new(half, cfg.camera.width, cfg.camera.height).len();
+    let weights = colonav::ppo::PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, cfg.train.envs, 0)?.policy_weights().to_bytes().len() + 8;
+    let fragment = cfg.ppo.horizon * m * (OBS_DIM + 3 * ACT_DIM + 6) * 4;
+    let sizes = [("frame batch (half of an actor's envs)", frame), ("reply", reply_len(half)), ("rollout fragment", fragment), ("policy weights", weights)];
+    let (mut ice_frame, mut xb_frame) = (0, 0);
+    let mut s = String::from("\nTransport round trip (message out, 64 B back; both sides woken by events, no spinning), 2000 rounds:\n\n| message | bytes | iceoryx2 p50/p99 µs | crossbeam p50/p99 µs |\n|---|---|---|---|\n");
+    for (name, bytes) in sizes {
+        let prefix = format!("bench-{}-{}", std::process::id(), crate::runtime::wire::now_ns() % 1_000_000_000);
+        let (i50, i99) = ping_pong(Arc::new(IceTransport::new(&prefix, 1)), bytes, 2000)?;
+        let (c50, c99) = ping_pong(Arc::new(LocalTransport::new(1)), bytes, 2000)?;
+        s.push_str(&format!("| {name} | {bytes} | {i50}/{i99} | {c50}/{c99} |\n"));
+        if bytes == frame {
+            (ice_frame, xb_frame) = (i50, c50);
+        }
+    }
+    Ok((s, ice_frame, xb_frame))
+}
