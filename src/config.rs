@@ -583,6 +583,7 @@ impl ExperimentConfig {
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let dir = std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf());
         cfg.colon.resolve_paths(&dir);
+        cfg.runtime.resolve_paths(&dir);
         Ok(cfg)
     }
 

@@ -137,6 +137,13 @@ impl RuntimeConfig {
         Ok(())
     }
 
+    /// Makes a relative `depth_weights` path relative to `dir` (the config file's directory).
+    pub(crate) fn resolve_paths(&mut self, dir: &std::path::Path) {
+        if let Some(p) = self.depth_weights.as_mut().filter(|p| p.is_relative()) {
+            *p = dir.join(&*p);
+        }
+    }
+
     /// Envs per env actor.
     pub fn envs_per_actor(&self, envs: usize) -> usize {
         envs / self.env_actors

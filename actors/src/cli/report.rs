@@ -10,7 +10,7 @@
 //!   seeds with a ± std band;
 //! - `plots/trajectories_<model>.png`: top-down tip paths of the first
 //!   evaluation episode (first seed) of every variant against the centerline;
-//! - `plots/bars_<model>.png`: per-variant bars of S_nav, D_geo and success with ± std whiskers.
+//! - `plots/bars_<model>.png`: per-variant bars of S_nav, D_geo, J and success with ± std whiskers.
 //!
 //! Text is drawn with a TrueType font (`--font`, else DejaVu/Liberation from
 //! the usual system folders).
@@ -325,8 +325,8 @@ fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metr
 }
 
 fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -> anyhow::Result<()> {
-    let metrics = [("s_nav", "S_nav (↑)"), ("d_geo", "D_geo (↓)"), ("success", "success rate (↑)")];
-    let (w, h) = (1200u32, 460u32);
+    let metrics = [("s_nav", "S_nav (↑)"), ("d_geo", "D_geo (↓)"), ("jerk", "J (↓, mm/s³)"), ("success", "success rate (↑)")];
+    let (w, h) = (1600u32, 460u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
@@ -347,7 +347,9 @@ fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -
                     })
                 })
                 .collect();
-            let y_max = stats.iter().map(|(_, m, s)| m + s.max(0.0)).filter(|x| x.is_finite()).fold(1.0f64, f64::max) * 1.1;
+            // Rates and scores in [0, 1] keep a full axis; D_geo and J scale to the data.
+            let floor = if matches!(key, "s_nav" | "success") { 1.0 } else { 1e-3 };
+            let y_max = stats.iter().map(|(_, m, s)| m + s.max(0.0)).filter(|x| x.is_finite()).fold(floor, f64::max) * 1.1;
             let names: Vec<String> = stats.iter().map(|s| s.0.clone()).collect();
             let mut chart = ChartBuilder::on(panel)
                 .caption(format!("{title} on {}", model.to_uppercase()), ("sans-serif", 18))

@@ -225,9 +225,14 @@ fn perceive_request(
         RequestKind::Frames => {
             let layout = FrameLayout::new(n, h.width, h.height);
             let (w, hh) = (h.width as usize, h.height as usize);
-            for (i, e) in entries.iter().enumerate() {
-                let (rgb_r, depth_r) = layout.ranges(i);
-                let target = perception.target(&buf[rgb_r], &buf[depth_r], w, hh, &cfg.nav, scratch)?;
+            let (rgb, depth): (Vec<&[u8]>, Vec<&[u8]>) = (0..n)
+                .map(|i| {
+                    let (rgb_r, depth_r) = layout.ranges(i);
+                    (&buf[rgb_r], &buf[depth_r])
+                })
+                .unzip();
+            let targets = perception.targets(&rgb, &depth, w, hh, &cfg.nav, scratch)?;
+            for (e, target) in entries.iter().zip(targets) {
                 obs.extend_from_slice(&observation(&target, cfg.nav.literal_paper_delta));
                 slots.push((e.env, e.kind, target));
                 stats.frames += 1;
