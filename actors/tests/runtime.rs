@@ -251,3 +251,35 @@ fn the_inference_actor_can_take_depth_from_a_network() {
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("runtime.depth_weights"), "{}", stderr(&o));
 }
+
+#[test]
+fn kill_9_of_the_whole_run_then_resume_latest_continues() {
+    let d = scratch("kill9");
+    let cfg = tiny_config(&d);
+    let out = d.join("run");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_colonav"))
+        .args(["train", cfg.to_str().unwrap(), "--quiet", "--isolation", "process", "--out", out.to_str().unwrap()])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    // checkpoint_every = 2: wait for the second checkpoint, then kill without warning.
+    let deadline = Instant::now() + Duration::from_secs(120);
+    while !out.join("checkpoints/ckpt-0000000004.cnav").exists() {
+        assert!(Instant::now() < deadline, "no checkpoint");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--isolation", "process", "--resume", "latest", "--out", out.to_str().unwrap(), "--max-updates", "8"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("resumed") && e.contains("at update"), "{e}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("8 updates"));
+    // Every checkpoint left behind is intact.
+    for entry in fs::read_dir(out.join("checkpoints")).unwrap() {
+        let p = entry.unwrap().path();
+        let o = colonav(&["inspect", p.to_str().unwrap()]);
+        assert!(o.status.success(), "{}: {}", p.display(), stderr(&o));
+    }
+}

@@ -47,6 +47,17 @@ pub fn run(a: ActorEnvArgs) -> anyhow::Result<()> {
     // Ctrl-C in the terminal reaches the whole process group: the supervisor
     // coordinates shutdown, so this process ignores it.
     ctrlc::set_handler(|| {}).context("cannot install the interrupt handler")?;
+    // If the supervisor is killed (kill -9), this process is re-parented: end it.
+    let parent = std::os::unix::process::parent_id();
+    std::thread::spawn(move || {
+        loop {
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            if std::os::unix::process::parent_id() != parent {
+                eprintln!("env actor: supervisor is gone; exiting");
+                std::process::exit(3);
+            }
+        }
+    });
     let cfg = ExperimentConfig::load(&a.run_dir.join("config.toml"))?;
     let mut plan = RunPlan::new(cfg, a.run_dir.clone(), a.start_rollout, a.total_updates);
     plan.prefix = a.prefix.clone();

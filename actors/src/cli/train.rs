@@ -186,7 +186,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         return Ok(());
     }
     let plan = RunPlan::new(cfg, out, start_updates, total_updates);
-    let s = supervisor::run(plan, start, ckpts, SupervisorOptions { quiet: a.quiet, fault, exe: None })?;
+    let s = supervisor::run(plan, start, ckpts, SupervisorOptions { quiet: a.quiet, fault, ..Default::default() })?;
     if s.outcome.interrupted {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
     }

@@ -44,6 +44,18 @@ pub struct SupervisorOptions {
     pub fault: Option<Fault>,
     /// The binary to start env actor processes from (default: this one).
     pub exe: Option<PathBuf>,
+    /// Drain (checkpoint and stop) after this long (soak runs).
+    pub stop_after: Option<Duration>,
+    /// Append `seconds,rss_mib` of this process (and env actor processes) every 10 s here.
+    pub memory_log: Option<PathBuf>,
+}
+
+/// Resident set size of process `pid` in MiB (Linux `/proc`), 0 if unknown.
+pub fn rss_mib(pid: u32) -> f64 {
+    std::fs::read_to_string(format!("/proc/{pid}/statm"))
+        .ok()
+        .and_then(|s| s.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+        .map_or(0.0, |pages| pages * 4096.0 / (1024.0 * 1024.0))
 }
 
 /// Where the run starts from.
@@ -179,7 +191,28 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
         let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
         let mut tick = tokio::time::interval(Duration::from_millis(100));
+        let mut last_mem = Instant::now() - Duration::from_secs(60);
         loop {
+            if let Some(path) = &opts.memory_log {
+                if last_mem.elapsed() >= Duration::from_secs(10) {
+                    last_mem = Instant::now();
+                    let children: f64 = envs
+                        .iter()
+                        .filter_map(|h| match h {
+                            EnvHandle::Process(c) => c.id(),
+                            _ => None,
+                        })
+                        .map(rss_mib)
+                        .sum();
+                    use std::io::Write;
+                    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+                    writeln!(f, "{:.1},{:.1},{:.1}", started.elapsed().as_secs_f64(), rss_mib(std::process::id()), children)?;
+                }
+            }
+            if !draining && opts.stop_after.is_some_and(|d| started.elapsed() >= d) {
+                control.send_bytes(&[Control::Drain.to_byte()])?;
+                draining = true;
+            }
             let signal = tokio::select! {
                 _ = sigint.recv() => true,
                 _ = sigterm.recv() => true,
