@@ -3,6 +3,7 @@
 //! (`runtime.isolation`), watches them (thread exits, process exits,
 //! heartbeats), restarts a dead env actor where the learner needs it, turns
 //! Ctrl-C / SIGTERM into a drain (finish the rollout, checkpoint, stop) and
+//! SIGUSR1 into a checkpoint at the next rollout, and
 //! shuts everything down cleanly. Its event loop is a single-threaded tokio
 //! runtime: signals, child processes and the watch timer in one `select!`.
 
@@ -190,6 +191,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let result: anyhow::Result<()> = rt_runtime.block_on(async {
         let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
         let mut sigterm = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate())?;
+        let mut sigusr1 = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1())?;
         let mut tick = tokio::time::interval(Duration::from_millis(100));
         let mut last_mem = Instant::now() - Duration::from_secs(60);
         loop {
@@ -216,6 +218,11 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
             let signal = tokio::select! {
                 _ = sigint.recv() => true,
                 _ = sigterm.recv() => true,
+                _ = sigusr1.recv() => {
+                    // `kill -USR1 <pid>`: checkpoint at the next rollout, keep training.
+                    control.send_bytes(&[Control::CheckpointNow.to_byte()])?;
+                    false
+                }
                 _ = tick.tick() => false,
             };
             if signal {
