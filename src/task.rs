@@ -387,3 +387,54 @@ pub struct Advanced {
     /// The step's record, lacking the target of the state reached.
     pending: StepRecord,
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::world::wall_shape;
+
+    /// The actor runtime's path — advance, render into outside buffers, find the
+    /// target there, then continue or end the episode — is the same MDP step as
+    /// `NavTask::step`, records and resets included.
+    #[test]
+    fn split_step_equals_step_across_episode_ends() {
+        let mut cfg = ExperimentConfig::default();
+        cfg.camera.width = 32;
+        cfg.camera.height = 32;
+        cfg.reward.horizon_steps = 37; // truncations
+        cfg.reward.max_collisions = 5; // and terminations
+        let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).unwrap());
+        let wall = wall_shape(&model).unwrap();
+        let mut a = NavTask::new(&cfg, Arc::clone(&model), wall.clone(), 11, true).unwrap();
+        let mut b = NavTask::new(&cfg, model, wall, 11, true).unwrap();
+        let (w, h) = (32usize, 32usize);
+        let (mut rgb, mut depth) = (vec![0u8; 3 * w * h], vec![0f32; w * h]);
+        let mut scratch = NavScratch::new();
+        let (mut ends_a, mut ends_b) = (Vec::new(), Vec::new());
+        for t in 0..200 {
+            let act = [((t * 7) % 11) as f32 / 5.5 - 1.0, ((t * 3) % 7) as f32 / 3.5 - 1.0, 0.8];
+            let sa = a.step(act).unwrap();
+            let adv = b.advance(act);
+            assert_eq!(adv.reward, sa.reward, "step {t}");
+            b.render_into(&mut rgb, &mut depth).unwrap();
+            let target = NavTask::target_of(&cfg.nav, w, h, &rgb, &depth, &mut scratch).unwrap();
+            assert_eq!(observation(&target, cfg.nav.literal_paper_delta), sa.final_obs, "step {t}");
+            match b.end_episode(adv) {
+                Ok(ending) => {
+                    let fin = ending.finish(target);
+                    b.render_into(&mut rgb, &mut depth).unwrap();
+                    b.set_target(NavTask::target_of(&cfg.nav, w, h, &rgb, &depth, &mut scratch).unwrap());
+                    ends_b.push(fin);
+                }
+                Err(adv) => b.continue_episode(adv, target),
+            }
+            if let Some(e) = sa.episode {
+                ends_a.push(e);
+            }
+            assert_eq!(a.state(), b.state(), "step {t}");
+            assert_eq!(a.observation(), b.observation(), "step {t}");
+        }
+        assert!(ends_a.len() >= 3, "the test must cross episode ends");
+        assert_eq!(ends_a, ends_b);
+    }
+}
