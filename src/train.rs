@@ -436,6 +436,9 @@ pub struct EvalRun {
     pub records: Vec<EpisodeRecord>,
 }
 
+/// How [`evaluate_with`] gets each action: `act(task, k)`, `k` the episode index.
+pub type ActFn<'a> = dyn FnMut(&NavTask, usize) -> Result<[f32; 3], TrainError> + 'a;
+
 /// Runs `episodes` episodes on the colon `cfg.colon` selects, episode `k`
 /// starting from `derive_seed(seed, "eval", k)`; `act(task, k)` gives each action
 /// (`k` the episode index). Keeps the step records of the first `keep_records` episodes.
@@ -444,7 +447,7 @@ pub fn evaluate_with(
     episodes: usize,
     seed: u64,
     keep_records: usize,
-    act: &mut dyn FnMut(&NavTask, usize) -> Result<[f32; 3], TrainError>,
+    act: &mut ActFn<'_>,
 ) -> Result<EvalRun, TrainError> {
     let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
     let wall = wall_shape(&model)?;

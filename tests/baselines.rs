@@ -7,9 +7,7 @@ use colonav::config::ExperimentConfig;
 use colonav::train::SyncTrainer;
 
 fn cfg() -> ExperimentConfig {
-    let mut cfg = ExperimentConfig::default();
-    cfg.name = "baselines-test".into();
-    cfg.seed = 5;
+    let mut cfg = ExperimentConfig { name: "baselines-test".into(), seed: 5, ..ExperimentConfig::default() };
     cfg.camera.width = 24;
     cfg.camera.height = 24;
     cfg.train.envs = 4;

@@ -9,14 +9,17 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use burn::tensor::{Device, Tensor, TensorData};
+use colonav::depth::PosResize;
 use colonav::depth::npy::read_f32;
+use colonav::depth::resize::resize_pos_embed;
 use colonav::depth::weights::{self, KeyScheme};
 use colonav::depth::DepthModel;
 
 fn fixture() -> Option<PathBuf> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let dir = root.join("experiments/depth/parity/fixture");
-    if dir.join("model.safetensors").exists() && dir.join("depth_b.npy").exists() {
+    if dir.join("model.safetensors").exists() && dir.join("depth_b.npy").exists() && dir.join("pos_offset_5x7.npy").exists() {
         return Some(dir);
     }
     let script = root.join("experiments/depth/parity/run.sh");
@@ -57,5 +60,23 @@ fn burn_matches_transformers_to_1e_4_relative() {
         let e = rel_err(&got, &want);
         eprintln!("depth parity {tag} ({h}x{w}): max rel err {e:.2e}");
         assert!(e <= 1e-4, "input {tag} ({h}x{w}): max relative error {e:.3e} > 1e-4");
+    }
+}
+
+#[test]
+fn official_offset_pos_embed_resize_matches_pytorch() {
+    let Some(dir) = fixture() else { return };
+    let w = weights::read_safetensors(&dir.join("model.safetensors")).unwrap();
+    let (shape, pe) = &w.tensors["backbone.embeddings.position_embeddings"];
+    let (n, d) = (shape[1] - 1, shape[2]);
+    let m = (n as f64).sqrt() as usize;
+    let device = Device::flex();
+    let patch = Tensor::<3>::from_data(TensorData::new(pe[d..].to_vec(), [1, n, d]), &device);
+    for (h, wd) in [(3, 4), (5, 7)] {
+        let (_, want) = read_f32(&dir.join(format!("pos_offset_{h}x{wd}.npy"))).unwrap();
+        let got = resize_pos_embed(patch.clone(), m, h, wd, PosResize::Offset).into_data().try_into_vec::<f32>().unwrap();
+        let e = rel_err(&got, &want);
+        eprintln!("offset pos-embed {h}x{wd}: max rel err {e:.2e}");
+        assert!(e <= 1e-5, "{h}x{wd}: {e:.3e}");
     }
 }

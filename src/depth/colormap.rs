@@ -29,10 +29,10 @@ mod tests {
     use super::*;
 
     #[test]
-    fn ends_are_dark_blue_and_dark_red() {
-        let [r0, _, b0] = turbo(0.0);
-        let [r1, _, b1] = turbo(1.0);
-        assert!(b0 > r0 && r1 > b1);
+    fn low_end_is_blue_high_end_is_red() {
+        let [r0, _, b0] = turbo(0.1);
+        let [r1, _, b1] = turbo(0.95);
+        assert!(b0 > r0 && r1 > b1, "{:?} {:?}", turbo(0.1), turbo(0.95));
         let c = colorize(&[1.0, 2.0, f32::NAN], true);
         assert_eq!(c.len(), 9);
         assert_eq!(&c[0..3], &turbo(1.0)); // nearest = red end

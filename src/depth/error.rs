@@ -13,6 +13,12 @@ pub enum DepthError {
         /// What is wrong and what was given.
         message: String,
     },
+    /// An input (image, buffer) does not fit the model.
+    #[error("{message}")]
+    Input {
+        /// What does not fit.
+        message: String,
+    },
     /// A file could not be read or written.
     #[error("{}: {source}", path.display())]
     Io {

@@ -66,10 +66,7 @@ impl DepthAnything {
         let mut flags = Vec::new();
         visit_params(&self, false, &mut |key, _, _, _| flags.push(is_trainable(key, mode)));
         let mut i = 0;
-        let mut out = self;
-        // Re-wrap each parameter with its flag.
-        out = out.map(&mut FlagMapper { flags: &flags, i: &mut i });
-        out
+        self.map(&mut FlagMapper { flags: &flags, i: &mut i })
     }
 
     /// Total and trainable parameter counts in `mode`.
@@ -107,10 +104,9 @@ mod tests {
     use super::*;
     use burn::tensor::TensorData;
 
-    fn input(cfg: &DepthModelConfig, b: usize, h: usize, w: usize, device: &Device) -> Tensor<4> {
+    fn input(b: usize, h: usize, w: usize, device: &Device) -> Tensor<4> {
         let n = b * 3 * h * w;
         let v: Vec<f32> = (0..n).map(|i| ((i * 7919 % 1000) as f32 / 500.0) - 1.0).collect();
-        let _ = cfg;
         Tensor::from_data(TensorData::new(v, [b, 3, h, w]), device)
     }
 
@@ -119,7 +115,7 @@ mod tests {
         let device = Device::flex();
         let cfg = DepthModelConfig::tiny();
         let m = DepthAnything::init(&cfg, 1, &device).unwrap();
-        let y = m.forward(input(&cfg, 2, 42, 56, &device));
+        let y = m.forward(input(2, 42, 56, &device));
         assert_eq!(y.dims(), [2, 42, 56]);
         let v = y.into_data().try_into_vec::<f32>().unwrap();
         assert!(v.iter().all(|x| x.is_finite() && *x >= 0.0));
@@ -137,7 +133,7 @@ mod tests {
         ext.cdeb = true;
         let a = DepthAnything::init(&base, 3, &device).unwrap();
         let b = DepthAnything::init(&ext, 3, &device).unwrap();
-        let x = input(&base, 1, 28, 28, &device);
+        let x = input(1, 28, 28, &device);
         let ya = a.forward(x.clone()).into_data().try_into_vec::<f32>().unwrap();
         let yb = b.forward(x).into_data().try_into_vec::<f32>().unwrap();
         assert_eq!(ya, yb);
@@ -147,7 +143,7 @@ mod tests {
     fn same_seed_same_weights_other_seed_other_weights() {
         let device = Device::flex();
         let cfg = DepthModelConfig::tiny();
-        let x = input(&cfg, 1, 28, 28, &device);
+        let x = input(1, 28, 28, &device);
         let run = |seed| DepthAnything::init(&cfg, seed, &device).unwrap().forward(x.clone()).into_data().try_into_vec::<f32>().unwrap();
         assert_eq!(run(5), run(5));
         assert_ne!(run(5), run(6));

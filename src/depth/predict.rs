@@ -98,7 +98,7 @@ impl DepthModel {
     pub fn predict_raw(&self, rgb: &[u8], w: usize, h: usize) -> Result<Vec<f32>, DepthError> {
         let p = self.model.cfg.patch_size;
         if w % p != 0 || h % p != 0 {
-            return Err(DepthError::config("image", format!("{w}x{h}: sides must be multiples of the patch size {p}")));
+            return Err(DepthError::Input { message: format!("{w}x{h}: sides must be multiples of the patch size {p}") });
         }
         let y = self.model.forward(normalise(&[rgb], w, h, &self.device));
         Ok(y.into_data().try_into_vec::<f32>().expect("f32 output"))
@@ -127,6 +127,12 @@ mod tests {
                 assert!((a - b).abs() <= 1e-5 * (1.0 + a.abs()), "{a} vs {b}");
             }
         }
+    }
+
+    #[test]
+    fn the_model_can_move_to_an_actor_thread() {
+        fn send_sync<T: Send + Sync>() {}
+        send_sync::<DepthModel>();
     }
 
     #[test]

@@ -202,10 +202,9 @@ impl DinoVit {
         if h == w && h == m {
             return pe;
         }
-        let [_, n, d] = pe.dims();
+        let [_, n, _] = pe.dims();
         let cls = pe.clone().narrow(1, 0, 1);
         let patch = pe.narrow(1, 1, n - 1);
-        let _ = d;
         Tensor::cat(vec![cls, resize_pos_embed(patch, m, h, w, self.pos_resize)], 1)
     }
 

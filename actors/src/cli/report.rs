@@ -326,12 +326,13 @@ fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metr
 
 fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -> anyhow::Result<()> {
     let metrics = [("s_nav", "S_nav (↑)"), ("d_geo", "D_geo (↓)"), ("jerk", "J (↓, mm/s³)"), ("success", "success rate (↑)")];
-    let (w, h) = (1600u32, 460u32);
+    // One full-width panel per metric, stacked, so long method labels fit.
+    let (w, h) = (1400u32, 340 * metrics.len() as u32);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(pe)?;
-        let panels = root.split_evenly((1, metrics.len()));
+        let panels = root.split_evenly((metrics.len(), 1));
         for (panel, (key, title)) in panels.iter().zip(metrics) {
             let stats: Vec<(String, f64, f64)> = vars
                 .iter()
@@ -354,8 +355,8 @@ fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -
             let mut chart = ChartBuilder::on(panel)
                 .caption(format!("{title} on {}", model.to_uppercase()), ("sans-serif", 18))
                 .margin(12)
-                .x_label_area_size(50)
-                .y_label_area_size(45)
+                .x_label_area_size(35)
+                .y_label_area_size(60)
                 .build_cartesian_2d(-0.5f64..(stats.len() as f64 - 0.5), 0f64..y_max)
                 .map_err(pe)?;
             chart
@@ -366,7 +367,7 @@ fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -
                     let i = x.round();
                     if (x - i).abs() < 1e-6 && i >= 0.0 { names.get(i as usize).cloned().unwrap_or_default() } else { String::new() }
                 })
-                .label_style(("sans-serif", 12))
+                .label_style(("sans-serif", 14))
                 .draw()
                 .map_err(pe)?;
             for (i, (_, m, s)) in stats.iter().enumerate() {
@@ -417,7 +418,9 @@ fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String
     let mut axes = [0usize, 1, 2];
     axes.sort_by(|&a, &b| ext[b].partial_cmp(&ext[a]).unwrap_or(std::cmp::Ordering::Equal));
     let (ax, ay) = (axes[0], axes[1]);
-    let mut paths: Vec<(usize, String, Vec<(f64, f64)>)> = Vec::new();
+    // (variant index for the colour, label, projected tip path)
+    type TopDown = (usize, String, Vec<(f64, f64)>);
+    let mut paths: Vec<TopDown> = Vec::new();
     for (index, (v, label)) in vars.iter().enumerate() {
         let vdir = dir.join("runs").join(v);
         let Ok(entries) = std::fs::read_dir(&vdir) else { continue };

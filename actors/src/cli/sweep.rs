@@ -111,6 +111,9 @@ pub struct Variant {
     /// TOML merged into the config (tables merge key by key, values replace).
     #[serde(default)]
     pub overrides: Option<toml::Table>,
+    /// This variant's `train.total_steps` (overrides the sweep's `total_steps`).
+    #[serde(default)]
+    pub total_steps: Option<u64>,
 }
 
 /// A sweep file.
@@ -173,6 +176,9 @@ impl SweepFile {
             if !names.insert(v.name.clone()) {
                 return Err(fail(&format!("variant[{i}].name"), format!("`{}` is used twice", v.name)));
             }
+            if v.total_steps == Some(0) {
+                return Err(fail(&format!("variant[{i}].total_steps"), "= 0 must be ≥ 1".into()));
+            }
             if let Some(k) = v.reward_stage.filter(|k| !(1..=5).contains(k)) {
                 return Err(fail(&format!("variant[{i}].reward_stage"), format!("= {k} is outside [1, 5]")));
             }
@@ -223,7 +229,7 @@ fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize
         let r = &mut cfg.reward;
         (r.use_dis, r.use_dir, r.use_succ, r.use_penalty, r.use_step) = (st.use_dis, st.use_dir, st.use_succ, st.use_penalty, st.use_step);
     }
-    if let Some(t) = sweep.total_steps {
+    if let Some(t) = variant.total_steps.or(sweep.total_steps) {
         cfg.train.total_steps = t;
     }
     cfg.seed = seed;
@@ -481,7 +487,7 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
             it.updates, it.env_steps, it.episodes, w.mean_return, w.success_rate, w.mean_progress, w.mean_length,
             it.rollout.mean_reward, it.update.kl, lambda, cost, bc, wall_before + started.elapsed().as_secs_f64()
         ));
-        if it.updates % cfg.train.checkpoint_every == 0 {
+        if it.updates.is_multiple_of(cfg.train.checkpoint_every) {
             save(&trainer, &rows, wall_before + started.elapsed().as_secs_f64())?;
         }
     }
@@ -603,14 +609,14 @@ mod tests {
             "s.toml",
             "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [3]\ntotal_steps = 512\n\
              [[variant]]\nname = \"stage2\"\nreward_stage = 2\n\
-             [[variant]]\nname = \"ov\"\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n",
+             [[variant]]\nname = \"ov\"\ntotal_steps = 2048\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n",
         );
         let s = SweepFile::load(&sweep).unwrap();
         let c = resolve(&s, &sweep, &s.variants[0], 0, 3).unwrap();
         assert!(c.reward.use_dis && c.reward.use_dir && !c.reward.use_succ && !c.reward.use_step && !c.reward.use_penalty);
         assert_eq!((c.seed, c.train.total_steps, c.reward.horizon_steps), (3, 512, 77));
         let c = resolve(&s, &sweep, &s.variants[1], 1, 3).unwrap();
-        assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps), (32, 0.5, 77));
+        assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps, c.train.total_steps), (32, 0.5, 77, 2048));
 
         let bad = write(&dir, "bad.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\nreward_stage = 9\n");
         let e = SweepFile::load(&bad).unwrap_err().to_string();

@@ -65,6 +65,17 @@ def main():
         np.save(os.path.join(args.out, f"image_{tag}.npy"), img)
         np.save(os.path.join(args.out, f"depth_{tag}.npy"), y.astype(np.float32))
         summary[tag] = {"shape": [h, w], "mean": float(y.mean()), "frac_positive": float((y > 0).mean())}
+    # Official DINOv2 / Depth Anything V2 position-embedding resize (interpolate_offset
+    # 0.1, scale_factor form, no antialias) of this model's embeddings to two grids.
+    pe = model.backbone.embeddings.position_embeddings.detach()[:, 1:]
+    m = int(round(pe.shape[1] ** 0.5))
+    grid = pe.reshape(1, m, m, -1).permute(0, 3, 1, 2)
+    for h0, w0 in [(3, 4), (5, 7)]:
+        r = torch.nn.functional.interpolate(grid, mode="bicubic", antialias=False,
+                                            scale_factor=(float(h0 + 0.1) / m, float(w0 + 0.1) / m))
+        assert tuple(r.shape[-2:]) == (h0, w0)
+        np.save(os.path.join(args.out, f"pos_offset_{h0}x{w0}.npy"),
+                r.permute(0, 2, 3, 1).reshape(h0 * w0, -1).numpy().astype(np.float32))
     import transformers
     summary["torch"] = torch.__version__
     summary["transformers"] = transformers.__version__
