@@ -45,6 +45,10 @@ pub struct RobotState {
     pub rotation: Quat,
     /// Recorded tip path, oldest first; the last point is the tip, mm.
     pub trail: Vec<Vec3>,
+    /// Trail points that lie before the colon entry (the body's straight
+    /// extrapolation at the start): retraction never pulls the tip onto them.
+    #[serde(default)]
+    pub outside: usize,
 }
 
 /// The FTL robot's state: the tip pose and the path it has traced.
@@ -55,6 +59,8 @@ pub struct FtlRobot {
     rotation: Quat,
     /// Recorded tip path, oldest first; the last point is the tip position.
     trail: Vec<Vec3>,
+    /// The first `outside` trail points lie before the colon entry.
+    outside: usize,
     body: Vec<Vec3>,
 }
 
@@ -65,7 +71,7 @@ impl FtlRobot {
         if trail.last() != Some(&position) {
             trail.push(position);
         }
-        let mut robot = Self { cfg: cfg.clone(), rotation: rotation.normalize(), trail, body: Vec::new() };
+        let mut robot = Self { cfg: cfg.clone(), rotation: rotation.normalize(), trail, outside: 0, body: Vec::new() };
         robot.place_body();
         robot
     }
@@ -82,25 +88,30 @@ impl FtlRobot {
         let step = 1.0;
         let n = (body_len / step).ceil() as usize;
         let mut trail = Vec::with_capacity(n + 1);
+        let mut outside = 0;
         for k in (1..=n).rev() {
             let sk = s - k as f32 * step;
+            outside += (sk < 0.0) as usize;
             let p = if sk >= 0.0 { model.frame_at(sk).pos } else { start.pos + start.tangent * sk };
             // Blend the offset in over the last few millimetres so the path is smooth.
             let w = (1.0 - (k as f32 * step) / body_len).clamp(0.0, 1.0);
             trail.push(p + offset * w);
         }
-        Self::new(cfg, frame.pos + offset, base * tilt, trail)
+        let mut robot = Self::new(cfg, frame.pos + offset, base * tilt, trail);
+        robot.outside = outside;
+        robot
     }
 
     /// The dynamic state (rotation and trail).
     pub fn state(&self) -> RobotState {
-        RobotState { rotation: self.rotation, trail: self.trail.clone() }
+        RobotState { rotation: self.rotation, trail: self.trail.clone(), outside: self.outside }
     }
 
     /// A robot continuing from `state`; `None` if the trail is empty.
     pub fn from_state(cfg: &RobotConfig, state: RobotState) -> Option<Self> {
         let tip = *state.trail.last()?;
-        let mut r = Self { cfg: cfg.clone(), rotation: state.rotation, trail: state.trail, body: Vec::new() };
+        let outside = state.outside.min(state.trail.len().saturating_sub(1));
+        let mut r = Self { cfg: cfg.clone(), rotation: state.rotation, trail: state.trail, outside, body: Vec::new() };
         debug_assert_eq!(r.tip_position(), tip);
         r.place_body();
         Some(r)
@@ -157,6 +168,7 @@ impl FtlRobot {
             if out.advanced_mm > 1e-6 {
                 if self.trail.len() >= MAX_TRAIL_POINTS {
                     self.trail.drain(..MAX_TRAIL_POINTS / 2);
+                    self.outside = self.outside.saturating_sub(MAX_TRAIL_POINTS / 2);
                 }
                 self.trail.push(sweep.end);
             }
@@ -208,11 +220,12 @@ impl FtlRobot {
         if gate_open { v } else { v.min(0.0) }
     }
 
-    /// Pulls the tip back along its own path by up to `dist` mm (FTL retraction);
-    /// returns the distance actually retracted.
+    /// Pulls the tip back along its own path by up to `dist` mm (FTL retraction),
+    /// never past the colon entry (the first trail point inside it); returns
+    /// the distance actually retracted.
     fn retract(&mut self, mut dist: f32) -> f32 {
         let mut done = 0.0;
-        while dist > 0.0 && self.trail.len() >= 2 {
+        while dist > 0.0 && self.trail.len() >= 2 && self.trail.len() > self.outside + 1 {
             let n = self.trail.len();
             let (a, b) = (self.trail[n - 2], self.trail[n - 1]);
             let seg = (b - a).length();
@@ -331,6 +344,29 @@ mod tests {
                 (w[0] + ab * t - p).length()
             })
             .fold(f32::INFINITY, f32::min)
+    }
+
+    #[test]
+    fn retraction_stops_at_the_colon_entry_also_after_a_restore() {
+        let m = ColonModel::straight_tube(300.0, 20.0);
+        let w = ContactWorld::for_model(&m, 0.3, 0.0).unwrap();
+        // The tube's entry is z = 0; the body starts 10 mm inside.
+        let mut r = FtlRobot::on_centerline(&cfg(), &m, 10.0, Vec3::ZERO, Quat::IDENTITY);
+        for _ in 0..20 {
+            r.step([0.0, 0.0, 1.0], true, &w);
+        }
+        let inserted = r.tip_position().z;
+        assert!(inserted > 10.0);
+        let mut r2 = FtlRobot::from_state(&cfg(), r.state()).unwrap();
+        for robot in [&mut r, &mut r2] {
+            let mut moved = 0.0;
+            for _ in 0..500 {
+                moved += robot.step([0.0, 0.0, -1.0], false, &w).advanced_mm;
+            }
+            let z = robot.tip_position().z;
+            assert!((0.0..=1.0).contains(&z), "tip retracted to z = {z}, outside the entry");
+            assert!((moved + (inserted - z)).abs() < 1e-3, "reported retraction {moved} vs moved {}", inserted - z);
+        }
     }
 
     #[test]
