@@ -184,9 +184,14 @@ pub fn mcap_path(run_dir: &std::path::Path) -> std::path::PathBuf {
     (2..).map(|i| run_dir.join(format!("run.{i}.mcap"))).find(|p| !p.exists()).expect("a free name")
 }
 
+/// Latency samples kept per kind: enough for p99 of a bench run, and memory
+/// stays flat over a long run.
+const MAX_SAMPLES: usize = 100_000;
+
 fn extend_u32(dst: &mut Vec<u32>, v: &Value) {
     if let Some(a) = v.as_array() {
-        dst.extend(a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32));
+        let room = MAX_SAMPLES.saturating_sub(dst.len());
+        dst.extend(a.iter().filter_map(|x| x.as_u64()).map(|x| x as u32).take(room));
     }
 }
 
