@@ -13,7 +13,9 @@ use super::{ActorId, Endpoint, Publisher, Subscriber, Topic, Transport, Transpor
 
 #[derive(Default)]
 struct TopicState {
-    subscribers: Vec<Sender<Arc<Vec<u8>>>>,
+    /// Each subscriber's queue; the receiver clone lets a newest-wins
+    /// publisher drop the oldest message of a full queue.
+    subscribers: Vec<(Sender<Arc<Vec<u8>>>, Receiver<Arc<Vec<u8>>>)>,
     last: Option<Arc<Vec<u8>>>,
 }
 
@@ -66,7 +68,7 @@ impl Endpoint for LocalEndpoint {
         if let Some(last) = &state.last {
             let _ = tx.try_send(Arc::clone(last));
         }
-        state.subscribers.push(tx);
+        state.subscribers.push((tx, rx.clone()));
         Ok(Box::new(LocalSubscriber { rx }))
     }
 
@@ -88,7 +90,7 @@ impl Publisher for LocalPublisher {
         fill(&mut buf);
         self.copied += len as u64;
         let msg = Arc::new(buf);
-        let subscribers: Vec<Sender<Arc<Vec<u8>>>> = {
+        let subscribers: Vec<(Sender<Arc<Vec<u8>>>, Receiver<Arc<Vec<u8>>>)> = {
             let mut topics = self.hub.topics.lock().expect("hub lock");
             let state = topics.entry(self.topic).or_default();
             if self.topic.keeps_last() {
@@ -97,12 +99,19 @@ impl Publisher for LocalPublisher {
             state.subscribers.clone()
         };
         let mut gone = Vec::new();
-        for s in subscribers {
+        for (s, r) in subscribers {
             let sent = if self.topic.keeps_last() {
-                // Newest-wins: never block the learner on a slow reader.
-                match s.try_send(Arc::clone(&msg)) {
-                    Err(TrySendError::Disconnected(_)) => Err(()),
-                    _ => Ok(()),
+                // Newest wins: never block the learner on a slow reader.
+                let mut m = Arc::clone(&msg);
+                loop {
+                    match s.try_send(m) {
+                        Ok(()) => break Ok(()),
+                        Err(TrySendError::Disconnected(_)) => break Err(()),
+                        Err(TrySendError::Full(back)) => {
+                            let _ = r.try_recv();
+                            m = back;
+                        }
+                    }
                 }
             } else {
                 s.send(Arc::clone(&msg)).map_err(|_| ())
@@ -115,7 +124,7 @@ impl Publisher for LocalPublisher {
             // Forget queues whose subscriber is gone (a finished actor).
             let mut topics = self.hub.topics.lock().expect("hub lock");
             if let Some(state) = topics.get_mut(&self.topic) {
-                state.subscribers.retain(|s| !gone.iter().any(|g| g.same_channel(s)));
+                state.subscribers.retain(|(s, _)| !gone.iter().any(|g| g.same_channel(s)));
             }
         }
         for b in &self.bells {

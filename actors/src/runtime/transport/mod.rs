@@ -101,7 +101,9 @@ impl Topic {
         }
     }
 
-    /// Whether a subscriber that joins late still gets the last message (weights only).
+    /// Whether a subscriber that joins late still gets the last message
+    /// (weights only; iceoryx2 delivers it with the publisher's next send, so
+    /// the runtime starts the inference actor before the learner).
     pub fn keeps_last(&self) -> bool {
         matches!(self, Topic::Weights)
     }
