@@ -191,6 +191,34 @@ struct IcePublisher {
 
 impl Publisher for IcePublisher {
     fn send_with(&mut self, len: usize, fill: &mut dyn FnMut(&mut [u8])) -> Result<(), TransportError> {
+        // A publisher can miss a subscriber that appeared moments before it
+        // (observed with iceoryx2 0.10: the send reaches 0 receivers). On the
+        // topics whose receiver always exists while the run is up, a send that
+        // reached nobody is repeated for a while before it is given up.
+        let must_deliver = matches!(self.topic, Topic::Frames | Topic::Replies(_) | Topic::Fragments);
+        let deadline = std::time::Instant::now() + Duration::from_millis(500);
+        loop {
+            let delivered = self.send_once(len, fill)?;
+            if delivered > 0 || !must_deliver || std::time::Instant::now() >= deadline {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        for bell in &self.bells {
+            // A receiver that has not created its listener yet polls its queues on start.
+            let _ = bell.notify();
+        }
+        Ok(())
+    }
+
+    fn bytes_copied(&self) -> u64 {
+        0
+    }
+}
+
+impl IcePublisher {
+    /// One loan, fill and send; returns the number of receivers reached.
+    fn send_once(&mut self, len: usize, fill: &mut dyn FnMut(&mut [u8])) -> Result<usize, TransportError> {
         let mut sample = self
             .port
             .loan_slice_uninit(len)
@@ -205,16 +233,7 @@ impl Publisher for IcePublisher {
         fill(buf);
         // SAFETY: every byte was initialised above.
         let sample = unsafe { sample.assume_init() };
-        sample.send().map_err(|e| TransportError::new("send", self.topic.name(), format!("{e:?}")))?;
-        for bell in &self.bells {
-            // A receiver that has not created its listener yet polls its queues on start.
-            let _ = bell.notify();
-        }
-        Ok(())
-    }
-
-    fn bytes_copied(&self) -> u64 {
-        0
+        sample.send().map_err(|e| TransportError::new("send", self.topic.name(), format!("{e:?}")))
     }
 }
 

@@ -26,15 +26,12 @@ fn messages_arrive_in_order_without_loss_through_a_small_queue() {
         let mut sub = rx_ep.subscriber(Topic::Fragments, 2).unwrap();
         let mut waiter = rx_ep.waiter().unwrap();
         let t2 = Arc::clone(&t);
-        // iceoryx2 connects a new publisher to the subscribers it finds in the
-        // service; the runtime starts receivers first, and so does this test.
-        std::thread::sleep(Duration::from_millis(100));
         let sender = std::thread::spawn(move || {
             let ep = t2.endpoint(ActorId::Env(0)).expect("sender endpoint");
-            let mut publ = ep.publisher(Topic::Fragments, 4096).expect("sender publisher");
+            let mut publ = ep.publisher(Topic::Fragments, 1024).expect("sender publisher");
             for i in 0..50u32 {
                 // Sizes vary, some beyond the initial maximum.
-                let len = 1000 - (i as usize * 97) % 900;
+                let len = 8 + (i as usize * 97) % 3000;
                 publ.send_with(len, &mut |buf| {
                     buf[..4].copy_from_slice(&i.to_le_bytes());
                     buf[len - 1] = 0xAB;
