@@ -126,7 +126,9 @@ pub fn run(
     let mut best = f64::NEG_INFINITY;
     let mut last_checkpoint = None;
     let started = Instant::now();
-    let start_steps = counters.env_steps;
+    // Steady-state throughput is measured from the end of the first update on,
+    // so actor start-up (process launch, colon meshes) does not count.
+    let mut steady: Option<(Instant, u64)> = None;
     let mut rollout_started = Instant::now();
     let mut learner_s = 0.0;
 
@@ -219,8 +221,15 @@ pub fn run(
         };
         rollout_started = Instant::now();
         let wall = started.elapsed().as_secs_f64();
+        let sps = match steady {
+            Some((t, steps)) => (counters.env_steps - steps) as f64 / t.elapsed().as_secs_f64().max(1e-9),
+            None => {
+                steady = Some((Instant::now(), counters.env_steps));
+                steps as f64 / wall.max(1e-9)
+            }
+        };
         let msg = serde_json::json!({
-            "kind": "update", "it": it, "sps": (counters.env_steps - start_steps) as f64 / wall,
+            "kind": "update", "it": it, "sps": sps,
             "learner_share": learner_s / wall, "max_policy_lag": max_lag, "total_updates": plan.total_updates,
         });
         stats_pub.send_bytes(msg.to_string().as_bytes())?;
