@@ -67,6 +67,13 @@ pub struct FinishedEpisode {
     pub record: EpisodeRecord,
 }
 
+impl FinishedEpisode {
+    /// Centerline progress at the episode's last step, fraction of `L_c` (0 if it had no step recorded).
+    pub fn final_progress(&self) -> f64 {
+        self.record.steps.last().map_or(0.0, |s| s.s_mm as f64 / self.record.colon_length_mm as f64)
+    }
+}
+
 /// A task's dynamic state mid-episode; [`NavTask::restore`] continues bitwise.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TaskState {

@@ -159,6 +159,38 @@ struct EpisodeStat {
     progress: f64,
 }
 
+/// The last [`WINDOW`] finished episodes, summarised as an [`EpisodeWindow`]
+/// (the synchronous trainer's and the actor learner's progress statistics).
+#[derive(Debug, Clone, Default)]
+pub struct RecentEpisodes(VecDeque<EpisodeStat>);
+
+impl RecentEpisodes {
+    /// Records a finished episode: its undiscounted return, length, whether it
+    /// reached the end, and its final centerline progress (fraction of `L_c`).
+    pub fn push(&mut self, episode_return: f64, length: usize, success: bool, progress: f64) {
+        if self.0.len() == WINDOW {
+            self.0.pop_front();
+        }
+        self.0.push_back(EpisodeStat { ret: episode_return, len: length, success, progress });
+    }
+
+    /// Means over the window (all zero when it is empty).
+    pub fn window(&self) -> EpisodeWindow {
+        let n = self.0.len();
+        if n == 0 {
+            return EpisodeWindow::default();
+        }
+        let f = n as f64;
+        EpisodeWindow {
+            n,
+            mean_return: self.0.iter().map(|e| e.ret).sum::<f64>() / f,
+            mean_length: self.0.iter().map(|e| e.len as f64).sum::<f64>() / f,
+            success_rate: self.0.iter().filter(|e| e.success).count() as f64 / f,
+            mean_progress: self.0.iter().map(|e| e.progress).sum::<f64>() / f,
+        }
+    }
+}
+
 /// The synchronous trainer. See the module docs.
 pub struct SyncTrainer {
     cfg: ExperimentConfig,
@@ -171,12 +203,12 @@ pub struct SyncTrainer {
     act: ActOut,
     obs: Vec<f32>,
     counters: Counters,
-    recent: VecDeque<EpisodeStat>,
+    recent: RecentEpisodes,
     baseline: Option<BaselineTraining>,
 }
 
 /// Length of the recent-episode window.
-const WINDOW: usize = 100;
+pub const WINDOW: usize = 100;
 
 impl SyncTrainer {
     /// A fresh run of `cfg` (already validated), all streams derived from `cfg.seed`.
@@ -212,7 +244,7 @@ impl SyncTrainer {
             act: ActOut::default(),
             obs: vec![0.0; n * OBS_DIM],
             counters: Counters::default(),
-            recent: VecDeque::with_capacity(WINDOW),
+            recent: RecentEpisodes::default(),
             baseline,
         })
     }
@@ -312,8 +344,12 @@ impl SyncTrainer {
                 }
                 if let Some(ep) = out.episode {
                     episodes += 1;
-                    let progress = ep.record.steps.last().map_or(0.0, |s| s.s_mm as f64 / ep.record.colon_length_mm as f64);
-                    finished.push(EpisodeStat { ret: ep.episode_return, len: ep.length, success: ep.termination.is_success(), progress });
+                    finished.push(EpisodeStat {
+                        ret: ep.episode_return,
+                        len: ep.length,
+                        success: ep.termination.is_success(),
+                        progress: ep.final_progress(),
+                    });
                 }
             }
             if !final_obs.is_empty() {
@@ -328,7 +364,7 @@ impl SyncTrainer {
             }
             self.buffer.push(&self.obs, &self.act, &rewards, &terminated, &truncated, &bootstrap)?;
             for e in finished.drain(..) {
-                self.push_episode(e);
+                self.recent.push(e.ret, e.len, e.success, e.progress);
             }
         }
         for (e, task) in self.tasks.iter().enumerate() {
@@ -340,13 +376,6 @@ impl SyncTrainer {
         self.counters.env_steps += steps;
         self.counters.episodes += episodes;
         Ok(RolloutStats { steps, episodes, mean_reward: reward_sum / steps as f64, wall_s: start.elapsed().as_secs_f64() })
-    }
-
-    fn push_episode(&mut self, e: EpisodeStat) {
-        if self.recent.len() == WINDOW {
-            self.recent.pop_front();
-        }
-        self.recent.push_back(e);
     }
 
     /// One PPO update on the collected rollout; the acting policy then takes the new weights.
@@ -379,18 +408,7 @@ impl SyncTrainer {
 
     /// The recent-episode window.
     pub fn window(&self) -> EpisodeWindow {
-        let n = self.recent.len();
-        if n == 0 {
-            return EpisodeWindow::default();
-        }
-        let f = n as f64;
-        EpisodeWindow {
-            n,
-            mean_return: self.recent.iter().map(|e| e.ret).sum::<f64>() / f,
-            mean_length: self.recent.iter().map(|e| e.len as f64).sum::<f64>() / f,
-            success_rate: self.recent.iter().filter(|e| e.success).count() as f64 / f,
-            mean_progress: self.recent.iter().map(|e| e.progress).sum::<f64>() / f,
-        }
+        self.recent.window()
     }
 
     /// Env steps, episodes so far.

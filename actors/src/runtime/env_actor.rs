@@ -376,7 +376,7 @@ fn apply_reply(
                     store.frag.bootstrap[(t - 1) * store.m + e] = main.value;
                 }
                 let fin = ending.finish(main.target);
-                let progress = fin.record.steps.last().map_or(0.0, |s| s.s_mm as f64 / fin.record.colon_length_mm as f64);
+                let progress = fin.final_progress();
                 store.frag.episodes.push(EpisodeSummary {
                     env: main.env,
                     episode_return: fin.episode_return,

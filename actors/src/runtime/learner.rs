@@ -4,7 +4,7 @@
 //! on request, on Ctrl-C (drain) and at the end — whenever every fragment of
 //! the rollout carries its env states.
 
-use std::collections::{BTreeMap, VecDeque};
+use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -14,12 +14,12 @@ use colonav::checkpoint::{Checkpoint, CheckpointDir, Counters};
 use colonav::nav::OBS_DIM;
 use colonav::ppo::{PpoLearner, RngState};
 use colonav::task::TaskState;
-use colonav::train::{EpisodeWindow, IterationStats, RolloutStats};
+use colonav::train::{EpisodeWindow, IterationStats, RecentEpisodes, RolloutStats};
 
 use super::RunPlan;
 use super::env_actor::EnvSnapshot;
 use super::transport::{Endpoint, Publisher, Topic};
-use super::wire::{self, ACT, Control, EpisodeSummary, Fragment};
+use super::wire::{self, ACT, Control, Fragment};
 
 /// Name of the per-env state blob (same as the synchronous trainer's).
 pub const TASKS_BLOB: &str = "tasks";
@@ -64,35 +64,6 @@ pub struct LearnerOutcome {
     pub interrupted: bool,
 }
 
-const WINDOW: usize = 100;
-
-/// The recent-episode window (as the synchronous trainer's).
-#[derive(Default)]
-struct Recent(VecDeque<EpisodeSummary>);
-
-impl Recent {
-    fn push(&mut self, e: EpisodeSummary) {
-        if self.0.len() == WINDOW {
-            self.0.pop_front();
-        }
-        self.0.push_back(e);
-    }
-    fn window(&self) -> EpisodeWindow {
-        let n = self.0.len();
-        if n == 0 {
-            return EpisodeWindow::default();
-        }
-        let f = n as f64;
-        EpisodeWindow {
-            n,
-            mean_return: self.0.iter().map(|e| e.episode_return).sum::<f64>() / f,
-            mean_length: self.0.iter().map(|e| e.length as f64).sum::<f64>() / f,
-            success_rate: self.0.iter().filter(|e| e.success).count() as f64 / f,
-            mean_progress: self.0.iter().map(|e| e.progress).sum::<f64>() / f,
-        }
-    }
-}
-
 /// Runs the learner until the last update (or a drain) is checkpointed.
 pub fn run(
     plan: &RunPlan,
@@ -119,7 +90,7 @@ pub fn run(
 
     publish_weights(&learner, &mut *weights_pub)?;
     let mut pending: BTreeMap<u64, Vec<Option<Fragment>>> = BTreeMap::new();
-    let mut recent = Recent::default();
+    let mut recent = RecentEpisodes::default();
     let mut buffer = learner.new_buffer();
     let mut draining = false;
     let mut want_checkpoint = false;
@@ -193,7 +164,7 @@ pub fn run(
             }
             buffer.last_values[k * m..(k + 1) * m].copy_from_slice(&f.last_values);
             for e in &f.episodes {
-                recent.push(*e);
+                recent.push(e.episode_return, e.length as usize, e.success, e.progress);
                 episodes += 1;
             }
             max_lag = max_lag.max(f.max_lag);
