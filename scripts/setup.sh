@@ -4,7 +4,12 @@
 # - fonts-dejavu-core: the TrueType font `colonav report` draws plot text with.
 set -euo pipefail
 have_libclang() {
-    compgen -G "/usr/lib/llvm-*/lib/libclang*.so*" >/dev/null || compgen -G "/usr/lib/x86_64-linux-gnu/libclang*.so*" >/dev/null
+    # bindgen needs libclang *and* clang's headers: the -dev package, not only libclang1.
+    if command -v dpkg-query >/dev/null; then
+        dpkg-query -W -f='${Status}' libclang-dev 2>/dev/null | grep -q "install ok installed"
+    else
+        compgen -G "/usr/lib/llvm-*/lib/libclang.so" >/dev/null
+    fi
 }
 need=()
 have_libclang || need+=(libclang-dev)
