@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 mod runtime;
-pub use runtime::{DepthSource, Engine, Isolation, RuntimeConfig, TransportKind};
+pub use runtime::{Engine, Isolation, RuntimeConfig, TransportKind};
 
 /// A config that cannot be used, with the file and field it concerns.
 #[derive(Debug, Clone, PartialEq)]
@@ -583,7 +583,7 @@ impl ExperimentConfig {
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let dir = std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf());
         cfg.colon.resolve_paths(&dir);
-        cfg.runtime.resolve_paths(&dir);
+        cfg.nav.resolve_paths(&dir);
         Ok(cfg)
     }
 

@@ -12,6 +12,7 @@ pub mod ppo;
 pub mod checkpoint;
 pub mod depth;
 pub mod nav;
+pub mod perception;
 pub mod reward;
 pub mod eval;
 pub mod task;

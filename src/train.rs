@@ -24,7 +24,8 @@ use crate::nav::OBS_DIM;
 use crate::ppo::{ActOut, Policy, PpoError, PpoLearner, RngState, RolloutBuffer, UpdateStats};
 use crate::sim::colon::ColonModel;
 use crate::sim::world::{WorldError, wall_shape};
-use crate::task::{NavTask, TaskError, TaskState};
+use crate::perception::Perception;
+use crate::task::{BatchStepper, NavTask, TaskError, TaskState};
 
 /// Action dimension: `(pitch, yaw, axial)`.
 pub const ACT_DIM: usize = 3;
@@ -54,6 +55,9 @@ pub enum TrainError {
     /// A checkpoint could not be used.
     #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
+    /// The depth network of `nav.depth_source = "model"` could not be loaded.
+    #[error(transparent)]
+    Perception(#[from] crate::perception::PerceptionError),
     /// A checkpoint belongs to a different run setup.
     #[error("checkpoint does not fit this run: {0}")]
     Incompatible(String),
@@ -196,6 +200,8 @@ pub struct SyncTrainer {
     cfg: ExperimentConfig,
     config_toml: String,
     tasks: Vec<NavTask>,
+    stepper: BatchStepper,
+    actions: Vec<[f32; 3]>,
     learner: PpoLearner,
     policy: Policy,
     act_rng: ChaCha8Rng,
@@ -223,9 +229,11 @@ impl SyncTrainer {
         // Mesh paths were made absolute by `ExperimentConfig::load`.
         let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
         let wall = wall_shape(&model)?;
-        let tasks = (0..n)
+        let mut tasks = (0..n)
             .map(|i| NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(cfg.seed, "env", i as u64), true))
             .collect::<Result<Vec<_>, _>>()?;
+        let mut stepper = BatchStepper::new(Perception::from_config(&cfg.nav)?);
+        stepper.perceive(&mut tasks)?;
         let mut learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
         let baseline = BaselineTraining::new(cfg)?;
         if let (Some(b), true) = (&baseline, pretrain) {
@@ -237,6 +245,8 @@ impl SyncTrainer {
             cfg: cfg.clone(),
             config_toml: cfg.to_toml_string(),
             tasks,
+            stepper,
+            actions: vec![[0.0; 3]; n],
             learner,
             policy,
             act_rng: ChaCha8Rng::seed_from_u64(derive_seed(cfg.seed, "actions", 0)),
@@ -279,6 +289,7 @@ impl SyncTrainer {
                 return Err(TrainError::Incompatible(format!("env {i}: empty robot trail")));
             }
         }
+        t.stepper.perceive(&mut t.tasks)?;
         if let Some(b) = &mut t.baseline {
             let blob = ckpt.blob(BASELINE_BLOB).ok_or_else(|| TrainError::Incompatible("no baseline state (λ, visit counts)".into()))?;
             let state = serde_json::from_slice(blob)
@@ -328,9 +339,11 @@ impl SyncTrainer {
             }
             self.policy.act(&self.obs, &mut self.act_rng, &mut self.act)?;
             final_obs.clear();
-            for (e, task) in self.tasks.iter_mut().enumerate() {
-                let a = &self.act.actions[e * ACT_DIM..(e + 1) * ACT_DIM];
-                let out = task.step([a[0], a[1], a[2]])?;
+            for (e, a) in self.actions.iter_mut().enumerate() {
+                a.copy_from_slice(&self.act.actions[e * ACT_DIM..(e + 1) * ACT_DIM]);
+            }
+            let outs = self.stepper.step(&mut self.tasks, &self.actions)?;
+            for (e, (task, out)) in self.tasks.iter().zip(outs).enumerate() {
                 rewards[e] = out.reward.total;
                 reward_sum += out.reward.total as f64;
                 if let Some(b) = &mut self.baseline {
@@ -471,11 +484,15 @@ pub fn evaluate_with(
     let wall = wall_shape(&model)?;
     let mut metrics = Vec::with_capacity(episodes);
     let mut records = Vec::new();
+    let mut stepper = BatchStepper::new(Perception::from_config(&cfg.nav)?);
     for k in 0..episodes {
-        let mut task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(seed, "eval", k as u64), true)?;
+        let task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(seed, "eval", k as u64), true)?;
+        let mut one = [task];
+        stepper.perceive(&mut one)?;
         loop {
-            let a = act(&task, k)?;
-            if let Some(ep) = task.step(a)?.episode {
+            let a = act(&one[0], k)?;
+            let step = stepper.step(&mut one, &[a])?.pop().expect("one task, one step");
+            if let Some(ep) = step.episode {
                 metrics.push(episode_metrics(&ep.record, &cfg.eval));
                 if k < keep_records {
                     records.push(ep.record);
@@ -531,21 +548,6 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
 ) -> Result<(Vec<EpisodeMetrics>, EvalSummary), TrainError> {
-    let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
-    let wall = wall_shape(&model)?;
-    let mut metrics = Vec::with_capacity(episodes);
-    let mut out = ActOut::default();
-    for k in 0..episodes {
-        let mut task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(seed, "eval", k as u64), true)?;
-        loop {
-            policy.act_deterministic(&task.observation(), &mut out)?;
-            let a = [out.actions[0], out.actions[1], out.actions[2]];
-            if let Some(ep) = task.step(a)?.episode {
-                metrics.push(episode_metrics(&ep.record, &cfg.eval));
-                break;
-            }
-        }
-    }
-    let summary = summarize(&metrics);
-    Ok((metrics, summary))
+    let run = evaluate_policy(cfg, policy, episodes, seed, 0)?;
+    Ok((run.metrics, run.summary))
 }

@@ -69,3 +69,48 @@ fn resume_with_another_config_is_refused_naming_the_hash() {
     let err = SyncTrainer::resume(&other, ckpt).err().expect("must refuse").to_string();
     assert!(err.contains("config hash") && err.contains("seed (9 → 10)"), "{err}");
 }
+
+/// `nav.depth_source = "model"`: the targets come from a depth network, the
+/// run differs from a ground-truth run, resumes bitwise (the restored envs'
+/// targets are re-perceived by the network) and evaluates with the network too.
+#[test]
+fn learned_depth_run_differs_from_ground_truth_and_resumes_bitwise() {
+    use colonav::depth::{DepthAnything, DepthModelConfig};
+    use colonav::nav::DepthSource;
+    const K: usize = 2;
+    let dir = std::env::temp_dir().join(format!("colonav-resume-depth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let device = burn::tensor::Device::flex();
+    let net = DepthAnything::init(&DepthModelConfig::tiny(), 3, &device).unwrap();
+    let weights = dir.join("tiny-depth.safetensors");
+    std::fs::write(&weights, colonav::depth::weights::encode_model(&net, Default::default(), Default::default())).unwrap();
+    let gt_cfg = cfg();
+    let mut cfg = cfg();
+    cfg.nav.depth_source = DepthSource::Model;
+    cfg.nav.depth_weights = Some(weights);
+    cfg.validate().unwrap();
+
+    let mut straight = SyncTrainer::new(&cfg).unwrap();
+    let mut gt = SyncTrainer::new(&gt_cfg).unwrap();
+    for _ in 0..2 * K {
+        straight.iteration().unwrap();
+        gt.iteration().unwrap();
+    }
+    assert_ne!(straight.checkpoint().learner, gt.checkpoint().learner, "the network's targets must change the run");
+
+    let mut first = SyncTrainer::new(&cfg).unwrap();
+    for _ in 0..K {
+        first.iteration().unwrap();
+    }
+    let mut resumed = SyncTrainer::resume(&cfg, first.checkpoint()).unwrap();
+    for _ in 0..K {
+        resumed.iteration().unwrap();
+    }
+    assert_eq!(straight.checkpoint().to_bytes(), resumed.checkpoint().to_bytes());
+
+    let mut policy = colonav::ppo::Policy::new(resumed.learner().policy_weights()).unwrap();
+    let run = colonav::train::evaluate_policy(&cfg, &mut policy, 1, 7, 1).unwrap();
+    assert_eq!(run.metrics.len(), 1);
+    assert!(run.records[0].steps.iter().all(|s| s.d_px.is_finite()));
+    std::fs::remove_dir_all(&dir).ok();
+}

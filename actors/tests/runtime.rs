@@ -241,15 +241,15 @@ fn the_inference_actor_can_take_depth_from_a_network() {
     let weights = d.join("tiny-depth.safetensors");
     fs::write(&weights, colonav::depth::weights::encode_model(&model, Default::default(), Default::default())).unwrap();
     let cfg = d.join("net.toml");
-    fs::write(&cfg, format!("{TINY}depth_source = \"model\"\ndepth_weights = \"{}\"\n", weights.display())).unwrap();
+    fs::write(&cfg, format!("{TINY}[nav]\ndepth_source = \"model\"\ndepth_weights = \"{}\"\n", weights.display())).unwrap();
     let out = d.join("run");
     let o = train(&cfg, &out, &["--max-updates", "2"]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("2 updates"), "{}", stderr(&o));
     // Without weights the config is rejected with the field named.
-    fs::write(&cfg, format!("{TINY}depth_source = \"model\"\n")).unwrap();
+    fs::write(&cfg, format!("{TINY}[nav]\ndepth_source = \"model\"\n")).unwrap();
     let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", d.join("r2").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
-    assert!(stderr(&o).contains("runtime.depth_weights"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("nav.depth_weights"), "{}", stderr(&o));
 }
 
 #[test]

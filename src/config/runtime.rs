@@ -3,8 +3,6 @@
 //! the maths of an update: with `max_policy_lag = 0` a run is on-policy
 //! exactly as the synchronous trainer.
 
-use std::path::PathBuf;
-
 use serde::{Deserialize, Serialize};
 
 use super::check_count;
@@ -43,17 +41,6 @@ pub enum TransportKind {
     Crossbeam,
 }
 
-/// Where the inference actor gets the depth map it extracts the navigation target from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum DepthSource {
-    /// The renderer's ground-truth depth (upper bound; default).
-    #[default]
-    GroundTruth,
-    /// DepthColNet's prediction from the RGB frame (`runtime.depth_weights`).
-    Model,
-}
-
 /// The `[runtime]` section. See the module docs.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -75,10 +62,6 @@ pub struct RuntimeConfig {
     /// 0 = strictly on-policy (env actors wait for the new weights at each
     /// rollout boundary); then a run does not depend on actor counts or timing.
     pub max_policy_lag: u64,
-    /// Depth for the navigation target.
-    pub depth_source: DepthSource,
-    /// DepthColNet weights for `depth_source = "model"` (our checkpoint or safetensors).
-    pub depth_weights: Option<PathBuf>,
     /// Log every this many steps of env 0's frames (RGB, depth, target, pose)
     /// to the run's MCAP file; 0 = none, ≤ 1e6.
     pub log_frame_every: u64,
@@ -98,8 +81,6 @@ impl Default for RuntimeConfig {
             max_batch: 0,
             max_wait_us: 2_000,
             max_policy_lag: 0,
-            depth_source: DepthSource::GroundTruth,
-            depth_weights: None,
             log_frame_every: 50,
             heartbeat_timeout_s: 30.0,
             max_restarts: 3,
@@ -122,9 +103,6 @@ impl RuntimeConfig {
             return Err(("runtime.max_wait_us".into(), format!("= {} is outside [0, 1000000]", self.max_wait_us)));
         }
         check_count("runtime.max_policy_lag", self.max_policy_lag as usize, 0, 8)?;
-        if self.depth_source == DepthSource::Model && self.depth_weights.is_none() {
-            return Err(("runtime.depth_weights".into(), "is required when runtime.depth_source = \"model\"".into()));
-        }
         check_count("runtime.log_frame_every", self.log_frame_every as usize, 0, 1_000_000)?;
         super::check_range("runtime.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.0, 3600.0, false)?;
         check_count("runtime.max_restarts", self.max_restarts as usize, 0, 1000)?;
@@ -135,13 +113,6 @@ impl RuntimeConfig {
             ));
         }
         Ok(())
-    }
-
-    /// Makes a relative `depth_weights` path relative to `dir` (the config file's directory).
-    pub(crate) fn resolve_paths(&mut self, dir: &std::path::Path) {
-        if let Some(p) = self.depth_weights.as_mut().filter(|p| p.is_relative()) {
-            *p = dir.join(&*p);
-        }
     }
 
     /// Envs per env actor.

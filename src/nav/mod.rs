@@ -58,6 +58,18 @@ pub enum LevelRegion {
     Band,
 }
 
+/// Where the depth map of the navigation target comes from (`nav.depth_source`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthSource {
+    /// The renderer's ground-truth depth (the upper bound; default).
+    #[default]
+    GroundTruth,
+    /// DepthColNet's prediction from the RGB frame (`nav.depth_weights`); see
+    /// [`crate::perception::Perception`].
+    Model,
+}
+
 /// `[nav]`: navigation target, observation and forward gate.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -84,6 +96,14 @@ pub struct NavConfig {
     /// Dark-lumen heuristic: fraction of the darkest (blurred) pixels that may
     /// form the lumen blob, in (0, 1].
     pub dark_percentile: f32,
+    /// Depth for the depth-quantile target: `ground_truth` (default) or
+    /// `model` (the paper's pipeline: RGB → DepthColNet → depth → target).
+    /// Part of the MDP (rewards and observations follow it), so part of the
+    /// config a checkpoint must match.
+    pub depth_source: DepthSource,
+    /// DepthColNet weights for `depth_source = "model"`: our checkpoint or an
+    /// imported safetensors file; relative to the config file's directory.
+    pub depth_weights: Option<std::path::PathBuf>,
 }
 
 impl Default for NavConfig {
@@ -97,6 +117,8 @@ impl Default for NavConfig {
             literal_paper_delta: true,
             dark_blur_radius: 2,
             dark_percentile: 0.05,
+            depth_source: DepthSource::GroundTruth,
+            depth_weights: None,
         }
     }
 }
@@ -110,7 +132,25 @@ impl NavConfig {
         check_range("nav.gate_threshold", self.gate_threshold, 0.0, 1.0, false)?;
         check_count("nav.dark_blur_radius", self.dark_blur_radius, 0, 64)?;
         check_range("nav.dark_percentile", self.dark_percentile, 0.0, 1.0, false)?;
+        if self.depth_source == DepthSource::Model {
+            if self.depth_weights.is_none() {
+                return Err(("nav.depth_weights".into(), "is required when nav.depth_source = \"model\"".into()));
+            }
+            if self.target == TargetMethod::DarkLumen {
+                return Err((
+                    "nav.depth_source".into(),
+                    "= \"model\" has no effect with nav.target = \"dark_lumen\" (the dark-lumen target reads only RGB)".into(),
+                ));
+            }
+        }
         Ok(())
+    }
+
+    /// Makes a relative `depth_weights` path relative to `dir` (the config file's directory).
+    pub fn resolve_paths(&mut self, dir: &std::path::Path) {
+        if let Some(p) = self.depth_weights.as_mut().filter(|p| p.is_relative()) {
+            *p = dir.join(&*p);
+        }
     }
 }
 
@@ -276,6 +316,18 @@ mod tests {
         let c = NavConfig::default();
         c.validate().unwrap();
         assert_eq!((c.levels, c.level, c.gate_threshold), (20, 8, 0.35));
+    }
+
+    #[test]
+    fn model_depth_needs_weights_and_a_depth_target() {
+        let c = NavConfig { depth_source: DepthSource::Model, ..NavConfig::default() };
+        assert_eq!(c.validate().unwrap_err().0, "nav.depth_weights");
+        let c = NavConfig { depth_weights: Some("w.safetensors".into()), target: TargetMethod::DarkLumen, ..c };
+        assert_eq!(c.validate().unwrap_err().0, "nav.depth_source");
+        let mut c = NavConfig { target: TargetMethod::DepthQuantile, ..c };
+        c.validate().unwrap();
+        c.resolve_paths(std::path::Path::new("/cfg"));
+        assert_eq!(c.depth_weights.as_deref(), Some(std::path::Path::new("/cfg/w.safetensors")));
     }
 
     #[test]

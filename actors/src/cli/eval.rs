@@ -6,6 +6,7 @@ use anyhow::Context;
 use clap::Args;
 use colonav::checkpoint::Checkpoint;
 use colonav::config::{ColonModelName, ExperimentConfig};
+use colonav::nav::DepthSource;
 use colonav::ppo::Policy;
 use colonav::baselines::expert::Expert;
 use colonav::train::{evaluate, evaluate_controller};
@@ -27,6 +28,15 @@ pub struct EvalArgs {
     /// Built-in colon model to evaluate on (default: the training model).
     #[arg(long, value_parser = super::parse_model)]
     model: Option<ColonModelName>,
+    /// Evaluate with the navigation target from this DepthColNet weight file
+    /// (sets `nav.depth_source = "model"`; e.g. a policy trained on
+    /// ground-truth depth, deployed on predicted depth).
+    #[arg(long, conflicts_with = "ground_truth_depth")]
+    depth_weights: Option<PathBuf>,
+    /// Evaluate with the navigation target from ground-truth depth, whatever
+    /// the policy was trained with.
+    #[arg(long)]
+    ground_truth_depth: bool,
     /// Number of episodes.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     episodes: u64,
@@ -50,13 +60,27 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     if let Some(m) = a.model {
         cfg.colon.set_builtin(m);
     }
+    if let Some(w) = &a.depth_weights {
+        cfg.nav.depth_source = DepthSource::Model;
+        cfg.nav.depth_weights = Some(std::path::absolute(w).unwrap_or_else(|_| w.clone()));
+    }
+    if a.ground_truth_depth {
+        cfg.nav.depth_source = DepthSource::GroundTruth;
+    }
+    if let Err((field, msg)) = cfg.validate() {
+        anyhow::bail!("{}: {field} {msg}", path.display());
+    }
     let mut policy = Policy::new(colonav::ppo::PolicyWeights {
         version: ckpt.learner.updates,
         ..ckpt_weights(&ckpt, &cfg)
     })?;
     let (episodes, summary) = evaluate(&cfg, &mut policy, a.episodes as usize, a.seed)?;
     write_episodes(a.out.as_deref(), &episodes)?;
-    println!("evaluated {} episodes on {} (policy version {})", a.episodes, cfg.colon.label(), ckpt.learner.updates);
+    let depth = match (&cfg.nav.depth_source, &cfg.nav.depth_weights) {
+        (DepthSource::Model, Some(w)) => format!("DepthColNet depth {}", w.display()),
+        _ => "ground-truth depth".to_string(),
+    };
+    println!("evaluated {} episodes on {} with {depth} (policy version {})", a.episodes, cfg.colon.label(), ckpt.learner.updates);
     println!("{summary}");
     Ok(())
 }

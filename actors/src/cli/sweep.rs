@@ -28,6 +28,7 @@ use colonav::baselines::expert::Expert;
 use colonav::checkpoint::{Checkpoint, CheckpointDir, write_atomic};
 use colonav::config::{ColonModelName, ExperimentConfig};
 use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary};
+use colonav::nav::DepthSource;
 use colonav::ppo::Policy;
 use colonav::reward::RewardConfig;
 use colonav::sim::colon::ColonModel;
@@ -50,7 +51,9 @@ pub struct SweepArgs {
     list: bool,
 }
 
-/// Which trainer runs a cell. The actor runtime will be a second engine.
+/// Which trainer runs a cell. Cells run side by side with `--jobs`; within a
+/// cell the synchronous trainer is bitwise reproducible, so a resumed sweep
+/// gives the same rows.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Engine {
@@ -224,6 +227,7 @@ fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize
         .with_context(|| format!("{}: variant `{}` (config and overrides)", sweep_path.display(), variant.name))?;
     let cfg_dir = std::path::absolute(file.parent().unwrap_or(Path::new("."))).unwrap_or_default();
     cfg.colon.resolve_paths(&cfg_dir);
+    cfg.nav.resolve_paths(&cfg_dir);
     if let Some(k) = variant.reward_stage {
         let st = RewardConfig::ablation_stage(k);
         let r = &mut cfg.reward;
@@ -280,8 +284,16 @@ pub struct DoneFile {
     pub commit: String,
 }
 
+/// FNV-1a of the resolved config text and, with `nav.depth_source = "model"`,
+/// of the depth network's weight bytes: retraining the network reruns its cells.
 fn config_hash(cfg: &ExperimentConfig) -> String {
-    format!("{:016x}", colonav::ppo::codec::fnv1a64(cfg.to_toml_string().as_bytes()))
+    let mut h = colonav::ppo::codec::Fnv1a64::new();
+    h.write(cfg.to_toml_string().as_bytes());
+    if let (DepthSource::Model, Some(w)) = (cfg.nav.depth_source, &cfg.nav.depth_weights) {
+        // An unreadable file hashes as empty here; training then names it.
+        h.write(&std::fs::read(w).unwrap_or_default());
+    }
+    format!("{:016x}", h.finish())
 }
 
 /// Runs the sweep.

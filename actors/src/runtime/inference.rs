@@ -16,7 +16,7 @@ use colonav::nav::{NavScratch, NavTarget, OBS_DIM, TargetSource, observation};
 use colonav::ppo::{ActOut, Policy, PolicyWeights};
 
 use super::RunPlan;
-use super::perception::Perception;
+use super::perception::FramePerception;
 use super::transport::{Endpoint, Publisher, Topic};
 use super::wire::{self, ACT, Control, FrameLayout, ReplyHeader, ReplySlot, RequestKind, SlotKind};
 
@@ -68,7 +68,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
     let mut waiter = ep.waiter()?;
     on_ready();
 
-    let mut perception = Perception::new(cfg).context("inference: perception")?;
+    let mut perception = FramePerception::new(cfg)?;
     let mut scratch = NavScratch::new();
     let mut policy: Option<Policy> = None;
     let mut pending: VecDeque<Request> = VecDeque::new();
@@ -204,7 +204,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
 /// Reads one request in place: perceives each frame (or takes the sent observations).
 fn perceive_request(
     buf: &[u8],
-    perception: &mut Perception,
+    perception: &mut FramePerception,
     scratch: &mut NavScratch,
     cfg: &colonav::config::ExperimentConfig,
     stats: &mut InferenceStats,

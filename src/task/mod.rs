@@ -11,8 +11,14 @@
 //! 5. termination is checked (end reached, too many collision steps, horizon);
 //!    a finished episode is recorded and the env reset.
 //!
-//! Depth for the target comes from the renderer's ground truth here; the actor
-//! runtime can instead pass the frame through a depth network.
+//! [`NavTask::step`] takes depth for the target from the renderer's ground
+//! truth; [`batch::BatchStepper`] steps many tasks with any
+//! [`crate::perception::Perception`] (e.g. DepthColNet), and the actor runtime
+//! uses the split step ([`NavTask::advance`], then [`NavTask::complete`]).
+
+pub mod batch;
+
+pub use batch::BatchStepper;
 
 use std::sync::Arc;
 
@@ -159,9 +165,21 @@ impl NavTask {
         self.record = EpisodeRecord { colon_length_mm: self.env.model().length(), ..EpisodeRecord::default() };
     }
 
-    /// Renders the tip camera and extracts the navigation target.
-    fn perceive(&mut self) -> Result<(), TaskError> {
+    /// Renders the tip camera into the task's frame ([`NavTask::frame`])
+    /// without extracting a target (see [`batch::BatchStepper`]).
+    pub fn render(&mut self) -> Result<(), TaskError> {
         self.env.render(&mut self.rgb, &mut self.depth)?;
+        Ok(())
+    }
+
+    /// The task's `[nav]` settings.
+    pub fn nav(&self) -> &NavConfig {
+        &self.nav
+    }
+
+    /// Renders the tip camera and extracts the navigation target from ground-truth depth.
+    fn perceive(&mut self) -> Result<(), TaskError> {
+        self.render()?;
         let cam = self.env.camera();
         let input = TargetInput {
             width: cam.width as usize,

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# The DepthColNet weights the learned-depth navigation runs use
+# (configs/baselines/ours_depthcolnet.toml reads
+# runs/depth/depth_c0_depthcolnet/last.safetensors): the same data, seeds and
+# configs as experiments/depth/run_all.sh, only the two trainings needed —
+# the foundation on a procedural colon, then DepthColNet (adapters + CDEB +
+# decoder) adapted on C0. Skips what already exists; each training resumes
+# from its checkpoint if interrupted.
+#   bash experiments/navigation/depth_model.sh [path/to/colonav]
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+cd "$ROOT"
+BIN="${1:-target/release/colonav}"
+mkdir -p data/depth
+
+gen() { # name args...
+  local name=$1; shift
+  [ -f "data/depth/$name/manifest.jsonl" ] && [ "$(wc -l < "data/depth/$name/manifest.jsonl")" -gt 0 ] && return
+  "$BIN" datagen "$@" --out "data/depth/$name" --jobs 2
+}
+gen foundation_proc --config configs/colon_procedural.toml --count 1200 --seed 11
+gen c0_train --model c0 --count 1000 --seed 21
+gen c0_val   --model c0 --count 200  --seed 22
+
+# A finished training resumes at its last step and returns at once.
+"$BIN" depth-train --config configs/depth_foundation.toml --quiet
+"$BIN" depth-train --config configs/depth_c0_depthcolnet.toml --quiet
+"$BIN" depth-eval --weights runs/depth/depth_c0_depthcolnet/last.safetensors --data data/depth/c0_val

@@ -1,0 +1,208 @@
+//! Perception: the depth map the navigation target is extracted from
+//! (`nav.depth_source`) — the renderer's ground truth, or DepthColNet's
+//! prediction from the RGB frame (the paper's pipeline: RGB → DepthColNet →
+//! depth → quantile target). Both engines and the evaluation go through here,
+//! so a policy is trained and evaluated on the same perception.
+//!
+//! A network's output only has to order pixels by depth: the quantile levels
+//! of [`crate::nav::depth_quantile_target`] are invariant to its (unknown)
+//! scale and shift-free monotone maps. Disparity outputs (imported Depth
+//! Anything weights) are turned into depth as `1/(max(d, 0) + ε)` first,
+//! because disparity orders pixels the other way round.
+//!
+//! The model runs on the CPU with a fixed thread count, so its output — and
+//! with it a run — is deterministic given the weights.
+
+use std::path::PathBuf;
+
+use crate::depth::{DepthError, DepthModel, OutputKind};
+use crate::nav::{DepthSource, NavConfig, NavError, NavScratch, NavTarget, TargetInput, extract_target};
+
+/// `ε` of the disparity → depth conversion `1/(d + ε)`.
+pub const DISPARITY_EPS: f32 = 1e-6;
+
+/// The depth network named by `nav.depth_weights` could not be loaded.
+#[derive(Debug, thiserror::Error)]
+#[error("nav.depth_weights = {}: {source}", path.display())]
+pub struct PerceptionError {
+    /// The weight file.
+    pub path: PathBuf,
+    /// Why it did not load.
+    #[source]
+    pub source: DepthError,
+}
+
+/// The depth source of a set of tasks. See the module docs.
+pub enum Perception {
+    /// Ground-truth depth as rendered.
+    GroundTruth,
+    /// DepthColNet on the RGB frames, one forward pass per batch of frames.
+    Model {
+        /// The network.
+        model: Box<DepthModel>,
+        /// Predicted depth of the current batch, `[n, h, w]`.
+        depth: Vec<f32>,
+    },
+}
+
+impl Perception {
+    /// The perception `nav.depth_source` selects; loads the weights for `model`.
+    pub fn from_config(nav: &NavConfig) -> Result<Self, PerceptionError> {
+        match nav.depth_source {
+            DepthSource::GroundTruth => Ok(Perception::GroundTruth),
+            DepthSource::Model => {
+                // `NavConfig::validate` guarantees the path.
+                let path = nav.depth_weights.clone().unwrap_or_default();
+                let model = DepthModel::load(&path).map_err(|source| PerceptionError { path, source })?;
+                Ok(Perception::model(model))
+            }
+        }
+    }
+
+    /// A model perception around an already built network.
+    pub fn model(model: DepthModel) -> Self {
+        Perception::Model { model: Box::new(model), depth: Vec::new() }
+    }
+
+    /// `true` for ground-truth depth.
+    pub fn is_ground_truth(&self) -> bool {
+        matches!(self, Perception::GroundTruth)
+    }
+
+    /// The navigation targets of a batch of `width × height` frames:
+    /// `rgb[i]` RGB8 bytes, `depth[i]` the ground-truth depth in mm (read only
+    /// by [`Perception::GroundTruth`]); with [`Perception::Model`] one forward
+    /// pass predicts every frame's depth from its RGB first.
+    pub fn targets(
+        &mut self,
+        nav: &NavConfig,
+        width: usize,
+        height: usize,
+        rgb: &[&[u8]],
+        depth: &[&[f32]],
+        scratch: &mut NavScratch,
+    ) -> Result<Vec<NavTarget>, NavError> {
+        match self {
+            Perception::GroundTruth => rgb
+                .iter()
+                .zip(depth)
+                .map(|(r, d)| extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch))
+                .collect(),
+            Perception::Model { model, depth: pred } => {
+                let px = width * height;
+                if let Some(bad) = rgb.iter().find(|r| r.len() != 3 * px) {
+                    return Err(NavError::BadSize { what: "rgb", got: bad.len(), expected: 3 * px, width, height });
+                }
+                pred.resize(rgb.len() * px, 0.0);
+                if !rgb.is_empty() {
+                    model.predict_batch(rgb, width, height, pred);
+                }
+                if model.model.cfg.output == OutputKind::Disparity {
+                    for d in pred.iter_mut() {
+                        *d = 1.0 / (d.max(0.0) + DISPARITY_EPS);
+                    }
+                }
+                rgb.iter()
+                    .enumerate()
+                    .map(|(i, r)| {
+                        let d = &pred[i * px..(i + 1) * px];
+                        extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch)
+                    })
+                    .collect()
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::depth::{DepthAnything, DepthModelConfig};
+    use burn::tensor::Device;
+    use crate::nav::{TargetMethod, depth_quantile_target};
+
+    fn tiny_model(output: OutputKind) -> DepthModel {
+        let device = Device::flex();
+        let mut cfg = DepthModelConfig::tiny();
+        cfg.output = output;
+        DepthModel::new(DepthAnything::init(&cfg, 3, &device).unwrap(), device)
+    }
+
+    fn frame(w: usize, h: usize, k: usize) -> Vec<u8> {
+        (0..w * h * 3).map(|i| ((i * (k + 5) + 17 * k) % 251) as u8).collect()
+    }
+
+    #[test]
+    fn ground_truth_targets_equal_extract_target_frame_by_frame() {
+        let nav = NavConfig::default();
+        let (w, h) = (12, 10);
+        let depths: Vec<Vec<f32>> = (0..3).map(|k| (0..w * h).map(|i| ((i * (k + 2)) % 37) as f32 + 1.0).collect()).collect();
+        let rgbs: Vec<Vec<u8>> = (0..3).map(|k| frame(w, h, k)).collect();
+        let mut p = Perception::GroundTruth;
+        let mut scratch = NavScratch::new();
+        let r: Vec<&[u8]> = rgbs.iter().map(Vec::as_slice).collect();
+        let d: Vec<&[f32]> = depths.iter().map(Vec::as_slice).collect();
+        let got = p.targets(&nav, w, h, &r, &d, &mut scratch).unwrap();
+        for (k, t) in got.iter().enumerate() {
+            let want = depth_quantile_target(&depths[k], w, h, nav.levels, nav.level, nav.region, &mut scratch);
+            assert_eq!(*t, want);
+        }
+    }
+
+    #[test]
+    fn model_targets_come_from_the_predicted_depth_not_the_ground_truth() {
+        let nav = NavConfig::default();
+        let (w, h) = (20, 16);
+        let model = tiny_model(OutputKind::Depth);
+        let rgbs: Vec<Vec<u8>> = (0..2).map(|k| frame(w, h, k)).collect();
+        let r: Vec<&[u8]> = rgbs.iter().map(Vec::as_slice).collect();
+        let mut pred = vec![0.0; 2 * w * h];
+        model.predict_batch(&r, w, h, &mut pred);
+        let mut scratch = NavScratch::new();
+        let want: Vec<NavTarget> = (0..2)
+            .map(|k| depth_quantile_target(&pred[k * w * h..(k + 1) * w * h], w, h, nav.levels, nav.level, nav.region, &mut scratch))
+            .collect();
+        // Ground truth that would give a different answer: ignored by the model path.
+        let gt: Vec<Vec<f32>> = (0..2).map(|_| (0..w * h).map(|i| (i % w) as f32 + 1.0).collect()).collect();
+        let d: Vec<&[f32]> = gt.iter().map(Vec::as_slice).collect();
+        let mut p = Perception::model(model);
+        assert!(!p.is_ground_truth());
+        assert_eq!(p.targets(&nav, w, h, &r, &d, &mut scratch).unwrap(), want);
+    }
+
+    #[test]
+    fn disparity_output_is_inverted_before_the_quantiles() {
+        let nav = NavConfig::default();
+        let (w, h) = (20, 16);
+        let model = tiny_model(OutputKind::Disparity);
+        let rgb = frame(w, h, 1);
+        let mut disp = vec![0.0; w * h];
+        model.predict_batch(&[&rgb], w, h, &mut disp);
+        let depth: Vec<f32> = disp.iter().map(|d| 1.0 / (d.max(0.0) + DISPARITY_EPS)).collect();
+        let mut scratch = NavScratch::new();
+        let want = depth_quantile_target(&depth, w, h, nav.levels, nav.level, nav.region, &mut scratch);
+        let mut p = Perception::model(model);
+        let got = p.targets(&nav, w, h, &[&rgb], &[&[]], &mut scratch).unwrap();
+        assert_eq!(got, vec![want]);
+    }
+
+    #[test]
+    fn a_wrongly_sized_frame_is_an_error_not_a_panic() {
+        let mut p = Perception::model(tiny_model(OutputKind::Depth));
+        let nav = NavConfig { target: TargetMethod::DepthQuantile, ..NavConfig::default() };
+        let err = p.targets(&nav, 8, 8, &[&[0u8; 10]], &[&[]], &mut NavScratch::new()).unwrap_err();
+        assert!(matches!(err, NavError::BadSize { what: "rgb", got: 10, expected: 192, .. }), "{err:?}");
+    }
+
+    #[test]
+    fn a_missing_weight_file_names_the_field_and_the_path() {
+        let nav = NavConfig {
+            depth_source: DepthSource::Model,
+            depth_weights: Some("/nonexistent/weights.safetensors".into()),
+            ..NavConfig::default()
+        };
+        let err = Perception::from_config(&nav).err().expect("missing file");
+        let msg = err.to_string();
+        assert!(msg.starts_with("nav.depth_weights = /nonexistent/weights.safetensors: "), "{msg}");
+    }
+}
