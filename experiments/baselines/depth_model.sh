@@ -6,10 +6,11 @@
 # the foundation on a procedural colon, then DepthColNet (adapters + CDEB +
 # decoder) adapted on C0. Skips what already exists; each training resumes
 # from its checkpoint if interrupted.
-#   bash experiments/navigation/depth_model.sh [path/to/colonav]
+#   bash experiments/baselines/depth_model.sh [path/to/colonav]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
+if [ $# -eq 0 ]; then cargo build --release -p colonav-actors --quiet; fi
 BIN="${1:-target/release/colonav}"
 mkdir -p data/depth
 
