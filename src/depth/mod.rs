@@ -21,6 +21,7 @@ pub mod npy;
 pub mod paths;
 pub mod predict;
 pub mod resize;
+pub mod target_metrics;
 pub mod train;
 pub mod train_config;
 pub mod vit;

@@ -5,6 +5,8 @@
 //! 2. forward + SILog; 3. backward; 4. AdamW on the trainable parameters
 //! (host-side, state keyed by parameter name, so it checkpoints as tensors).
 
+use crate::nav::NavConfig;
+use super::target_metrics::{TargetAccumulator, TargetAgreement};
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -328,9 +330,24 @@ fn flip_rows<T: Copy>(v: &mut [T], w: usize, h: usize, c: usize) {
 /// predicted at the model's input size and resized back; disparity outputs are
 /// inverted (`1/max(y, 1e-6)`) before median scaling.
 pub fn evaluate(model: &DepthAnything, device: &Device, set: &DepthSet, max: Option<usize>, batch: usize) -> Result<DepthMetrics, DepthError> {
+    Ok(evaluate_with_targets(model, device, set, max, batch, None)?.0)
+}
+
+/// [`evaluate`] that also compares the navigation targets of the predicted
+/// and the ground-truth depth under `nav` ([`TargetAgreement`]; `None`
+/// skips it).
+pub fn evaluate_with_targets(
+    model: &DepthAnything,
+    device: &Device,
+    set: &DepthSet,
+    max: Option<usize>,
+    batch: usize,
+    nav: Option<&NavConfig>,
+) -> Result<(DepthMetrics, Option<TargetAgreement>), DepthError> {
     let n = max.map_or(set.len(), |m| m.min(set.len()));
     let (w, h) = set.size();
     let mut acc = MetricsAccumulator::default();
+    let mut targets = TargetAccumulator::default();
     let mut start = 0;
     while start < n {
         let end = (start + batch.max(1)).min(n);
@@ -344,10 +361,13 @@ pub fn evaluate(model: &DepthAnything, device: &Device, set: &DepthSet, max: Opt
                 p.iter_mut().for_each(|v| *v = 1.0 / v.max(1e-6));
             }
             acc.add(&p, &s.depth_mm);
+            if let Some(nav) = nav {
+                targets.add(nav, w, h, &p, &s.depth_mm)?;
+            }
         }
         start = end;
     }
-    Ok(acc.mean())
+    Ok((acc.mean(), nav.map(|_| targets.summary())))
 }
 
 /// Path of the checkpoint a run directory holds.

@@ -13,7 +13,8 @@ use colonav::datagen::{decode_png, encode_rgb_png};
 use colonav::depth::colormap::colorize;
 use colonav::depth::dataset::DepthSet;
 use colonav::depth::npy::encode_f32;
-use colonav::depth::train::{DepthTrainer, evaluate};
+use colonav::depth::train::{DepthTrainer, evaluate_with_targets};
+use colonav::nav::NavConfig;
 use colonav::depth::train_config::DepthTrainConfig;
 use colonav::depth::{DepthModel, OutputKind};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -181,16 +182,22 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Evaluates a model on held-out sets (per-image median scaling).
+/// Evaluates a model on held-out sets: pixel metrics (per-image median
+/// scaling) and the agreement of the navigation targets (default `[nav]`).
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let model = DepthModel::load(&a.weights)?;
-    println!("{:<28} {:>6} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7}", "set", "images", "AbsRel", "SqRel", "RMSE(mm)", "RMSElog", "d1", "d2", "d3");
+    let nav = NavConfig::default();
+    println!(
+        "{:<28} {:>6} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7} {:>8} {:>8} {:>6}",
+        "set", "images", "AbsRel", "SqRel", "RMSE(mm)", "RMSElog", "d1", "d2", "d3", "tgt_err", "tgt_p90", "gate"
+    );
     let mut rows = Vec::new();
     for dir in &a.data {
         let set = DepthSet::open(dir)?;
-        let m = evaluate(&model.model, &model.device, &set, a.max_images, a.batch)?;
+        let (m, t) = evaluate_with_targets(&model.model, &model.device, &set, a.max_images, a.batch, Some(&nav))?;
+        let t = t.expect("asked for target agreement");
         println!(
-            "{:<28} {:>6} {:>8.4} {:>8.4} {:>9.3} {:>9.4} {:>7.4} {:>7.4} {:>7.4}",
+            "{:<28} {:>6} {:>8.4} {:>8.4} {:>9.3} {:>9.4} {:>7.4} {:>7.4} {:>7.4} {:>8.4} {:>8.4} {:>6.3}",
             dir.display().to_string(),
             m.images,
             m.abs_rel,
@@ -199,9 +206,12 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             m.rmse_log,
             m.delta1,
             m.delta2,
-            m.delta3
+            m.delta3,
+            t.mean_error,
+            t.p90_error,
+            t.gate_agreement
         );
-        rows.push(serde_json::json!({ "set": dir, "metrics": m }));
+        rows.push(serde_json::json!({ "set": dir, "metrics": m, "target": t }));
     }
     if let Some(p) = &a.json {
         let doc = serde_json::json!({ "weights": a.weights, "results": rows });
