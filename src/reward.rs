@@ -46,6 +46,41 @@
 //! `r_step` paid); the penalty window counts it as usual.
 //! [`RewardState::step_uv`] is the paper's formula without this rule.
 //!
+//! # Action-rate term (extension, off by default)
+//!
+//! `r_rate(t) = −w_action_rate · ‖a_t − a_{t−1}‖²` on the clamped actions
+//! `(pitch, yaw, axial)` ([`r_action_rate`]); not in the paper, 0 unless
+//! `reward.w_action_rate > 0`, and then the default resolved config, the
+//! checkpointed [`RewardState`] and every reward are bitwise what they were
+//! without it. Why, and why this and not an action filter:
+//!
+//! - The robot integrates the action: heading rate `∝ (a_pitch, a_yaw)`,
+//!   axial speed `v = g·v_fwd + a_z·v_axial`. So the tip's lateral jerk is
+//!   `≈ v·ω_max·|Δa_steer|/Δt` and its axial jerk `= v_axial·|Δ²a_z|/Δt²`:
+//!   the jerk index `J` is a function of the action *differences*, and no
+//!   paper term depends on them (`r_dir` rewards the steering sign, `r_succ`
+//!   pays the same 300 to a bang-bang and a smooth centring controller; no
+//!   term depends on `a_z` at all). Penalising `‖Δa‖²` puts the quantity the
+//!   metric measures into the objective, which the paper's own stability
+//!   penalty (on the sign of past rewards) does not.
+//! - Markov property: `a_{t−1}` is not in the 4-D observation, so `r_rate`
+//!   depends on state the policy does not see — as the paper's `r_penalty`
+//!   already does (its 10-reward window). For the deterministic policy
+//!   `a_t = μ(o_t)` the term is `‖μ(o_t) − μ(o_{t−1})‖²`: it asks for a
+//!   policy that varies slowly along the trajectory, which needs no
+//!   `a_{t−1}` input. During training its expectation also contains the
+//!   exploration variance, which only lowers σ. An action low-pass filter in
+//!   the robot would instead put hidden state into the *dynamics* (the
+//!   executed command, unseen by policy and critic), add lag in C1's sharp
+//!   bends and change the paper's action semantics; the reward term leaves
+//!   the dynamics paper-literal.
+//! - The window of `r_penalty` counts the paper's terms only (pre-penalty
+//!   total without `r_rate`): switching the extension on does not change
+//!   when the paper's penalty fires.
+//! - `a_{−1}` does not exist: the first step of an episode pays no `r_rate`.
+//!   The previous action lives in [`RewardState`] (checkpointed with the
+//!   task), reset with it at every episode start.
+//!
 //! # Success
 //!
 //! "Success" for `r_succ` and `r_step` is the alignment condition
@@ -111,6 +146,11 @@ pub struct RewardConfig {
     /// Number of non-positive rewards in the window that triggers the
     /// penalty, in [1, penalty_window]; the paper uses 5.
     pub penalty_count: usize,
+    /// Weight `c` of the action-rate term `r_rate = −c·‖a_t − a_{t−1}‖²`
+    /// (module docs; not in the paper), in [0, 1000]. 0 (default) switches it
+    /// off and leaves it out of the resolved config.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub w_action_rate: f32,
     /// Episode ends (success) once centerline progress `s ≥ L_c − end_margin_mm`,
     /// mm, in [0, 10000].
     pub end_margin_mm: f32,
@@ -141,6 +181,7 @@ impl Default for RewardConfig {
             penalty_reward: -0.5,
             penalty_window: 10,
             penalty_count: 5,
+            w_action_rate: 0.0,
             end_margin_mm: 20.0,
             max_collisions: 50,
             horizon_steps: 5000,
@@ -183,6 +224,7 @@ impl RewardConfig {
         check_range("reward.penalty_reward", self.penalty_reward, -1000.0, 0.0, true)?;
         check_count("reward.penalty_window", self.penalty_window, 1, 10_000)?;
         check_count("reward.penalty_count", self.penalty_count, 1, self.penalty_window)?;
+        check_range("reward.w_action_rate", self.w_action_rate, 0.0, 1000.0, true)?;
         check_range("reward.end_margin_mm", self.end_margin_mm, 0.0, 10_000.0, true)?;
         check_count("reward.max_collisions", self.max_collisions, 1, 10_000_000)?;
         check_count("reward.horizon_steps", self.horizon_steps, 1, 100_000_000)?;
@@ -227,6 +269,22 @@ pub fn r_penalty(window: impl IntoIterator<Item = f32>, count: usize, value: f32
     if non_positive >= count { value } else { 0.0 }
 }
 
+/// `x == 0` (serde: the action-rate weight is left out of the resolved
+/// config while off, so default configs hash as before).
+fn is_zero(x: &f32) -> bool {
+    *x == 0.0
+}
+
+/// Action-rate term (extension, module docs):
+/// `r_rate = −c·‖a − a_prev‖² = −c·Σ_k (a_k − a_prev,k)²` over the three
+/// action components `(pitch, yaw, axial)`, each in [−1, 1]; 0 without a
+/// previous action (first step of an episode). In `[−12c, 0]`.
+pub fn r_action_rate(a: [f32; 3], prev: Option<[f32; 3]>, c: f32) -> f32 {
+    let Some(p) = prev else { return 0.0 };
+    let sq: f32 = (0..3).map(|k| (a[k] - p[k]) * (a[k] - p[k])).sum();
+    -c * sq
+}
+
 /// The L-PPO baseline's 2-D lumen-distance reward: `r_lumen = −√(u² + v²)`,
 /// the negative normalised distance between the (dark-lumen) target and the
 /// image centre; 0 when centred, −√2 at a corner. Only the 2-D alignment is
@@ -257,12 +315,17 @@ pub struct RewardTerms {
     pub step: f32,
     /// `w_penalty · r_penalty`.
     pub penalty: f32,
-    /// `dis + dir + succ + step + penalty`.
+    /// The action-rate term `r_rate = −w_action_rate·‖a_t − a_{t−1}‖²`
+    /// (0 while `w_action_rate = 0`).
+    #[serde(default)]
+    pub action_rate: f32,
+    /// `dis + dir + succ + step + penalty + action_rate`.
     pub total: f32,
 }
 
 impl RewardTerms {
-    /// The step total before the stability penalty, `total − penalty`: the
+    /// The paper's step total before the stability penalty,
+    /// `dis + dir + succ + step` (`= total − penalty − action_rate`): the
     /// quantity the penalty window counts.
     pub fn pre_penalty(&self) -> f32 {
         self.dis + self.dir + self.succ + self.step
@@ -270,10 +333,15 @@ impl RewardTerms {
 }
 
 /// Per-episode reward state: the window of the last N pre-penalty rewards
-/// (newest last). [`RewardState::reset`] at every episode start.
+/// (newest last) and, only while `w_action_rate > 0`, the previous action
+/// `a_{t−1}` of the action-rate term. [`RewardState::reset`] at every episode
+/// start. Serialised with the task for checkpoints (`prev_action` is left
+/// out while `None`, so the paper-literal state serialises as before).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct RewardState {
     history: VecDeque<f32>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    prev_action: Option<[f32; 3]>,
 }
 
 impl RewardState {
@@ -282,9 +350,16 @@ impl RewardState {
         Self::default()
     }
 
-    /// Forgets the history (episode start).
+    /// Forgets the history and the previous action (episode start).
     pub fn reset(&mut self) {
         self.history.clear();
+        self.prev_action = None;
+    }
+
+    /// The previous step's action `a_{t−1}` as the action-rate term saw it
+    /// (`None` at an episode start and while `w_action_rate = 0`).
+    pub fn prev_action(&self) -> Option<[f32; 3]> {
+        self.prev_action
     }
 
     /// The remembered pre-penalty rewards, oldest first.
@@ -294,8 +369,9 @@ impl RewardState {
 
     /// The reward of one step for the target `target` and the executed
     /// action `a = (pitch, yaw, axial)` (clamped to [−1, 1], e.g. from
-    /// `nav::gate_action`; only pitch and yaw are used), with the lost-target
-    /// rule of the module docs.
+    /// `nav::gate_action`; the paper's terms use only pitch and yaw, the
+    /// action-rate extension all three), with the lost-target rule of the
+    /// module docs.
     pub fn step(&mut self, cfg: &RewardConfig, target: &NavTarget, action: [f32; 3]) -> RewardTerms {
         let (u, v) = normalized_target(target);
         self.step_inner(cfg, u, v, action, target.source.is_centre_fallback())
@@ -334,6 +410,13 @@ impl RewardState {
             t.penalty = on(cfg.use_penalty, cfg.w_penalty, p);
         }
         t.total = t.pre_penalty() + t.penalty;
+        // Only while switched on: with w_action_rate = 0 the total, and the
+        // serialised state, are bitwise the paper-literal ones.
+        if cfg.w_action_rate > 0.0 {
+            t.action_rate = r_action_rate(action, self.prev_action, cfg.w_action_rate);
+            self.prev_action = Some(action);
+            t.total += t.action_rate;
+        }
         t
     }
 }
@@ -509,6 +592,76 @@ mod tests {
         for _ in 0..10 {
             assert_eq!(s.step_uv(&off, bad.0, bad.1, [0.0; 3]).penalty, 0.0);
         }
+    }
+
+    #[test]
+    fn action_rate_hand_values() {
+        // a − a_prev = (0.5, −1.5, 0.2): 0.25 + 2.25 + 0.04 = 2.54 → −2·2.54 = −5.08.
+        assert!(close(r_action_rate([0.5, -1.0, 0.2], Some([0.0, 0.5, 0.0]), 2.0), -5.08));
+        // Bang-bang on every axis: (2, 2, 2) → −12c.
+        assert_eq!(r_action_rate([1.0, 1.0, 1.0], Some([-1.0; 3]), 0.5), -6.0);
+        // Constant action and the first step of an episode cost nothing.
+        assert_eq!(r_action_rate([0.3, -0.2, 1.0], Some([0.3, -0.2, 1.0]), 3.0), 0.0);
+        assert_eq!(r_action_rate([1.0; 3], None, 3.0), 0.0);
+    }
+
+    #[test]
+    fn action_rate_through_reward_state() {
+        let cfg = RewardConfig { w_action_rate: 0.5, ..Default::default() };
+        let mut s = RewardState::new();
+        // Step 1 (no a_{−1}): same as the paper-literal reward, a_0 remembered.
+        let t0 = s.step_uv(&cfg, 0.3, 0.4, [0.5, -1.0, 1.0]);
+        let p0 = RewardState::new().step_uv(&RewardConfig::default(), 0.3, 0.4, [0.5, -1.0, 1.0]);
+        assert_eq!(t0.action_rate, 0.0);
+        assert_eq!(t0, p0);
+        assert_eq!(s.prev_action(), Some([0.5, -1.0, 1.0]));
+        // Step 2: Δa = (−0.5, 1.5, −2): 0.25 + 2.25 + 4 = 6.5 → −3.25,
+        // added to the total; the paper's terms as in the hand test above.
+        let t1 = s.step_uv(&cfg, 0.3, 0.4, [0.0, 0.5, -1.0]);
+        assert!(close(t1.action_rate, -3.25), "{t1:?}");
+        // r_dis = 0.499999, r_dir = (0.5·0.3 + 0)/0.500001, r_step = −0.015.
+        assert!(close(t1.pre_penalty(), 0.499999 + 0.15 / 0.500001 - 0.015), "{t1:?}");
+        assert!(close(t1.total, t1.pre_penalty() + t1.penalty - 3.25), "{t1:?}");
+        // The penalty window holds the paper's pre-penalty totals, not r_rate.
+        assert!(s.history().all(|r| r > 0.0), "{:?}", s.history().collect::<Vec<_>>());
+        // Reset forgets a_{t−1}: the next step pays no r_rate.
+        s.reset();
+        assert_eq!(s.prev_action(), None);
+        assert_eq!(s.step_uv(&cfg, 0.3, 0.4, [-1.0; 3]).action_rate, 0.0);
+    }
+
+    #[test]
+    fn action_rate_off_is_bitwise_the_paper_reward_and_state() {
+        let on = RewardConfig { w_action_rate: 1.0, ..Default::default() };
+        let off = RewardConfig::default();
+        let (mut a, mut b) = (RewardState::new(), RewardState::new());
+        for k in 0..25 {
+            let act = [((k * 7) % 11) as f32 / 5.5 - 1.0, ((k * 3) % 7) as f32 / 3.5 - 1.0, 0.8];
+            let (u, v) = (((k * 5) % 9) as f32 / 4.5 - 1.0, 0.05);
+            let ta = a.step_uv(&off, u, v, act);
+            let tb = b.step_uv(&on, u, v, act);
+            assert_eq!(ta.action_rate, 0.0);
+            assert_eq!(ta.total.to_bits(), (tb.pre_penalty() + tb.penalty).to_bits(), "step {k}");
+            assert_eq!((ta.dis, ta.dir, ta.succ, ta.step, ta.penalty), (tb.dis, tb.dir, tb.succ, tb.step, tb.penalty), "step {k}");
+        }
+        assert_eq!(a.prev_action(), None, "off: nothing remembered");
+        // Off: the state serialises exactly as before the extension existed.
+        let json = serde_json::to_string(&a).unwrap();
+        assert!(!json.contains("prev_action"), "{json}");
+        let old: RewardState = serde_json::from_str(&json).unwrap();
+        assert_eq!(old, a);
+        // On: a_{t−1} round-trips (checkpoints), and the continued reward is bitwise equal.
+        let json = serde_json::to_string(&b).unwrap();
+        let mut b2: RewardState = serde_json::from_str(&json).unwrap();
+        assert_eq!(b2, b);
+        let (x, y) = (b.step_uv(&on, 0.2, 0.1, [1.0, -1.0, 0.0]), b2.step_uv(&on, 0.2, 0.1, [1.0, -1.0, 0.0]));
+        assert_eq!(x.total.to_bits(), y.total.to_bits());
+        assert!(x.action_rate < 0.0);
+        // Off: the default config's TOML/JSON does not mention the field.
+        assert!(!serde_json::to_string(&off).unwrap().contains("w_action_rate"));
+        assert!(serde_json::to_string(&on).unwrap().contains("\"w_action_rate\":1.0"));
+        let bad = RewardConfig { w_action_rate: -0.1, ..Default::default() };
+        assert_eq!(bad.validate().unwrap_err().0, "reward.w_action_rate");
     }
 
     #[test]
