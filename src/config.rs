@@ -381,6 +381,18 @@ pub struct RobotConfig {
     /// Largest angle between the tip heading and the direction of the body
     /// just behind it, in deg, in (0, 180]: the continuum's bending limit.
     pub max_bend_deg: f32,
+    /// Command filter `[α_pitch, α_yaw, α_axial]`, each in [0, 1): the robot
+    /// executes `c_t = α ⊙ c_{t−1} + (1 − α) ⊙ a_t` (see
+    /// `FtlRobot::filter_command`; not in the paper). All 0 (default): off,
+    /// and left out of the resolved config.
+    #[serde(skip_serializing_if = "is_zero3")]
+    pub command_filter: [f32; 3],
+}
+
+/// All three components 0 (serde: the command filter is left out of the
+/// resolved config while off, so default configs hash as before).
+fn is_zero3(x: &[f32; 3]) -> bool {
+    *x == [0.0; 3]
 }
 
 impl Default for RobotConfig {
@@ -396,6 +408,7 @@ impl Default for RobotConfig {
             segment_spacing_mm: 8.0,
             body_radius_mm: 5.0,
             max_bend_deg: 80.0,
+            command_filter: [0.0; 3],
         }
     }
 }
@@ -620,6 +633,11 @@ impl ExperimentConfig {
         check_range("robot.segment_spacing_mm", r.segment_spacing_mm, 0.0, 100.0, false)?;
         check_range("robot.body_radius_mm", r.body_radius_mm, 0.0, 15.0, false)?;
         check_range("robot.max_bend_deg", r.max_bend_deg, 0.0, 180.0, false)?;
+        for (k, &a) in r.command_filter.iter().enumerate() {
+            if !(a.is_finite() && (0.0..1.0).contains(&a)) {
+                return Err((format!("robot.command_filter[{k}]"), format!("= {a} is outside [0, 1)")));
+            }
+        }
         if r.max_bend_deg == 0.0 {
             return Err(("robot.max_bend_deg".into(), "must be > 0".into()));
         }

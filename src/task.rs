@@ -444,4 +444,40 @@ mod tests {
         assert!(ends_a.len() >= 3, "the test must cross episode ends");
         assert_eq!(ends_a, ends_b);
     }
+
+    /// With the action-rate term on, `a_{t−1}` travels in the task state: a
+    /// task restored mid-episode (through the checkpoint's JSON) continues
+    /// with bitwise the same rewards as the original, and pays `r_rate`.
+    #[test]
+    fn action_rate_state_survives_restore_bitwise() {
+        let mut cfg = ExperimentConfig::default();
+        cfg.camera.width = 32;
+        cfg.camera.height = 32;
+        cfg.reward.w_action_rate = 2.0;
+        let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).unwrap());
+        let wall = wall_shape(&model).unwrap();
+        let act = |t: usize| [((t * 7) % 11) as f32 / 5.5 - 1.0, ((t * 3) % 7) as f32 / 3.5 - 1.0, 0.8];
+        let mut a = NavTask::new(&cfg, Arc::clone(&model), wall.clone(), 5, false).unwrap();
+        for t in 0..10 {
+            a.step(act(t)).unwrap();
+        }
+        let state = a.state();
+        assert_eq!(state.reward.prev_action(), Some(act(9)));
+        let json = serde_json::to_vec(&state).unwrap();
+        let mut b = NavTask::new(&cfg, model, wall, 99, false).unwrap();
+        assert!(b.restore(serde_json::from_slice(&json).unwrap()).unwrap());
+        for t in 10..30 {
+            let (ra, rb) = (a.step(act(t)).unwrap().reward, b.step(act(t)).unwrap().reward);
+            assert_eq!(ra.total.to_bits(), rb.total.to_bits(), "step {t}");
+            assert_eq!(ra, rb, "step {t}");
+            if t == 10 {
+                // Δa between act(9) and act(10), hand-computed from the
+                // pattern: pitch 8/5.5−1 → 4/5.5−1 (−4/5.5), yaw 6/3.5−1 →
+                // 2/3.5−1 (−4/3.5), axial 0.8 → 0.8.
+                let want = -2.0 * ((4.0f32 / 5.5).powi(2) + (4.0f32 / 3.5).powi(2));
+                assert!((ra.action_rate - want).abs() < 1e-5, "{ra:?} vs {want}");
+            }
+        }
+        assert_eq!(a.state(), b.state());
+    }
 }

@@ -7,6 +7,14 @@
 //! at arc length `k·spacing` behind the tip. So the body never sweeps sideways;
 //! it only touches the wall where the tip's path came close to it.
 //!
+//! Optional command filter (extension, off by default): with
+//! `robot.command_filter = [α_p, α_y, α_z]` (each in [0, 1)) the robot
+//! executes the first-order low-pass command `c_t = α ⊙ c_{t−1} + (1 − α) ⊙ a_t`
+//! instead of `a_t` (`c` = `a` at the first step of an episode), i.e. an
+//! actuator with time constant `τ_k = Δt·α_k/(1 − α_k)`; see
+//! [`FtlRobot::filter_command`]. All α = 0 (default) is the paper's robot,
+//! bitwise.
+//!
 //! Tip frame (the camera frame): local +Z is the heading (view direction),
 //! +X is image-right, +Y is image-down. A positive yaw action turns the view
 //! toward +X, a positive pitch action toward +Y.
@@ -49,6 +57,11 @@ pub struct RobotState {
     /// extrapolation at the start): retraction never pulls the tip onto them.
     #[serde(default)]
     pub outside: usize,
+    /// The executed (filtered) command `c_{t−1}` of the last step while
+    /// `robot.command_filter` is on; `None` before the first step and always
+    /// with the filter off (then left out of the serialised state).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<[f32; 3]>,
 }
 
 /// The FTL robot's state: the tip pose and the path it has traced.
@@ -61,6 +74,8 @@ pub struct FtlRobot {
     trail: Vec<Vec3>,
     /// The first `outside` trail points lie before the colon entry.
     outside: usize,
+    /// Last executed command of the command filter (`None`: none yet / filter off).
+    command: Option<[f32; 3]>,
     body: Vec<Vec3>,
 }
 
@@ -71,7 +86,8 @@ impl FtlRobot {
         if trail.last() != Some(&position) {
             trail.push(position);
         }
-        let mut robot = Self { cfg: cfg.clone(), rotation: rotation.normalize(), trail, outside: 0, body: Vec::new() };
+        let mut robot =
+            Self { cfg: cfg.clone(), rotation: rotation.normalize(), trail, outside: 0, command: None, body: Vec::new() };
         robot.place_body();
         robot
     }
@@ -104,14 +120,21 @@ impl FtlRobot {
 
     /// The dynamic state (rotation and trail).
     pub fn state(&self) -> RobotState {
-        RobotState { rotation: self.rotation, trail: self.trail.clone(), outside: self.outside }
+        RobotState { rotation: self.rotation, trail: self.trail.clone(), outside: self.outside, command: self.command }
     }
 
     /// A robot continuing from `state`; `None` if the trail is empty.
     pub fn from_state(cfg: &RobotConfig, state: RobotState) -> Option<Self> {
         let tip = *state.trail.last()?;
         let outside = state.outside.min(state.trail.len().saturating_sub(1));
-        let mut r = Self { cfg: cfg.clone(), rotation: state.rotation, trail: state.trail, outside, body: Vec::new() };
+        let mut r = Self {
+            cfg: cfg.clone(),
+            rotation: state.rotation,
+            trail: state.trail,
+            outside,
+            command: state.command,
+            body: Vec::new(),
+        };
         debug_assert_eq!(r.tip_position(), tip);
         r.place_body();
         Some(r)
@@ -144,13 +167,14 @@ impl FtlRobot {
 
     /// One control step of `dt_s`:
     ///
+    /// 0. [`Self::filter_command`]: the clamped action through the command filter (identity while off);
     /// 1. [`Self::steer`]: turn the heading by the pitch and yaw rates;
     /// 2. [`Self::bend_limit`]: keep the heading within the bending limit of the body behind;
     /// 3. [`Self::axial_speed`]: forward speed while the navigation gate is open, plus the axial action;
     /// 4. advance the tip with wall contacts (move-and-slide) or retract it along its own path;
     /// 5. [`Self::place_body`]: put the segments on the trail and count their contacts.
     pub fn step(&mut self, action: [f32; 3], gate_open: bool, world: &ContactWorld) -> RobotStep {
-        let a = action.map(|x| if x.is_finite() { x.clamp(-1.0, 1.0) } else { 0.0 });
+        let a = self.filter_command(action.map(|x| if x.is_finite() { x.clamp(-1.0, 1.0) } else { 0.0 }));
         self.steer(a[0], a[1]);
         self.bend_limit();
         let v = self.axial_speed(a[2], gate_open);
@@ -180,6 +204,32 @@ impl FtlRobot {
         let br = self.cfg.body_radius_mm + CONTACT_MARGIN_MM;
         out.body_contacts = self.body.iter().filter(|&&p| world.touches(p, br)).count() as u32;
         out
+    }
+
+    /// The command filter: `c_t = α_k·c_{t−1,k} + (1 − α_k)·a_{t,k}` per
+    /// component `k` (pitch, yaw, axial) with `α = robot.command_filter`,
+    /// `c_t = a_t` at the first step; returns `c_t` (in [−1, 1] like `a`) and
+    /// remembers it. With every `α_k = 0` it returns `a` unchanged and
+    /// remembers nothing (the paper's robot).
+    ///
+    /// Why a filter and what it costs: the tip's lateral jerk is
+    /// `≈ v·ω_max·|Δc_steer|/Δt` and its axial jerk `v_axial·|Δ²c_z|/Δt²`, so
+    /// a step-to-step alternation of the command is damped by
+    /// `(1 − α)/(1 + α)` (in `Δc` and `Δ²c`); a constant command passes
+    /// unchanged. The price is lag (`τ = Δt·α/(1 − α)`) and a hidden state
+    /// `c_{t−1}` the 4-D observation does not show; the navigation gate still
+    /// acts on the filtered axial command at once (no insertion while closed).
+    pub fn filter_command(&mut self, a: [f32; 3]) -> [f32; 3] {
+        let alpha = self.cfg.command_filter;
+        if alpha == [0.0; 3] {
+            return a;
+        }
+        let c = match self.command {
+            None => a,
+            Some(prev) => std::array::from_fn(|k| alpha[k] * prev[k] + (1.0 - alpha[k]) * a[k]),
+        };
+        self.command = Some(c);
+        c
     }
 
     /// Rotates the tip by `pitch·ω_p·Δt` about its +X axis (toward image-down for
@@ -418,5 +468,40 @@ mod tests {
         }
         assert!(episodes >= 3, "the walk should reach the end of C1 several times, did {episodes}");
         assert!(contacts > 0, "the random walk should touch the wall sometimes");
+    }
+
+    #[test]
+    fn command_filter_hand_values_and_off_is_identity() {
+        let m = ColonModel::straight_tube(300.0, 20.0);
+        let w = ContactWorld::for_model(&m, 0.3, 0.0).unwrap();
+        // Off: identity, nothing remembered, state serialises without `command`.
+        let mut off = FtlRobot::on_centerline(&cfg(), &m, 100.0, Vec3::ZERO, Quat::IDENTITY);
+        assert_eq!(off.filter_command([0.3, -1.0, 1.0]), [0.3, -1.0, 1.0]);
+        assert_eq!(off.state().command, None);
+        assert!(!serde_json::to_string(&off.state()).unwrap().contains("command"));
+        // On, α = (0.5, 0.5, 0.75): first command passes, then
+        // c = α·c_prev + (1 − α)·a. Axial 1 → −1: 0.75·1 + 0.25·(−1) = 0.5,
+        // then 0.75·0.5 − 0.25 = 0.125; pitch 1 → −1: 0, then −0.5.
+        let fcfg = RobotConfig { command_filter: [0.5, 0.5, 0.75], ..cfg() };
+        let mut r = FtlRobot::on_centerline(&fcfg, &m, 100.0, Vec3::ZERO, Quat::IDENTITY);
+        assert_eq!(r.filter_command([1.0, 0.0, 1.0]), [1.0, 0.0, 1.0]);
+        assert_eq!(r.filter_command([-1.0, 0.0, -1.0]), [0.0, 0.0, 0.5]);
+        assert_eq!(r.filter_command([-1.0, 0.0, -1.0]), [-0.5, 0.0, 0.125]);
+        // The executed axial command sets the speed: a straight step with
+        // a_z = 1 after c_z = 0.125 moves (15 + 5·(0.75·0.125 + 0.25))·0.1 mm.
+        let z0 = r.tip_position().z;
+        r.step([0.0, 0.0, 1.0], true, &w);
+        let want = (15.0 + 5.0 * (0.75 * 0.125 + 0.25)) * 0.1;
+        assert!(((r.tip_position() - Vec3::new(0.0, 0.0, z0)).length() - want).abs() < 1e-3);
+        // The filter state travels in RobotState (checkpoints), bitwise.
+        let st: RobotState = serde_json::from_str(&serde_json::to_string(&r.state()).unwrap()).unwrap();
+        assert_eq!(st, r.state());
+        let mut r2 = FtlRobot::from_state(&fcfg, st).unwrap();
+        for k in 0..5 {
+            let a = [if k % 2 == 0 { 1.0 } else { -1.0 }, 0.3, -0.2];
+            r.step(a, true, &w);
+            r2.step(a, true, &w);
+            assert_eq!(r.state(), r2.state(), "step {k}");
+        }
     }
 }
