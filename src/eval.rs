@@ -57,8 +57,14 @@ pub struct StepRecord {
     pub target_px: [f32; 2],
     /// Image size `(W, H)`, pixels.
     pub image_size: [u32; 2],
-    /// Target–centre distance `d_i`, pixels (`nav::target_centre_distance`).
+    /// Target–centre distance `d_i`, pixels (`nav::target_centre_distance`),
+    /// of the perceived target.
     pub d_px: f32,
+    /// The same distance of the truth, the depth-quantile target of the
+    /// ground-truth depth ([`crate::perception::Perceived::truth`]); 0 in
+    /// records written before it existed.
+    #[serde(default)]
+    pub true_d_px: f32,
     /// Normaliser `d_max` = half-diagonal `½√(W² + H²)`, pixels (`nav::half_diagonal`).
     pub d_max_px: f32,
     /// Number of wall contacts of the tip this step.
@@ -128,6 +134,19 @@ impl EvalConfig {
 /// `D_geo = (1/N) Σ_i (d_i/d_max)(1 + 0.5‖p_i − p̂_i‖/r_i)`; lower is better;
 /// `None` for an empty episode.
 pub fn d_geo(steps: &[StepRecord]) -> Option<f64> {
+    d_geo_by(steps, |s| s.d_px)
+}
+
+/// `D_geo` with `d_i` the distance of the truth (the ground-truth-depth
+/// target) instead of the perceived target: the alignment actually reached,
+/// whatever the agent perceived. Equal to [`d_geo`] with ground-truth depth
+/// and the depth-quantile target.
+pub fn d_geo_true(steps: &[StepRecord]) -> Option<f64> {
+    d_geo_by(steps, |s| s.true_d_px)
+}
+
+/// `D_geo` with `d_i = d(step)`.
+fn d_geo_by(steps: &[StepRecord], d: impl Fn(&StepRecord) -> f32) -> Option<f64> {
     if steps.is_empty() {
         return None;
     }
@@ -135,7 +154,7 @@ pub fn d_geo(steps: &[StepRecord]) -> Option<f64> {
         .iter()
         .map(|s| {
             let dev = (s.tip_mm.as_dvec3() - s.centerline_point_mm.as_dvec3()).length();
-            (s.d_px as f64 / s.d_max_px as f64) * (1.0 + 0.5 * dev / s.radius_mm as f64)
+            (d(s) as f64 / s.d_max_px as f64) * (1.0 + 0.5 * dev / s.radius_mm as f64)
         })
         .sum();
     Some(sum / steps.len() as f64)
@@ -242,6 +261,9 @@ pub struct EpisodeMetrics {
     pub success: bool,
     /// `D_geo` (`None` for an empty episode).
     pub d_geo: Option<f64>,
+    /// `D_geo` of the truth ([`d_geo_true`]).
+    #[serde(default)]
+    pub d_geo_true: Option<f64>,
     /// Headline `S_nav` by [`EvalConfig::s_nav_path`].
     pub s_nav: f64,
     /// `S_nav` as printed in the paper.
@@ -278,6 +300,7 @@ pub fn episode_metrics(rec: &EpisodeRecord, cfg: &EvalConfig) -> EpisodeMetrics 
         },
         success: rec.success,
         d_geo: d_geo(steps),
+        d_geo_true: d_geo_true(steps),
         s_nav: match cfg.s_nav_path {
             SnavPath::Literal => lit,
             SnavPath::Excess => exc,
@@ -308,6 +331,11 @@ pub struct MetricSummary {
 }
 
 impl MetricSummary {
+    /// The summary of no values (`mean = std = NaN`, `n = 0`).
+    pub fn missing() -> Self {
+        Self { mean: f64::NAN, std: f64::NAN, n: 0 }
+    }
+
     /// Summary of the finite values of `values` (two-pass, f64).
     pub fn from_values(values: impl IntoIterator<Item = f64>) -> Self {
         let v: Vec<f64> = values.into_iter().filter(|x| x.is_finite()).collect();
@@ -336,6 +364,9 @@ pub struct EvalSummary {
     pub success_rate: MetricSummary,
     /// `D_geo`.
     pub d_geo: MetricSummary,
+    /// `D_geo` of the truth (NaN in summaries written before it existed).
+    #[serde(default = "MetricSummary::missing")]
+    pub d_geo_true: MetricSummary,
     /// Headline `S_nav`.
     pub s_nav: MetricSummary,
     /// Literal `S_nav`.
@@ -359,7 +390,7 @@ impl std::fmt::Display for EvalSummary {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         writeln!(f, "episodes            {}", self.episodes)?;
         writeln!(f, "success rate        {}", self.success_rate)?;
-        writeln!(f, "D_geo (↓)           {}", self.d_geo)?;
+        writeln!(f, "D_geo (↓)           {}   (of the ground-truth-depth target: {})", self.d_geo, self.d_geo_true)?;
         writeln!(f, "S_nav (↑)           {}   (literal paper formula: {})", self.s_nav, self.s_nav_literal)?;
         writeln!(f, "J (↓, mm/s³)        {}", self.jerk_mm_s3)?;
         writeln!(f, "collision steps     {}", self.collision_steps)?;
@@ -375,6 +406,7 @@ pub fn summarize(m: &[EpisodeMetrics]) -> EvalSummary {
         episodes: m.len(),
         success_rate: s(&|e| e.success as u8 as f64),
         d_geo: s(&|e| e.d_geo.unwrap_or(f64::NAN)),
+        d_geo_true: s(&|e| e.d_geo_true.unwrap_or(f64::NAN)),
         s_nav: s(&|e| e.s_nav),
         s_nav_literal: s(&|e| e.s_nav_literal),
         s_nav_excess: s(&|e| e.s_nav_excess),
@@ -399,6 +431,7 @@ mod tests {
             target_px: [32.0, 32.0],
             image_size: [64, 64],
             d_px: 0.0,
+            true_d_px: 0.0,
             d_max_px: 0.5 * 64f32.hypot(64.0),
             tip_contacts: 0,
             body_contacts: 0,
@@ -429,6 +462,10 @@ mod tests {
         b.d_px = 4.0;
         b.d_max_px = 20.0;
         assert!((d_geo(&[a, b]).unwrap() - 0.375).abs() < 1e-12);
+        // The truth at the centre on step 1, d/d_max = 0.6 on step 2 → (0 + 0.6)/2.
+        (a.true_d_px, b.true_d_px) = (0.0, 12.0);
+        assert!((d_geo_true(&[a, b]).unwrap() - 0.3).abs() < 1e-12);
+        assert!((d_geo(&[a, b]).unwrap() - 0.375).abs() < 1e-12, "the perceived D_geo is unchanged");
     }
 
     #[test]

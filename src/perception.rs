@@ -10,13 +10,22 @@
 //! Anything weights) are turned into depth as `1/(max(d, 0) + ε)` first,
 //! because disparity orders pixels the other way round.
 //!
+//! Every perceived frame also carries its *truth*: the depth-quantile target
+//! of the ground-truth depth (the lumen as the paper's target defines it,
+//! whatever `nav.target` and `nav.depth_source` are). Training may pay the
+//! reward on it (`reward.target = "ground_truth"`: a privileged reward, as
+//! simulators allow) and the evaluation reports `D_geo` on it as well, so a
+//! perception error cannot pass for alignment.
+//!
 //! The model runs on the CPU with a fixed thread count, so its output — and
 //! with it a run — is deterministic given the weights.
 
 use std::path::PathBuf;
 
 use crate::depth::{DepthError, DepthModel, OutputKind};
-use crate::nav::{DepthSource, NavConfig, NavError, NavScratch, NavTarget, TargetInput, extract_target};
+use crate::nav::{
+    DepthSource, NavConfig, NavError, NavScratch, NavTarget, TargetInput, TargetMethod, depth_quantile_target, extract_target,
+};
 
 /// `ε` of the disparity → depth conversion `1/(d + ε)`.
 pub const DISPARITY_EPS: f32 = 1e-6;
@@ -30,6 +39,55 @@ pub struct PerceptionError {
     /// Why it did not load.
     #[source]
     pub source: DepthError,
+}
+
+/// What one frame gives a task: the target the agent perceives (from its
+/// depth source and `nav.target`) and the truth, the depth-quantile target of
+/// the ground-truth depth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Perceived {
+    /// The perceived navigation target `c_t` (observation, gate, reward by default).
+    pub target: NavTarget,
+    /// The depth-quantile target of the ground-truth depth.
+    pub truth: NavTarget,
+}
+
+impl Perceived {
+    /// A frame whose perceived target is the truth.
+    pub fn exact(target: NavTarget) -> Self {
+        Self { target, truth: target }
+    }
+}
+
+/// The depth-quantile target (`nav.levels`, `nav.level`, `nav.region`) of a
+/// `w × h` ground-truth depth map.
+pub fn truth_target(nav: &NavConfig, w: usize, h: usize, depth: &[f32], scratch: &mut NavScratch) -> Result<NavTarget, NavError> {
+    if w == 0 || h == 0 {
+        return Err(NavError::EmptyImage { width: w, height: h });
+    }
+    if depth.len() != w * h {
+        return Err(NavError::BadSize { what: "depth", got: depth.len(), expected: w * h, width: w, height: h });
+    }
+    Ok(depth_quantile_target(depth, w, h, nav.levels, nav.level, nav.region, scratch))
+}
+
+/// A frame perceived with ground-truth depth: the target by `nav.target`
+/// (depth quantile or dark lumen) and its truth (the same target for the
+/// depth quantile).
+pub fn perceive_ground_truth(
+    nav: &NavConfig,
+    w: usize,
+    h: usize,
+    rgb: &[u8],
+    depth: &[f32],
+    scratch: &mut NavScratch,
+) -> Result<Perceived, NavError> {
+    let target = extract_target(nav, TargetInput { width: w, height: h, depth: Some(depth), rgb: Some(rgb) }, scratch)?;
+    let truth = match nav.target {
+        TargetMethod::DepthQuantile => target,
+        TargetMethod::DarkLumen => truth_target(nav, w, h, depth, scratch)?,
+    };
+    Ok(Perceived { target, truth })
 }
 
 /// The depth source of a set of tasks. See the module docs.
@@ -69,11 +127,11 @@ impl Perception {
         matches!(self, Perception::GroundTruth)
     }
 
-    /// The navigation targets of a batch of `width × height` frames:
-    /// `rgb[i]` RGB8 bytes, `depth[i]` the ground-truth depth in mm (read only
-    /// by [`Perception::GroundTruth`]); with [`Perception::Model`] one forward
-    /// pass predicts every frame's depth from its RGB first.
-    pub fn targets(
+    /// The perceived frames of a batch of `width × height` frames: `rgb[i]`
+    /// RGB8 bytes, `depth[i]` the ground-truth depth in mm; with
+    /// [`Perception::Model`] one forward pass predicts every frame's depth from
+    /// its RGB first, and the ground truth only gives the truth.
+    pub fn perceive(
         &mut self,
         nav: &NavConfig,
         width: usize,
@@ -81,13 +139,12 @@ impl Perception {
         rgb: &[&[u8]],
         depth: &[&[f32]],
         scratch: &mut NavScratch,
-    ) -> Result<Vec<NavTarget>, NavError> {
+    ) -> Result<Vec<Perceived>, NavError> {
+        assert_eq!(rgb.len(), depth.len(), "one depth map per frame");
         match self {
-            Perception::GroundTruth => rgb
-                .iter()
-                .zip(depth)
-                .map(|(r, d)| extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch))
-                .collect(),
+            Perception::GroundTruth => {
+                rgb.iter().zip(depth).map(|(r, d)| perceive_ground_truth(nav, width, height, r, d, scratch)).collect()
+            }
             Perception::Model { model, depth: pred } => {
                 let px = width * height;
                 if let Some(bad) = rgb.iter().find(|r| r.len() != 3 * px) {
@@ -103,10 +160,12 @@ impl Perception {
                     }
                 }
                 rgb.iter()
+                    .zip(depth)
                     .enumerate()
-                    .map(|(i, r)| {
+                    .map(|(i, (r, gt))| {
                         let d = &pred[i * px..(i + 1) * px];
-                        extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch)
+                        let target = extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch)?;
+                        Ok(Perceived { target, truth: truth_target(nav, width, height, gt, scratch)? })
                     })
                     .collect()
             }
@@ -142,10 +201,10 @@ mod tests {
         let mut scratch = NavScratch::new();
         let r: Vec<&[u8]> = rgbs.iter().map(Vec::as_slice).collect();
         let d: Vec<&[f32]> = depths.iter().map(Vec::as_slice).collect();
-        let got = p.targets(&nav, w, h, &r, &d, &mut scratch).unwrap();
+        let got = p.perceive(&nav, w, h, &r, &d, &mut scratch).unwrap();
         for (k, t) in got.iter().enumerate() {
             let want = depth_quantile_target(&depths[k], w, h, nav.levels, nav.level, nav.region, &mut scratch);
-            assert_eq!(*t, want);
+            assert_eq!(*t, Perceived::exact(want));
         }
     }
 
@@ -165,9 +224,14 @@ mod tests {
         // Ground truth that would give a different answer: ignored by the model path.
         let gt: Vec<Vec<f32>> = (0..2).map(|_| (0..w * h).map(|i| (i % w) as f32 + 1.0).collect()).collect();
         let d: Vec<&[f32]> = gt.iter().map(Vec::as_slice).collect();
+        let truth: Vec<NavTarget> =
+            gt.iter().map(|g| depth_quantile_target(g, w, h, nav.levels, nav.level, nav.region, &mut scratch)).collect();
         let mut p = Perception::model(model);
         assert!(!p.is_ground_truth());
-        assert_eq!(p.targets(&nav, w, h, &r, &d, &mut scratch).unwrap(), want);
+        let got = p.perceive(&nav, w, h, &r, &d, &mut scratch).unwrap();
+        assert_eq!(got.iter().map(|s| s.target).collect::<Vec<_>>(), want);
+        assert_eq!(got.iter().map(|s| s.truth).collect::<Vec<_>>(), truth, "the truth comes from the ground truth");
+        assert_ne!(want, truth);
     }
 
     #[test]
@@ -182,16 +246,30 @@ mod tests {
         let mut scratch = NavScratch::new();
         let want = depth_quantile_target(&depth, w, h, nav.levels, nav.level, nav.region, &mut scratch);
         let mut p = Perception::model(model);
-        let got = p.targets(&nav, w, h, &[&rgb], &[&[]], &mut scratch).unwrap();
-        assert_eq!(got, vec![want]);
+        let gt = vec![1.0f32; w * h];
+        let got = p.perceive(&nav, w, h, &[&rgb], &[&gt], &mut scratch).unwrap();
+        assert_eq!(got[0].target, want);
     }
 
     #[test]
     fn a_wrongly_sized_frame_is_an_error_not_a_panic() {
         let mut p = Perception::model(tiny_model(OutputKind::Depth));
         let nav = NavConfig { target: TargetMethod::DepthQuantile, ..NavConfig::default() };
-        let err = p.targets(&nav, 8, 8, &[&[0u8; 10]], &[&[]], &mut NavScratch::new()).unwrap_err();
+        let err = p.perceive(&nav, 8, 8, &[&[0u8; 10]], &[&[]], &mut NavScratch::new()).unwrap_err();
         assert!(matches!(err, NavError::BadSize { what: "rgb", got: 10, expected: 192, .. }), "{err:?}");
+    }
+
+    #[test]
+    fn the_truth_of_a_dark_lumen_frame_is_the_depth_quantile_target() {
+        let nav = NavConfig { target: TargetMethod::DarkLumen, ..NavConfig::default() };
+        let (w, h) = (12, 10);
+        let depth: Vec<f32> = (0..w * h).map(|i| (i % w) as f32 + 1.0).collect(); // far at the right
+        let rgb = frame(w, h, 2);
+        let mut scratch = NavScratch::new();
+        let s = perceive_ground_truth(&nav, w, h, &rgb, &depth, &mut scratch).unwrap();
+        assert_eq!(s.truth, depth_quantile_target(&depth, w, h, nav.levels, nav.level, nav.region, &mut scratch));
+        assert_eq!(s.target.source, crate::nav::TargetSource::DarkLumen);
+        assert!(s.truth.x > 0.5 * w as f32, "the truth lies toward the far side");
     }
 
     #[test]

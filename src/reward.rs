@@ -151,6 +151,13 @@ pub struct RewardConfig {
     /// off and leaves it out of the resolved config.
     #[serde(skip_serializing_if = "is_zero")]
     pub w_action_rate: f32,
+    /// Which target the reward terms (`r_dis`, `r_dir`, `r_succ`, `r_lumen`)
+    /// are computed from: `perceived` (default; the target the agent sees)
+    /// or `ground_truth` (the depth-quantile target of the renderer's depth:
+    /// a privileged training reward, see [`RewardTarget`]). Left out of the
+    /// resolved config while at its default.
+    #[serde(skip_serializing_if = "RewardTarget::is_perceived")]
+    pub target: RewardTarget,
     /// Episode ends (success) once centerline progress `s ≥ L_c − end_margin_mm`,
     /// mm, in [0, 10000].
     pub end_margin_mm: f32,
@@ -182,6 +189,7 @@ impl Default for RewardConfig {
             penalty_window: 10,
             penalty_count: 5,
             w_action_rate: 0.0,
+            target: RewardTarget::Perceived,
             end_margin_mm: 20.0,
             max_collisions: 50,
             horizon_steps: 5000,
@@ -271,6 +279,34 @@ pub fn r_penalty(window: impl IntoIterator<Item = f32>, count: usize, value: f32
 
 /// `x == 0` (serde: the action-rate weight is left out of the resolved
 /// config while off, so default configs hash as before).
+/// The target the reward is computed from (`reward.target`).
+///
+/// With ground-truth depth both are the same (for the depth-quantile target).
+/// With a depth network they differ where the network is wrong — notably on
+/// close, texture-poor wall views, where a monocular model cannot see the
+/// wall's tilt and predicts a near-uniform depth whose quantile target lands
+/// near the image centre. Paid on that *perceived* target, `r_succ = 300`
+/// rewards pressing the camera against the wall (measured:
+/// `experiments/baselines/README.md`). The simulator knows the true depth, so
+/// the reward can be computed from it while the policy still observes, and
+/// is gated by, the perceived target — the deployment setting.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardTarget {
+    /// The perceived target (observation and gate use it too): the paper's literal reading.
+    #[default]
+    Perceived,
+    /// The depth-quantile target of the ground-truth depth (privileged).
+    GroundTruth,
+}
+
+impl RewardTarget {
+    /// `true` for the default.
+    pub fn is_perceived(&self) -> bool {
+        *self == RewardTarget::Perceived
+    }
+}
+
 fn is_zero(x: &f32) -> bool {
     *x == 0.0
 }

@@ -1,11 +1,11 @@
 #!/usr/bin/env bash
 # The DepthColNet weights the learned-depth navigation runs use
-# (configs/baselines/ours_depthcolnet.toml reads
-# runs/depth/depth_c0_depthcolnet/last.safetensors): the same data, seeds and
-# configs as experiments/depth/run_all.sh, only the two trainings needed —
-# the foundation on a procedural colon, then DepthColNet (adapters + CDEB +
-# decoder) adapted on C0. Skips what already exists; each training resumes
-# from its checkpoint if interrupted.
+# (configs/baselines/ours_depthcolnet*.toml read
+# runs/depth/depth_c0_depthcolnet_nav/last.safetensors): the data, seeds and
+# foundation of experiments/depth/run_all.sh, then DepthColNet (adapters +
+# CDEB + decoder) adapted on the C0 views plus 1,000 close, wall-facing C0
+# views (configs/datagen_c0_wide.toml). Skips what already exists; each
+# training resumes from its checkpoint if interrupted.
 #   bash experiments/baselines/depth_model.sh [path/to/colonav]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
@@ -22,8 +22,10 @@ gen() { # name args...
 gen foundation_proc --config configs/colon_procedural.toml --count 1200 --seed 11
 gen c0_train --model c0 --count 1000 --seed 21
 gen c0_val   --model c0 --count 200  --seed 22
+gen c0_train_wide --config configs/datagen_c0_wide.toml --model c0 --count 1000 --seed 23
+gen c0_val_wide   --config configs/datagen_c0_wide.toml --model c0 --count 200  --seed 24
 
 # A finished training resumes at its last step and returns at once.
 "$BIN" depth-train --config configs/depth_foundation.toml --quiet
-"$BIN" depth-train --config configs/depth_c0_depthcolnet.toml --quiet
-"$BIN" depth-eval --weights runs/depth/depth_c0_depthcolnet/last.safetensors --data data/depth/c0_val
+"$BIN" depth-train --config configs/depth_c0_depthcolnet_nav.toml --quiet
+"$BIN" depth-eval --weights runs/depth/depth_c0_depthcolnet_nav/last.safetensors --data data/depth/c0_val --data data/depth/c0_val_wide

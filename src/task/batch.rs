@@ -13,8 +13,8 @@
 //! Per task this is exactly the sequence of [`NavTask::step`], so with
 //! ground-truth depth a batched step equals `n` single steps (tested).
 
-use crate::nav::{NavScratch, NavTarget, observation};
-use crate::perception::Perception;
+use crate::nav::{NavScratch, observation};
+use crate::perception::{Perceived, Perception};
 
 use super::{NavTask, TaskError, TaskStep};
 
@@ -43,9 +43,9 @@ impl BatchStepper {
             return Ok(());
         }
         let all: Vec<usize> = (0..tasks.len()).collect();
-        let targets = self.targets_of(tasks, &all)?;
-        for (task, t) in tasks.iter_mut().zip(targets) {
-            task.set_target(t);
+        let seen = self.perceive_frames(tasks, &all)?;
+        for (task, p) in tasks.iter_mut().zip(seen) {
+            task.set_perceived(p);
         }
         Ok(())
     }
@@ -69,39 +69,39 @@ impl BatchStepper {
         for task in tasks.iter_mut() {
             task.render()?;
         }
-        let targets = self.targets_of(tasks, &all)?;
+        let seen = self.perceive_frames(tasks, &all)?;
         let mut out = Vec::with_capacity(tasks.len());
         let mut endings = Vec::new();
-        for (i, (task, (adv, target))) in tasks.iter_mut().zip(advanced.into_iter().zip(&targets)).enumerate() {
-            let final_obs = observation(target, task.nav().literal_paper_delta);
+        for (i, (task, (adv, p))) in tasks.iter_mut().zip(advanced.into_iter().zip(&seen)).enumerate() {
+            let final_obs = observation(&p.target, task.nav().literal_paper_delta);
             out.push(TaskStep { reward: adv.reward, termination: adv.termination, final_obs, episode: None });
             match task.end_episode(adv) {
                 Ok(ending) => {
                     task.render()?;
                     endings.push((i, ending));
                 }
-                Err(adv) => task.continue_episode(adv, *target),
+                Err(adv) => task.continue_episode(adv, *p),
             }
         }
         if !endings.is_empty() {
             let reset: Vec<usize> = endings.iter().map(|(i, _)| *i).collect();
-            let fresh = self.targets_of(tasks, &reset)?;
-            for ((i, ending), t) in endings.into_iter().zip(fresh) {
-                out[i].episode = Some(ending.finish(targets[i]));
-                tasks[i].set_target(t);
+            let fresh = self.perceive_frames(tasks, &reset)?;
+            for ((i, ending), p) in endings.into_iter().zip(fresh) {
+                out[i].episode = Some(ending.finish(seen[i]));
+                tasks[i].set_perceived(p);
             }
         }
         Ok(out)
     }
 
-    /// Targets of the current frames (as last rendered) of `tasks[which[..]]`.
-    fn targets_of(&mut self, tasks: &[NavTask], which: &[usize]) -> Result<Vec<NavTarget>, TaskError> {
+    /// The current frames (as last rendered) of `tasks[which[..]]`, perceived.
+    fn perceive_frames(&mut self, tasks: &[NavTask], which: &[usize]) -> Result<Vec<Perceived>, TaskError> {
         let Some(first) = which.first() else { return Ok(Vec::new()) };
         let cam = tasks[*first].env().camera();
         let (w, h) = (cam.width as usize, cam.height as usize);
         let rgb: Vec<&[u8]> = which.iter().map(|&i| tasks[i].frame().0).collect();
         let depth: Vec<&[f32]> = which.iter().map(|&i| tasks[i].frame().1).collect();
-        Ok(self.perception.targets(tasks[*first].nav(), w, h, &rgb, &depth, &mut self.scratch)?)
+        Ok(self.perception.perceive(tasks[*first].nav(), w, h, &rgb, &depth, &mut self.scratch)?)
     }
 }
 
@@ -154,7 +154,7 @@ mod tests {
     fn ground_truth_perceive_keeps_the_targets() {
         let cfg = ExperimentConfig { camera: crate::config::CameraConfig { width: 24, height: 24, ..Default::default() }, ..Default::default() };
         let mut ts = tasks(&cfg, 2);
-        let before: Vec<NavTarget> = ts.iter().map(|t| *t.target()).collect();
+        let before: Vec<crate::nav::NavTarget> = ts.iter().map(|t| *t.target()).collect();
         BatchStepper::new(Perception::GroundTruth).perceive(&mut ts).unwrap();
         assert_eq!(ts.iter().map(|t| *t.target()).collect::<Vec<_>>(), before);
     }

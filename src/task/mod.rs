@@ -27,10 +27,11 @@ use rapier3d::prelude::SharedShape;
 use crate::config::ExperimentConfig;
 use crate::eval::{EpisodeRecord, StepRecord};
 use crate::nav::{
-    NavConfig, NavError, NavScratch, NavTarget, OBS_DIM, TargetInput, extract_target, forward_gate, half_diagonal,
+    NavConfig, NavError, NavScratch, NavTarget, OBS_DIM, forward_gate, half_diagonal,
     observation, target_centre_distance,
 };
-use crate::reward::{RewardConfig, RewardState, RewardTerms, Termination, termination};
+use crate::perception::{Perceived, perceive_ground_truth};
+use crate::reward::{RewardConfig, RewardState, RewardTarget, RewardTerms, Termination, termination};
 use crate::sim::camera::RenderError;
 use crate::sim::colon::ColonModel;
 use crate::sim::env::{ColonEnv, EnvState, EnvStep};
@@ -107,6 +108,7 @@ pub struct NavTask {
     rgb: Vec<u8>,
     depth: Vec<f32>,
     target: NavTarget,
+    truth: NavTarget,
     steps: usize,
     collision_steps: usize,
     episode_return: f64,
@@ -137,6 +139,7 @@ impl NavTask {
             rgb: vec![0; 3 * w * h],
             depth: vec![0.0; w * h],
             target: NavTarget::centre(w as u32, h as u32, crate::nav::TargetSource::NoValidPixels, 0),
+            truth: NavTarget::centre(w as u32, h as u32, crate::nav::TargetSource::NoValidPixels, 0),
             steps: 0,
             collision_steps: 0,
             episode_return: 0.0,
@@ -177,17 +180,13 @@ impl NavTask {
         &self.nav
     }
 
-    /// Renders the tip camera and extracts the navigation target from ground-truth depth.
+    /// Renders the tip camera and perceives the frame with ground-truth depth.
     fn perceive(&mut self) -> Result<(), TaskError> {
         self.render()?;
         let cam = self.env.camera();
-        let input = TargetInput {
-            width: cam.width as usize,
-            height: cam.height as usize,
-            depth: Some(&self.depth),
-            rgb: Some(&self.rgb),
-        };
-        self.target = extract_target(&self.nav, input, &mut self.scratch)?;
+        let (w, h) = (cam.width as usize, cam.height as usize);
+        let seen = perceive_ground_truth(&self.nav, w, h, &self.rgb, &self.depth, &mut self.scratch)?;
+        (self.target, self.truth) = (seen.target, seen.truth);
         Ok(())
     }
 
@@ -230,9 +229,15 @@ impl NavTask {
         self.last_env_step.as_ref()
     }
 
-    /// The current navigation target.
+    /// The current (perceived) navigation target.
     pub fn target(&self) -> &NavTarget {
         &self.target
+    }
+
+    /// The depth-quantile target of the current frame's ground-truth depth
+    /// ([`crate::perception::Perceived::truth`]).
+    pub fn truth(&self) -> &NavTarget {
+        &self.truth
     }
 
     /// The env.
@@ -253,9 +258,9 @@ impl NavTask {
     pub fn step(&mut self, action: [f32; 3]) -> Result<TaskStep, TaskError> {
         let advanced = self.advance(action);
         self.perceive()?;
-        let target = self.target;
-        let episode = self.complete(advanced, target);
-        let final_obs = observation(&target, self.nav.literal_paper_delta);
+        let seen = Perceived { target: self.target, truth: self.truth };
+        let episode = self.complete(advanced, seen);
+        let final_obs = observation(&seen.target, self.nav.literal_paper_delta);
         if episode.is_some() {
             self.perceive()?;
         }
@@ -272,7 +277,11 @@ impl NavTask {
         let gate = forward_gate(&self.target, self.nav.gate_threshold);
         let out = self.env.step(a, gate);
         self.last_env_step = Some(out);
-        let reward = self.reward.step(&self.reward_cfg, &self.target, a);
+        let paid_on = match self.reward_cfg.target {
+            RewardTarget::Perceived => &self.target,
+            RewardTarget::GroundTruth => &self.truth,
+        };
+        let reward = self.reward.step(&self.reward_cfg, paid_on, a);
         self.steps += 1;
         let contact = out.robot.tip_contact || out.robot.body_contacts > 0;
         self.collision_steps += contact as usize;
@@ -286,6 +295,7 @@ impl NavTask {
             target_px: [0.0, 0.0],
             image_size: [cam.width, cam.height],
             d_px: 0.0,
+            true_d_px: 0.0,
             d_max_px: half_diagonal(cam.width, cam.height),
             tip_contacts: out.robot.tip_contact as u32,
             body_contacts: out.robot.body_contacts,
@@ -296,29 +306,28 @@ impl NavTask {
         Advanced { reward, termination, pending }
     }
 
-    /// Phase 2 of a step: `target` is `c_{t+1}`, the navigation target of the
-    /// frame of the state [`NavTask::advance`] reached. It becomes the current
-    /// target and completes the step's record. If the step ended the episode,
-    /// the episode is returned and the env reset to a new start, whose frame
-    /// the caller must perceive next (its target replaces this one).
-    pub fn complete(&mut self, advanced: Advanced, target: NavTarget) -> Option<FinishedEpisode> {
+    /// Phase 2 of a step: `seen` holds `c_{t+1}`, the navigation target of the
+    /// frame of the state [`NavTask::advance`] reached, and its truth. They
+    /// become current and complete the step's record. If the step ended the
+    /// episode, the episode is returned and the env reset to a new start, whose
+    /// frame the caller must perceive next (its targets replace these).
+    pub fn complete(&mut self, advanced: Advanced, seen: Perceived) -> Option<FinishedEpisode> {
         match self.end_episode(advanced) {
-            Ok(ending) => Some(ending.finish(target)),
+            Ok(ending) => Some(ending.finish(seen)),
             Err(advanced) => {
-                self.continue_episode(advanced, target);
+                self.continue_episode(advanced, seen);
                 None
             }
         }
     }
 
-    /// Phase 2 of a step that did not end the episode: `target` is the target
-    /// of the frame of the state reached; it becomes current and completes the
-    /// step's record.
-    pub fn continue_episode(&mut self, advanced: Advanced, target: NavTarget) {
+    /// Phase 2 of a step that did not end the episode: `seen` is the frame of
+    /// the state reached; its targets become current and complete the step's record.
+    pub fn continue_episode(&mut self, advanced: Advanced, seen: Perceived) {
         debug_assert!(advanced.termination.is_none(), "the step ended the episode: use end_episode");
-        self.target = target;
+        (self.target, self.truth) = (seen.target, seen.truth);
         if self.record_episodes {
-            self.record.steps.push(advanced.pending.with_target(&target));
+            self.record.steps.push(advanced.pending.with_seen(&seen));
         }
     }
 
@@ -342,10 +351,10 @@ impl NavTask {
         Ok(ending)
     }
 
-    /// Sets the navigation target of the current frame (e.g. after a reset or
-    /// a restore, from the actor runtime's inference).
-    pub fn set_target(&mut self, target: NavTarget) {
-        self.target = target;
+    /// Sets the targets of the current frame (e.g. after a reset or a
+    /// restore, from the actor runtime's inference).
+    pub fn set_perceived(&mut self, seen: Perceived) {
+        (self.target, self.truth) = (seen.target, seen.truth);
     }
 
     /// Renders the current state's frame into caller buffers: RGB8 `[H·W·3]`,
@@ -355,11 +364,10 @@ impl NavTask {
         Ok(())
     }
 
-    /// Extracts the navigation target of a frame with this task's settings
-    /// (ground-truth depth or dark lumen, by `nav`), using `scratch`.
-    pub fn target_of(nav: &NavConfig, width: usize, height: usize, rgb: &[u8], depth: &[f32], scratch: &mut NavScratch) -> Result<NavTarget, TaskError> {
-        let input = TargetInput { width, height, depth: Some(depth), rgb: Some(rgb) };
-        Ok(extract_target(nav, input, scratch)?)
+    /// Perceives a frame with ground-truth depth and this task's `nav`
+    /// settings (depth quantile or dark lumen), using `scratch`.
+    pub fn target_of(nav: &NavConfig, width: usize, height: usize, rgb: &[u8], depth: &[f32], scratch: &mut NavScratch) -> Result<Perceived, TaskError> {
+        Ok(perceive_ground_truth(nav, width, height, rgb, depth, scratch)?)
     }
 }
 
@@ -380,11 +388,11 @@ impl EndingEpisode {
         self.termination
     }
 
-    /// Completes the record with `target`, the target of the episode's last frame.
-    pub fn finish(self, target: NavTarget) -> FinishedEpisode {
+    /// Completes the record with `seen`, the targets of the episode's last frame.
+    pub fn finish(self, seen: Perceived) -> FinishedEpisode {
         let mut record = self.record;
         if let Some(p) = self.pending {
-            record.steps.push(p.with_target(&target));
+            record.steps.push(p.with_seen(&seen));
         }
         record.success = self.termination.is_success();
         record.termination = Some(self.termination);
@@ -393,10 +401,12 @@ impl EndingEpisode {
 }
 
 impl StepRecord {
-    /// The record with the target `p_i` and its distance `d_i` to the image centre.
-    fn with_target(mut self, target: &NavTarget) -> Self {
-        self.target_px = [target.x, target.y];
-        self.d_px = target_centre_distance(target);
+    /// The record with the perceived target `p_i`, its distance `d_i` to the
+    /// image centre and the truth's distance.
+    fn with_seen(mut self, seen: &Perceived) -> Self {
+        self.target_px = [seen.target.x, seen.target.y];
+        self.d_px = target_centre_distance(&seen.target);
+        self.true_d_px = target_centre_distance(&seen.truth);
         self
     }
 }
@@ -443,12 +453,12 @@ mod tests {
             assert_eq!(adv.reward, sa.reward, "step {t}");
             b.render_into(&mut rgb, &mut depth).unwrap();
             let target = NavTask::target_of(&cfg.nav, w, h, &rgb, &depth, &mut scratch).unwrap();
-            assert_eq!(observation(&target, cfg.nav.literal_paper_delta), sa.final_obs, "step {t}");
+            assert_eq!(observation(&target.target, cfg.nav.literal_paper_delta), sa.final_obs, "step {t}");
             match b.end_episode(adv) {
                 Ok(ending) => {
                     let fin = ending.finish(target);
                     b.render_into(&mut rgb, &mut depth).unwrap();
-                    b.set_target(NavTask::target_of(&cfg.nav, w, h, &rgb, &depth, &mut scratch).unwrap());
+                    b.set_perceived(NavTask::target_of(&cfg.nav, w, h, &rgb, &depth, &mut scratch).unwrap());
                     ends_b.push(fin);
                 }
                 Err(adv) => b.continue_episode(adv, target),
@@ -497,5 +507,35 @@ mod tests {
             }
         }
         assert_eq!(a.state(), b.state());
+    }
+
+    /// `reward.target = "ground_truth"` pays the reward on the truth (the
+    /// ground-truth-depth target) while the perceived target (here the dark
+    /// lumen) still drives the gate: the first reward of a dark-lumen task
+    /// with the privileged reward equals that of a depth-quantile task from
+    /// the same start, and differs from the perceived-target reward.
+    #[test]
+    fn the_privileged_reward_is_paid_on_the_truth() {
+        use crate::nav::TargetMethod;
+        let mut cfg = ExperimentConfig::default();
+        cfg.camera.width = 32;
+        cfg.camera.height = 32;
+        let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).unwrap());
+        let wall = wall_shape(&model).unwrap();
+        let task = |nav: TargetMethod, target: RewardTarget| {
+            let mut c = cfg.clone();
+            c.nav.target = nav;
+            c.reward.target = target;
+            NavTask::new(&c, Arc::clone(&model), wall.clone(), 21, true).unwrap()
+        };
+        let mut privileged = task(TargetMethod::DarkLumen, RewardTarget::GroundTruth);
+        let mut perceived = task(TargetMethod::DarkLumen, RewardTarget::Perceived);
+        let mut depth = task(TargetMethod::DepthQuantile, RewardTarget::Perceived);
+        assert_eq!(privileged.truth(), depth.target());
+        assert_ne!(privileged.target(), privileged.truth(), "the test needs a dark-lumen target off the truth");
+        let a = [0.3, -0.2, 0.5];
+        let (rp, rq, rd) = (privileged.step(a).unwrap().reward, perceived.step(a).unwrap().reward, depth.step(a).unwrap().reward);
+        assert_eq!(rp, rd);
+        assert_ne!(rp, rq);
     }
 }

@@ -43,6 +43,15 @@ pub struct EvalArgs {
     /// Seed of the episode starts.
     #[arg(long, default_value_t = 1000)]
     seed: u64,
+    /// Write a per-step trace of episode 0 into this directory: `trace.csv`
+    /// (tip, centerline progress, contacts, the perceived target, its truth —
+    /// the target of the ground-truth depth — and the action) and, every `--trace-every` steps, a
+    /// PNG strip of RGB | ground-truth depth | predicted depth (with DepthColNet).
+    #[arg(long)]
+    trace: Option<PathBuf>,
+    /// Steps between the PNG strips of `--trace`.
+    #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    trace_every: u64,
     /// Also write per-episode metrics as JSON lines to this file.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -74,6 +83,9 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         version: ckpt.learner.updates,
         ..ckpt_weights(&ckpt, &cfg)
     })?;
+    if let Some(dir) = &a.trace {
+        trace_episode(&cfg, &mut policy, a.seed, dir, a.trace_every)?;
+    }
     let (episodes, summary) = evaluate(&cfg, &mut policy, a.episodes as usize, a.seed)?;
     write_episodes(a.out.as_deref(), &episodes)?;
     let depth = match (&cfg.nav.depth_source, &cfg.nav.depth_weights) {
@@ -105,6 +117,60 @@ fn run_expert(a: &EvalArgs) -> anyhow::Result<()> {
         e.gain
     );
     println!("{}", run.summary);
+    Ok(())
+}
+
+/// `--trace`: episode 0 step by step (see [`EvalArgs::trace`]).
+fn trace_episode(cfg: &ExperimentConfig, policy: &mut Policy, seed: u64, dir: &std::path::Path, every: u64) -> anyhow::Result<()> {
+    use colonav::depth::DepthModel;
+    use colonav::depth::colormap::colorize;
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let net = match (cfg.nav.depth_source, &cfg.nav.depth_weights) {
+        (DepthSource::Model, Some(w)) => Some(DepthModel::load(w)?),
+        _ => None,
+    };
+    let (w, h) = (cfg.camera.width as usize, cfg.camera.height as usize);
+    let mut csv = String::from("step,x_mm,y_mm,z_mm,s_mm,tip_contact,body_contacts,target_x,target_y,true_target_x,true_target_y,a_pitch,a_yaw,a_axial\n");
+    let mut out = colonav::ppo::ActOut::default();
+    let mut step = 0u64;
+    let mut frames = Vec::new();
+    colonav::train::evaluate_with(cfg, 1, seed, 0, &mut |task, _| {
+        let (rgb, depth) = task.frame();
+        let gt = *task.truth();
+        policy.act_deterministic(&task.observation(), &mut out)?;
+        let act = [out.actions[0], out.actions[1], out.actions[2]];
+        let tip = task.env().robot().tip_position();
+        let (s_mm, tc, bc) = task.last_env_step().map_or((0.0, false, 0), |e| (e.tip.s, e.robot.tip_contact, e.robot.body_contacts));
+        let t = task.target();
+        csv.push_str(&format!(
+            "{step},{:.3},{:.3},{:.3},{s_mm:.2},{},{bc},{:.2},{:.2},{:.2},{:.2},{:.4},{:.4},{:.4}\n",
+            tip.x, tip.y, tip.z, tc as u8, t.x, t.y, gt.x, gt.y, act[0], act[1], act[2]
+        ));
+        if step % every == 0 {
+            let mut strip = vec![0u8; 3 * 3 * w * h];
+            let mut panels = vec![rgb.to_vec(), colorize(depth, true)];
+            if let Some(net) = &net {
+                let mut pred = vec![0.0; w * h];
+                net.predict_batch(&[rgb], w, h, &mut pred);
+                panels.push(colorize(&pred, true));
+            }
+            for (k, p) in panels.iter().enumerate() {
+                for y in 0..h {
+                    let row = &p[3 * y * w..3 * (y + 1) * w];
+                    strip[3 * (y * 3 * w + k * w)..3 * (y * 3 * w + (k + 1) * w)].copy_from_slice(row);
+                }
+            }
+            let png = colonav::datagen::encode_rgb_png(3 * w as u32, h as u32, &strip);
+            frames.push((dir.join(format!("step-{step:05}.png")), png));
+        }
+        step += 1;
+        Ok(act)
+    })?;
+    for (path, png) in frames {
+        colonav::datagen::write_atomic(&path, &png)?;
+    }
+    colonav::datagen::write_atomic(&dir.join("trace.csv"), csv.as_bytes())?;
+    println!("trace of episode 0 ({step} steps): {}", dir.display());
     Ok(())
 }
 

@@ -526,7 +526,7 @@ fn write_centerlines(out: &Path, models: &[String]) -> anyhow::Result<()> {
 }
 
 /// Header of `results.csv`.
-pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,commit";
+pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,d_geo_true,d_geo_true_std,commit";
 
 /// `results.csv`: one row per finished cell (run × evaluation model), in sweep order.
 fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
@@ -546,7 +546,7 @@ fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
             let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&p)?).with_context(|| format!("{}: corrupt", p.display()))?;
             let m = &e.summary;
             text.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 done.variant,
                 done.label.replace(',', ";"),
                 serde_json::to_value(done.method)?.as_str().unwrap_or("ppo"),
@@ -570,6 +570,8 @@ fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
                 f(&m.progress),
                 s(&m.progress),
                 f(&m.path_length_mm),
+                f(&m.d_geo_true),
+                s(&m.d_geo_true),
                 done.commit
             ));
         }

@@ -362,11 +362,11 @@ fn apply_reply(
         match std::mem::replace(&mut slot.pending, Pending::None) {
             Pending::None => {
                 // The first frame after a start or restore.
-                slot.task.set_target(main.target);
+                slot.task.set_perceived(main.seen);
                 slot.current = Some(main);
             }
             Pending::Step(adv) => {
-                slot.task.continue_episode(adv, main.target);
+                slot.task.continue_episode(adv, main.seen);
                 slot.current = Some(main);
             }
             Pending::Ending(ending, truncated) => {
@@ -375,7 +375,7 @@ fn apply_reply(
                 if truncated && t > 0 {
                     store.frag.bootstrap[(t - 1) * store.m + e] = main.value;
                 }
-                let fin = ending.finish(main.target);
+                let fin = ending.finish(main.seen);
                 let progress = fin.final_progress();
                 store.frag.episodes.push(EpisodeSummary {
                     env: main.env,
@@ -391,7 +391,7 @@ fn apply_reply(
                     "progress": progress, "metrics": metrics,
                 });
                 stats_pub.send_bytes(msg.to_string().as_bytes())?;
-                slot.task.set_target(restart.target);
+                slot.task.set_perceived(restart.seen);
                 slot.current = Some(restart);
             }
         }

@@ -13,6 +13,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use colonav::nav::{NavScratch, NavTarget, OBS_DIM, TargetSource, observation};
+use colonav::perception::Perceived;
 use colonav::ppo::{ActOut, Policy, PolicyWeights};
 
 use super::RunPlan;
@@ -29,7 +30,7 @@ struct Request {
     min_version: u64,
     act: bool,
     arrived: Instant,
-    slots: Vec<(u32, SlotKind, NavTarget)>,
+    slots: Vec<(u32, SlotKind, Perceived)>,
     obs: Vec<f32>,
 }
 
@@ -152,12 +153,12 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
                     .slots
                     .iter()
                     .enumerate()
-                    .map(|(i, &(env, kind, target))| {
+                    .map(|(i, &(env, kind, seen))| {
                         let j = row + i;
                         ReplySlot {
                             env,
                             kind,
-                            target,
+                            seen,
                             obs: std::array::from_fn(|k| r.obs[i * OBS_DIM + k]),
                             mu: std::array::from_fn(|k| out.mus[j * ACT + k]),
                             log_std,
@@ -219,7 +220,7 @@ fn perceive_request(
             for (i, e) in entries.iter().enumerate() {
                 obs.extend_from_slice(&wire::read_act_obs(buf, n, i));
                 let none = NavTarget::centre(0, 0, TargetSource::NoValidPixels, 0);
-                slots.push((e.env, e.kind, none));
+                slots.push((e.env, e.kind, Perceived::exact(none)));
             }
         }
         RequestKind::Frames => {
@@ -231,10 +232,10 @@ fn perceive_request(
                     (&buf[rgb_r], &buf[depth_r])
                 })
                 .unzip();
-            let targets = perception.targets(&rgb, &depth, w, hh, &cfg.nav, scratch)?;
-            for (e, target) in entries.iter().zip(targets) {
-                obs.extend_from_slice(&observation(&target, cfg.nav.literal_paper_delta));
-                slots.push((e.env, e.kind, target));
+            let seen = perception.perceive(&rgb, &depth, w, hh, &cfg.nav, scratch)?;
+            for (e, s) in entries.iter().zip(seen) {
+                obs.extend_from_slice(&observation(&s.target, cfg.nav.literal_paper_delta));
+                slots.push((e.env, e.kind, s));
                 stats.frames += 1;
             }
         }

@@ -6,6 +6,7 @@
 //! other messages are small and encoded with [`colonav::ppo::codec`].
 
 use colonav::nav::{NavTarget, OBS_DIM, TargetSource};
+use colonav::perception::Perceived;
 use colonav::ppo::codec::{DecodeError, Reader, Writer};
 
 /// `"CNFR"`: a frame batch.
@@ -17,7 +18,7 @@ pub const HEADER: usize = 64;
 /// Bytes per slot-table entry.
 const SLOT_ENTRY: usize = 16;
 /// Bytes per reply slot.
-pub const REPLY_SLOT: usize = 80;
+pub const REPLY_SLOT: usize = 108;
 /// Action dimension `(pitch, yaw, axial)`.
 pub const ACT: usize = colonav::train::ACT_DIM;
 
@@ -243,8 +244,9 @@ pub struct ReplySlot {
     pub env: u32,
     /// The slot's kind, echoed.
     pub kind: SlotKind,
-    /// Navigation target of the slot's frame.
-    pub target: NavTarget,
+    /// Navigation target of the slot's frame and its truth (the target of
+    /// the ground-truth depth).
+    pub seen: Perceived,
     /// Observation `o` of the frame.
     pub obs: [f32; OBS_DIM],
     /// Gaussian mean `μ(o)`.
@@ -294,24 +296,18 @@ pub fn write_reply(buf: &mut [u8], h: &ReplyHeader, slots: &[ReplySlot]) {
     put_u32(buf, 48, h.act as u32);
     for (i, s) in slots.iter().enumerate() {
         let at = HEADER + i * REPLY_SLOT;
-        let (code, level) = source_code(s.target.source);
         put_u32(buf, at, s.env);
         put_u32(buf, at + 4, s.kind as u32);
-        put_f32(buf, at + 8, s.target.x);
-        put_f32(buf, at + 12, s.target.y);
-        put_u32(buf, at + 16, s.target.width);
-        put_u32(buf, at + 20, s.target.height);
-        put_u32(buf, at + 24, code);
-        put_u32(buf, at + 28, level);
-        put_u32(buf, at + 32, s.target.invalid_pixels);
+        put_target(buf, at + 8, &s.seen.target);
+        put_target(buf, at + 36, &s.seen.truth);
         for k in 0..OBS_DIM {
-            put_f32(buf, at + 36 + 4 * k, s.obs[k]);
+            put_f32(buf, at + 64 + 4 * k, s.obs[k]);
         }
         for k in 0..ACT {
-            put_f32(buf, at + 52 + 4 * k, s.mu[k]);
-            put_f32(buf, at + 64 + 4 * k, s.log_std[k]);
+            put_f32(buf, at + 80 + 4 * k, s.mu[k]);
+            put_f32(buf, at + 92 + 4 * k, s.log_std[k]);
         }
-        put_f32(buf, at + 76, s.value);
+        put_f32(buf, at + 104, s.value);
     }
 }
 
@@ -337,26 +333,42 @@ pub fn read_reply(buf: &[u8]) -> Result<(ReplyHeader, Vec<ReplySlot>), DecodeErr
     let slots = (0..n)
         .map(|i| {
             let at = HEADER + i * REPLY_SLOT;
-            let target = NavTarget {
-                x: get_f32(buf, at + 8),
-                y: get_f32(buf, at + 12),
-                width: get_u32(buf, at + 16),
-                height: get_u32(buf, at + 20),
-                source: source_from_code(get_u32(buf, at + 24), get_u32(buf, at + 28)),
-                invalid_pixels: get_u32(buf, at + 32),
-            };
             ReplySlot {
                 env: get_u32(buf, at),
                 kind: if get_u32(buf, at + 4) == 1 { SlotKind::Restart } else { SlotKind::Main },
-                target,
-                obs: std::array::from_fn(|k| get_f32(buf, at + 36 + 4 * k)),
-                mu: std::array::from_fn(|k| get_f32(buf, at + 52 + 4 * k)),
-                log_std: std::array::from_fn(|k| get_f32(buf, at + 64 + 4 * k)),
-                value: get_f32(buf, at + 76),
+                seen: Perceived { target: get_target(buf, at + 8), truth: get_target(buf, at + 36) },
+                obs: std::array::from_fn(|k| get_f32(buf, at + 64 + 4 * k)),
+                mu: std::array::from_fn(|k| get_f32(buf, at + 80 + 4 * k)),
+                log_std: std::array::from_fn(|k| get_f32(buf, at + 92 + 4 * k)),
+                value: get_f32(buf, at + 104),
             }
         })
         .collect();
     Ok((h, slots))
+}
+
+/// Writes a navigation target as 7 little-endian words (28 bytes) at `at`.
+fn put_target(buf: &mut [u8], at: usize, t: &NavTarget) {
+    let (code, level) = source_code(t.source);
+    put_f32(buf, at, t.x);
+    put_f32(buf, at + 4, t.y);
+    put_u32(buf, at + 8, t.width);
+    put_u32(buf, at + 12, t.height);
+    put_u32(buf, at + 16, code);
+    put_u32(buf, at + 20, level);
+    put_u32(buf, at + 24, t.invalid_pixels);
+}
+
+/// Reads what [`put_target`] wrote.
+fn get_target(buf: &[u8], at: usize) -> NavTarget {
+    NavTarget {
+        x: get_f32(buf, at),
+        y: get_f32(buf, at + 4),
+        width: get_u32(buf, at + 8),
+        height: get_u32(buf, at + 12),
+        source: source_from_code(get_u32(buf, at + 16), get_u32(buf, at + 20)),
+        invalid_pixels: get_u32(buf, at + 24),
+    }
 }
 
 /// A finished episode's summary, as env actors report it.
@@ -640,7 +652,8 @@ mod tests {
         assert!(read_request_header(&buf[..buf.len() - 1]).is_err(), "truncated frames are rejected");
 
         let target = NavTarget { x: 3.5, y: 2.0, width: 16, height: 8, source: TargetSource::DepthFartherLevel { level: 9 }, invalid_pixels: 2 };
-        let slot = ReplySlot { env: 4, kind: SlotKind::Restart, target, obs: [0.1, 0.2, 0.3, 0.4], mu: [1.0, -1.0, 0.5], log_std: [-0.5; 3], value: 2.5 };
+        let truth = NavTarget { x: 9.25, source: TargetSource::DepthLevel, invalid_pixels: 0, ..target };
+        let slot = ReplySlot { env: 4, kind: SlotKind::Restart, seen: Perceived { target, truth }, obs: [0.1, 0.2, 0.3, 0.4], mu: [1.0, -1.0, 0.5], log_std: [-0.5; 3], value: 2.5 };
         let rh = ReplyHeader { half: 1, slots: 1, policy_version: 3, seq: 99, request_sent_ns: 123, sent_ns: 456, batch_rows: 8, act: false };
         let mut rb = vec![0u8; reply_len(1)];
         write_reply(&mut rb, &rh, &[slot]);
