@@ -609,7 +609,10 @@ impl ExperimentConfig {
         })?;
         let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| {
             let field = e.path().to_string();
-            let message = toml_message(&e.into_inner().to_string());
+            let mut message = toml_message(&e.into_inner().to_string());
+            if field == "runtime.depth_source" || field == "runtime.depth_weights" {
+                message.push_str("; the depth source moved to [nav] (nav.depth_source, nav.depth_weights)");
+            }
             ConfigError { file: file.to_path_buf(), field: if field == "." { String::new() } else { field }, message }
         })?;
         cfg.validate().map_err(|(field, message)| ConfigError { file: file.to_path_buf(), field, message })?;
@@ -815,6 +818,15 @@ mod tests {
         let e = parse("[camera]\nfov = 90.0\n").unwrap_err();
         assert!(e.field.starts_with("camera"), "{e}");
         assert!(e.message.contains("unknown field `fov`"), "{e}");
+    }
+
+    #[test]
+    fn the_old_runtime_depth_source_points_to_nav() {
+        let e = parse("[runtime]\ndepth_source = \"model\"\n").unwrap_err();
+        assert_eq!(e.field, "runtime.depth_source");
+        assert!(e.message.ends_with("moved to [nav] (nav.depth_source, nav.depth_weights)"), "{e}");
+        let c = parse("[nav]\ndepth_source = \"model\"\ndepth_weights = \"w.safetensors\"\n").unwrap();
+        assert_eq!(c.nav.depth_source, crate::nav::DepthSource::Model);
     }
 
     #[test]

@@ -28,4 +28,8 @@ gen c0_val_wide   --config configs/datagen_c0_wide.toml --model c0 --count 200  
 # A finished training resumes at its last step and returns at once.
 "$BIN" depth-train --config configs/depth_foundation.toml --quiet
 "$BIN" depth-train --config configs/depth_c0_depthcolnet_nav.toml --quiet
-"$BIN" depth-eval --weights runs/depth/depth_c0_depthcolnet_nav/last.safetensors --data data/depth/c0_val --data data/depth/c0_val_wide
+# The default-view adaptation (experiments/depth), for experiments/learned_depth.toml.
+"$BIN" depth-train --config configs/depth_c0_depthcolnet.toml --quiet
+for w in depth_c0_depthcolnet_nav depth_c0_depthcolnet; do
+  "$BIN" depth-eval --weights "runs/depth/$w/last.safetensors" --data data/depth/c0_val --data data/depth/c0_val_wide
+done
