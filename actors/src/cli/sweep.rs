@@ -285,11 +285,17 @@ pub struct DoneFile {
 }
 
 /// FNV-1a of the resolved config text and, with `nav.depth_source = "model"`,
-/// of the depth network's weight bytes: retraining the network reruns its cells.
+/// of the depth network's weight bytes instead of their path: retraining the
+/// network reruns its cells, moving the checkout does not.
 fn config_hash(cfg: &ExperimentConfig) -> String {
     let mut h = colonav::ppo::codec::Fnv1a64::new();
-    h.write(cfg.to_toml_string().as_bytes());
-    if let (DepthSource::Model, Some(w)) = (cfg.nav.depth_source, &cfg.nav.depth_weights) {
+    let weights = cfg.nav.depth_weights.clone().filter(|_| cfg.nav.depth_source == DepthSource::Model);
+    let mut located = cfg.clone();
+    if weights.is_some() {
+        located.nav.depth_weights = None;
+    }
+    h.write(located.to_toml_string().as_bytes());
+    if let Some(w) = weights {
         // An unreadable file hashes as empty here; training then names it.
         h.write(&std::fs::read(w).unwrap_or_default());
     }
@@ -639,6 +645,25 @@ mod tests {
         let s = SweepFile::load(&bad).unwrap();
         let e = format!("{:#}", resolve(&s, &bad, &s.variants[0], 0, 1).unwrap_err());
         assert!(e.contains("ppo.gamma") && e.contains("variant `x`"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_config_hash_follows_the_weight_bytes_not_their_path() {
+        let dir = std::env::temp_dir().join(format!("colonav-sweep-hash-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (a, b) = (dir.join("a.safetensors"), dir.join("b.safetensors"));
+        std::fs::write(&a, b"weights").unwrap();
+        std::fs::write(&b, b"weights").unwrap();
+        let mut cfg = ExperimentConfig::default();
+        cfg.nav.depth_source = DepthSource::Model;
+        cfg.nav.depth_weights = Some(a.clone());
+        let ha = config_hash(&cfg);
+        cfg.nav.depth_weights = Some(b.clone());
+        assert_eq!(config_hash(&cfg), ha, "same bytes elsewhere: same cell");
+        std::fs::write(&b, b"retrained").unwrap();
+        assert_ne!(config_hash(&cfg), ha, "new bytes: the cell reruns");
+        assert_eq!(config_hash(&ExperimentConfig::default()).len(), 16);
         std::fs::remove_dir_all(&dir).ok();
     }
 
