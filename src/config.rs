@@ -609,10 +609,7 @@ impl ExperimentConfig {
         })?;
         let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| {
             let field = e.path().to_string();
-            let mut message = toml_message(&e.into_inner().to_string());
-            if field == "runtime.depth_source" || field == "runtime.depth_weights" {
-                message.push_str("; the depth source moved to [nav] (nav.depth_source, nav.depth_weights)");
-            }
+            let message = toml_message(&e.into_inner().to_string());
             ConfigError { file: file.to_path_buf(), field: if field == "." { String::new() } else { field }, message }
         })?;
         cfg.validate().map_err(|(field, message)| ConfigError { file: file.to_path_buf(), field, message })?;
@@ -821,10 +818,14 @@ mod tests {
     }
 
     #[test]
-    fn the_old_runtime_depth_source_points_to_nav() {
+    fn the_old_runtime_depth_source_loads_or_points_to_nav() {
+        // Older checkpoints hold `runtime.depth_source = "ground_truth"`: it loads, and is not written.
+        let old = parse("[runtime]\ndepth_source = \"ground_truth\"\n").unwrap();
+        assert!(!old.to_toml_string().contains("[runtime]\ndepth_source"), "never written");
+        assert_eq!(parse(&old.to_toml_string()).unwrap().to_toml_string(), ExperimentConfig::default().to_toml_string());
         let e = parse("[runtime]\ndepth_source = \"model\"\n").unwrap_err();
         assert_eq!(e.field, "runtime.depth_source");
-        assert!(e.message.ends_with("moved to [nav] (nav.depth_source, nav.depth_weights)"), "{e}");
+        assert!(e.message.starts_with("moved to [nav]"), "{e}");
         let c = parse("[nav]\ndepth_source = \"model\"\ndepth_weights = \"w.safetensors\"\n").unwrap();
         assert_eq!(c.nav.depth_source, crate::nav::DepthSource::Model);
     }

@@ -61,9 +61,9 @@ pub struct StepRecord {
     /// of the perceived target.
     pub d_px: f32,
     /// The same distance of the truth, the depth-quantile target of the
-    /// ground-truth depth ([`crate::perception::Perceived::truth`]); 0 in
-    /// records written before it existed.
-    #[serde(default)]
+    /// ground-truth depth ([`crate::perception::Perceived::truth`]); NaN in
+    /// records written before it existed (then `D_geo (true)` is undefined).
+    #[serde(default = "f32_nan")]
     pub true_d_px: f32,
     /// Normaliser `d_max` = half-diagonal `½√(W² + H²)`, pixels (`nav::half_diagonal`).
     pub d_max_px: f32,
@@ -77,6 +77,11 @@ pub struct StepRecord {
     pub s_mm: f32,
     /// Local colon radius `r_i` at `s_i`, mm (> 0).
     pub radius_mm: f32,
+}
+
+/// Serde default of fields missing from older files.
+fn f32_nan() -> f32 {
+    f32::NAN
 }
 
 impl StepRecord {

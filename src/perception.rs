@@ -5,8 +5,9 @@
 //! so a policy is trained and evaluated on the same perception.
 //!
 //! A network's output only has to order pixels by depth: the quantile levels
-//! of [`crate::nav::depth_quantile_target`] are invariant to its (unknown)
-//! scale and shift-free monotone maps. Disparity outputs (imported Depth
+//! of [`crate::nav::depth_quantile_target`] are ranks, invariant to any
+//! strictly increasing map of the depth (its unknown scale included; only
+//! the constant-depth check is relative, so not shift-invariant). Disparity outputs (imported Depth
 //! Anything weights) are turned into depth as `1/(max(d, 0) + ε)` first,
 //! because disparity orders pixels the other way round.
 //!
@@ -27,8 +28,7 @@ use crate::nav::{
     DepthSource, NavConfig, NavError, NavScratch, NavTarget, TargetInput, TargetMethod, depth_quantile_target, extract_target,
 };
 
-/// `ε` of the disparity → depth conversion `1/(d + ε)`.
-pub const DISPARITY_EPS: f32 = 1e-6;
+pub use crate::depth::predict::{DISPARITY_EPS, disparity_to_depth};
 
 /// The depth network named by `nav.depth_weights` could not be loaded.
 #[derive(Debug, thiserror::Error)]
@@ -88,6 +88,37 @@ pub fn perceive_ground_truth(
         TargetMethod::DarkLumen => truth_target(nav, w, h, depth, scratch)?,
     };
     Ok(Perceived { target, truth })
+}
+
+/// Checkpoint blob holding [`weights_digest`] of a learned-depth run.
+pub const WEIGHTS_BLOB: &str = "depth_weights_fnv1a64";
+
+/// FNV-1a of the depth network's weight bytes for `nav.depth_source =
+/// "model"` (`None` for ground truth): a checkpoint keeps it, because the
+/// network is part of the MDP but the config only names its file.
+pub fn weights_digest(nav: &NavConfig) -> Result<Option<String>, PerceptionError> {
+    match (nav.depth_source, &nav.depth_weights) {
+        (DepthSource::Model, Some(path)) => {
+            let bytes = std::fs::read(path)
+                .map_err(|e| PerceptionError { path: path.clone(), source: DepthError::io(path, e) })?;
+            Ok(Some(format!("{:016x}", crate::ppo::codec::fnv1a64(&bytes))))
+        }
+        _ => Ok(None),
+    }
+}
+
+/// Checks a checkpoint's [`WEIGHTS_BLOB`] against the digest of the
+/// configured network; the message names `nav.depth_weights`.
+pub fn check_weights_digest(want: Option<&str>, blob: Option<&[u8]>) -> Result<(), String> {
+    match (want, blob) {
+        (None, _) => Ok(()),
+        (Some(w), Some(b)) if b == w.as_bytes() => Ok(()),
+        (Some(w), Some(b)) => Err(format!(
+            "nav.depth_weights: the network's weights (digest {w}) differ from those the checkpoint was trained with ({})",
+            String::from_utf8_lossy(b)
+        )),
+        (Some(_), None) => Err("nav.depth_weights: the checkpoint does not record which depth weights it was trained with".into()),
+    }
 }
 
 /// The depth source of a set of tasks. See the module docs.
@@ -156,7 +187,7 @@ impl Perception {
                 }
                 if model.model.cfg.output == OutputKind::Disparity {
                     for d in pred.iter_mut() {
-                        *d = 1.0 / (d.max(0.0) + DISPARITY_EPS);
+                        *d = disparity_to_depth(*d);
                     }
                 }
                 rgb.iter()
@@ -242,7 +273,7 @@ mod tests {
         let rgb = frame(w, h, 1);
         let mut disp = vec![0.0; w * h];
         model.predict_batch(&[&rgb], w, h, &mut disp);
-        let depth: Vec<f32> = disp.iter().map(|d| 1.0 / (d.max(0.0) + DISPARITY_EPS)).collect();
+        let depth: Vec<f32> = disp.iter().map(|d| 1.0 / (d.max(0.0) + 1e-6)).collect();
         let mut scratch = NavScratch::new();
         let want = depth_quantile_target(&depth, w, h, nav.levels, nav.level, nav.region, &mut scratch);
         let mut p = Perception::model(model);

@@ -69,11 +69,13 @@
 //!   `a_t = μ(o_t)` the term is `‖μ(o_t) − μ(o_{t−1})‖²`: it asks for a
 //!   policy that varies slowly along the trajectory, which needs no
 //!   `a_{t−1}` input. During training its expectation also contains the
-//!   exploration variance, which only lowers σ. An action low-pass filter in
-//!   the robot would instead put hidden state into the *dynamics* (the
-//!   executed command, unseen by policy and critic), add lag in C1's sharp
-//!   bends and change the paper's action semantics; the reward term leaves
-//!   the dynamics paper-literal.
+//!   exploration variance, which only lowers σ. The command filter
+//!   (`robot.command_filter`, the other smoothing option) instead puts
+//!   hidden state into the *dynamics* (the executed command, unseen by policy
+//!   and critic) and adds lag; the reward term alone leaves the dynamics
+//!   paper-literal, but does not remove the axial jerk (a quadratic penalty
+//!   is nearly flat for small `Δa_z`), so the measured best uses both
+//!   (`experiments/smoothness`).
 //! - The window of `r_penalty` counts the paper's terms only (pre-penalty
 //!   total without `r_rate`): switching the extension on does not change
 //!   when the paper's penalty fires.
@@ -277,8 +279,6 @@ pub fn r_penalty(window: impl IntoIterator<Item = f32>, count: usize, value: f32
     if non_positive >= count { value } else { 0.0 }
 }
 
-/// `x == 0` (serde: the action-rate weight is left out of the resolved
-/// config while off, so default configs hash as before).
 /// The target the reward is computed from (`reward.target`).
 ///
 /// With ground-truth depth both are the same (for the depth-quantile target).
@@ -287,7 +287,7 @@ pub fn r_penalty(window: impl IntoIterator<Item = f32>, count: usize, value: f32
 /// wall's tilt and predicts a near-uniform depth whose quantile target lands
 /// near the image centre. Paid on that *perceived* target, `r_succ = 300`
 /// rewards pressing the camera against the wall (measured:
-/// `experiments/baselines/README.md`). The simulator knows the true depth, so
+/// `experiments/learned_depth`). The simulator knows the true depth, so
 /// the reward can be computed from it while the policy still observes, and
 /// is gated by, the perceived target — the deployment setting.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -307,6 +307,8 @@ impl RewardTarget {
     }
 }
 
+/// `x == 0` (serde: the action-rate weight is left out of the resolved
+/// config while off, so default configs hash as before).
 fn is_zero(x: &f32) -> bool {
     *x == 0.0
 }

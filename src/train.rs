@@ -201,6 +201,7 @@ pub struct SyncTrainer {
     config_toml: String,
     tasks: Vec<NavTask>,
     stepper: BatchStepper,
+    depth_digest: Option<String>,
     actions: Vec<[f32; 3]>,
     learner: PpoLearner,
     policy: Policy,
@@ -234,6 +235,7 @@ impl SyncTrainer {
             .collect::<Result<Vec<_>, _>>()?;
         let mut stepper = BatchStepper::new(Perception::from_config(&cfg.nav)?);
         stepper.perceive(&mut tasks)?;
+        let depth_digest = crate::perception::weights_digest(&cfg.nav)?;
         let mut learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
         let baseline = BaselineTraining::new(cfg)?;
         if let (Some(b), true) = (&baseline, pretrain) {
@@ -246,6 +248,7 @@ impl SyncTrainer {
             config_toml: cfg.to_toml_string(),
             tasks,
             stepper,
+            depth_digest,
             actions: vec![[0.0; 3]; n],
             learner,
             policy,
@@ -264,7 +267,12 @@ impl SyncTrainer {
     /// never stopped. `cfg` must be the checkpoint's config (same hash).
     pub fn resume(cfg: &ExperimentConfig, ckpt: Checkpoint) -> Result<Self, TrainError> {
         let toml = cfg.to_toml_string();
-        if toml != ckpt.config_toml {
+        // Compare resolved configs: older checkpoints may spell the same config
+        // with keys since moved (e.g. `runtime.depth_source`).
+        let theirs = ExperimentConfig::from_toml_str(&ckpt.config_toml, Path::new("checkpoint config"))
+            .map(|c| c.to_toml_string())
+            .unwrap_or_else(|_| ckpt.config_toml.clone());
+        if toml != theirs {
             return Err(TrainError::Incompatible(format!(
                 "config hash {:016x} differs from the checkpoint's {:016x}; changed: {}",
                 crate::ppo::codec::fnv1a64(toml.as_bytes()),
@@ -273,6 +281,8 @@ impl SyncTrainer {
             )));
         }
         let mut t = Self::build(cfg, false)?;
+        crate::perception::check_weights_digest(t.depth_digest.as_deref(), ckpt.blob(crate::perception::WEIGHTS_BLOB))
+            .map_err(TrainError::Incompatible)?;
         t.learner = PpoLearner::from_state(&cfg.ppo, cfg.train.envs, ckpt.learner.clone())?;
         t.policy = t.learner.policy();
         t.counters = ckpt.counters;
@@ -305,6 +315,9 @@ impl SyncTrainer {
         let mut blobs = vec![(TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise"))];
         if let Some(b) = &self.baseline {
             blobs.push((BASELINE_BLOB.to_string(), serde_json::to_vec(b.state()).expect("baseline state serialises")));
+        }
+        if let Some(d) = &self.depth_digest {
+            blobs.push((crate::perception::WEIGHTS_BLOB.to_string(), d.as_bytes().to_vec()));
         }
         Checkpoint {
             config_toml: self.config_toml.clone(),

@@ -108,8 +108,14 @@ fn learned_depth_run_differs_from_ground_truth_and_resumes_bitwise() {
     }
     assert_eq!(straight.checkpoint().to_bytes(), resumed.checkpoint().to_bytes());
 
+    // Another network at the same path: the run is another MDP, so resume is refused.
+    let other = DepthAnything::init(&DepthModelConfig::tiny(), 4, &device).unwrap();
+    std::fs::write(cfg.nav.depth_weights.as_ref().unwrap(), colonav::depth::weights::encode_model(&other, Default::default(), Default::default())).unwrap();
+    let err = SyncTrainer::resume(&cfg, resumed.checkpoint()).err().expect("other weights must be refused").to_string();
+    assert!(err.contains("nav.depth_weights") && err.contains("differ"), "{err}");
+
     let mut policy = colonav::ppo::Policy::new(resumed.learner().policy_weights()).unwrap();
-    let run = colonav::train::evaluate_policy(&cfg, &mut policy, 1, 7, 1).unwrap();
+    let run = colonav::train::evaluate_policy(&cfg, &mut policy, 1, 7, 1).unwrap(); // with the other network
     assert_eq!(run.metrics.len(), 1);
     assert!(run.records[0].steps.iter().all(|s| s.d_px.is_finite()));
     std::fs::remove_dir_all(&dir).ok();

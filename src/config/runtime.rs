@@ -69,6 +69,14 @@ pub struct RuntimeConfig {
     pub heartbeat_timeout_s: f32,
     /// Restarts of failed env actors allowed per run before it aborts, ≤ 1000.
     pub max_restarts: u32,
+    /// Where the depth source lived before it moved to `[nav]`: read so that
+    /// older checkpoints still load (`"ground_truth"`, their only value then
+    /// in use, is ignored); never written.
+    #[serde(rename = "depth_source", skip_serializing)]
+    pub legacy_depth_source: Option<crate::nav::DepthSource>,
+    /// Likewise for the old `runtime.depth_weights`; never written.
+    #[serde(rename = "depth_weights", skip_serializing)]
+    pub legacy_depth_weights: Option<std::path::PathBuf>,
 }
 
 impl Default for RuntimeConfig {
@@ -84,6 +92,8 @@ impl Default for RuntimeConfig {
             log_frame_every: 50,
             heartbeat_timeout_s: 30.0,
             max_restarts: 3,
+            legacy_depth_source: None,
+            legacy_depth_weights: None,
         }
     }
 }
@@ -103,6 +113,13 @@ impl RuntimeConfig {
             return Err(("runtime.max_wait_us".into(), format!("= {} is outside [0, 1000000]", self.max_wait_us)));
         }
         check_count("runtime.max_policy_lag", self.max_policy_lag as usize, 0, 8)?;
+        let moved = "moved to [nav]: set nav.depth_source and nav.depth_weights".to_string();
+        if self.legacy_depth_source == Some(crate::nav::DepthSource::Model) {
+            return Err(("runtime.depth_source".into(), moved));
+        }
+        if self.legacy_depth_weights.is_some() {
+            return Err(("runtime.depth_weights".into(), moved));
+        }
         check_count("runtime.log_frame_every", self.log_frame_every as usize, 0, 1_000_000)?;
         super::check_range("runtime.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.0, 3600.0, false)?;
         check_count("runtime.max_restarts", self.max_restarts as usize, 0, 1000)?;

@@ -54,6 +54,17 @@ pub fn predict_frames(model: &DepthAnything, device: &Device, rgb: &[&[u8]], w: 
     out.copy_from_slice(data.as_slice::<f32>().expect("f32 output"));
 }
 
+/// `ε` of the disparity → depth conversion [`disparity_to_depth`].
+pub const DISPARITY_EPS: f32 = 1e-6;
+
+/// Depth (up to scale) of a disparity output: `1/(max(d, 0) + ε)` — the one
+/// conversion used for imported Depth Anything weights, by the evaluation
+/// and by the navigation perception alike (disparity orders pixels the
+/// other way round, and the quantile target needs depth order).
+pub fn disparity_to_depth(d: f32) -> f32 {
+    1.0 / (d.max(0.0) + DISPARITY_EPS)
+}
+
 /// A model ready for inference on one device.
 #[derive(Debug)]
 pub struct DepthModel {

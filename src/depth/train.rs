@@ -328,7 +328,7 @@ fn flip_rows<T: Copy>(v: &mut [T], w: usize, h: usize, c: usize) {
 
 /// Depth metrics ([`MetricsAccumulator`]) of `model` on `set`: each image is
 /// predicted at the model's input size and resized back; disparity outputs are
-/// inverted (`1/max(y, 1e-6)`) before median scaling.
+/// inverted ([`super::predict::disparity_to_depth`]) before median scaling.
 pub fn evaluate(model: &DepthAnything, device: &Device, set: &DepthSet, max: Option<usize>, batch: usize) -> Result<DepthMetrics, DepthError> {
     Ok(evaluate_with_targets(model, device, set, max, batch, None)?.0)
 }
@@ -358,7 +358,7 @@ pub fn evaluate_with_targets(
         for (k, s) in samples.iter().enumerate() {
             let mut p = out[k * w * h..(k + 1) * w * h].to_vec();
             if model.cfg.output == OutputKind::Disparity {
-                p.iter_mut().for_each(|v| *v = 1.0 / v.max(1e-6));
+                p.iter_mut().for_each(|v| *v = super::predict::disparity_to_depth(*v));
             }
             acc.add(&p, &s.depth_mm);
             if let Some(nav) = nav {

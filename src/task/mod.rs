@@ -121,6 +121,9 @@ pub struct NavTask {
 impl NavTask {
     /// A task on `model` (wall collider `wall`), resets drawn from `seed`.
     /// `record_episodes` keeps a [`StepRecord`] per step for the metrics.
+    /// The first frame is perceived with ground-truth depth; with
+    /// `nav.depth_source = "model"` call [`BatchStepper::perceive`] (or
+    /// [`NavTask::set_perceived`]) before the first step.
     pub fn new(
         cfg: &ExperimentConfig,
         model: Arc<ColonModel>,
@@ -203,7 +206,9 @@ impl NavTask {
     }
 
     /// Continues from `state` (of a task with the same config and model): the
-    /// frame and target are re-derived from the restored pose.
+    /// frame and targets are re-derived from the restored pose, with
+    /// ground-truth depth — as after [`NavTask::new`], re-perceive with the
+    /// run's perception before the next step.
     pub fn restore(&mut self, state: TaskState) -> Result<bool, TaskError> {
         if !self.env.restore(state.env) {
             return Ok(false);

@@ -455,6 +455,20 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
     let ckpts = CheckpointDir::new(r.dir.join("checkpoints"), cfg.train.keep_checkpoints)?;
     let metrics_path = r.dir.join("metrics.csv");
     let wall_path = r.dir.join("train_wall_s.txt");
+    // A cell trained under another config hash (e.g. retrained depth
+    // weights) starts over: its checkpoints belong to another run.
+    let stale = std::fs::read_to_string(r.dir.join("run.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.get("config_hash").and_then(|h| h.as_str()).map(str::to_string))
+        .is_some_and(|h| h != config_hash(cfg));
+    if stale {
+        eprintln!("{} seed {}: trained under another config; starting over", r.variant.name, r.seed);
+        let _ = std::fs::remove_dir_all(ckpts.path());
+        let _ = std::fs::remove_file(&metrics_path);
+        let _ = std::fs::remove_file(&wall_path);
+    }
+    let ckpts = CheckpointDir::new(r.dir.join("checkpoints"), cfg.train.keep_checkpoints)?;
     let (mut trainer, mut rows, mut wall_before) = match ckpts.latest()? {
         Some(path) => {
             let ckpt = Checkpoint::load(&path)?;
@@ -702,6 +716,18 @@ mod tests {
         run(args()).unwrap();
         let strip = |t: &str| t.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| *i != 8).map(|(_, x)| x).collect::<Vec<_>>().join(",")).collect::<Vec<_>>();
         assert_eq!(strip(&std::fs::read_to_string(&results).unwrap()), strip(&first), "only the wall time may differ");
+        // Trained under another config (stale run.json hash): its checkpoints
+        // (here made unreadable) are not resumed; the cell starts over.
+        std::fs::remove_file(run_dir.join("done.json")).unwrap();
+        for e in std::fs::read_dir(run_dir.join("checkpoints")).unwrap().filter_map(|e| e.ok()) {
+            std::fs::write(e.path(), b"not a checkpoint").unwrap();
+        }
+        let run_json = std::fs::read_to_string(run_dir.join("run.json")).unwrap();
+        let mut v: serde_json::Value = serde_json::from_str(&run_json).unwrap();
+        v["config_hash"] = "0000000000000000".into();
+        std::fs::write(run_dir.join("run.json"), v.to_string()).unwrap();
+        run(args()).unwrap();
+        assert_eq!(strip(&std::fs::read_to_string(&results).unwrap()), strip(&first), "started over, same row");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -260,10 +260,16 @@ fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, frags: &
         counters,
         learner: learner.state(),
         rngs,
-        blobs: vec![
-            (TASKS_BLOB.to_string(), serde_json::to_vec(&tasks)?),
-            (ENGINE_BLOB.to_string(), ENGINE_ACTORS.to_vec()),
-        ],
+        blobs: {
+            let mut b = vec![
+                (TASKS_BLOB.to_string(), serde_json::to_vec(&tasks)?),
+                (ENGINE_BLOB.to_string(), ENGINE_ACTORS.to_vec()),
+            ];
+            if let Some(d) = colonav::perception::weights_digest(&plan.cfg.nav)? {
+                b.push((colonav::perception::WEIGHTS_BLOB.to_string(), d.into_bytes()));
+            }
+            b
+        },
     })
 }
 
@@ -275,6 +281,9 @@ pub fn restore(plan: &RunPlan, ckpt: &Checkpoint) -> anyhow::Result<(PpoLearner,
             "the checkpoint was written by the synchronous trainer; resume it with `colonav train --deterministic`"
         ),
     }
+    let digest = colonav::perception::weights_digest(&plan.cfg.nav)?;
+    colonav::perception::check_weights_digest(digest.as_deref(), ckpt.blob(colonav::perception::WEIGHTS_BLOB))
+        .map_err(anyhow::Error::msg)?;
     let n = plan.cfg.train.envs;
     let learner = PpoLearner::from_state(&plan.cfg.ppo, n, ckpt.learner.clone())?;
     let tasks: Vec<TaskState> =

@@ -19,6 +19,9 @@ pub const HEADER: usize = 64;
 const SLOT_ENTRY: usize = 16;
 /// Bytes per reply slot.
 pub const REPLY_SLOT: usize = 108;
+// Reply slot layout: env, kind 0..8; target 8..36; truth 36..64; obs 64..80;
+// μ 80..92; log σ 92..104; value 104..108 (written by `write_reply`).
+const _: () = assert!(64 + 4 * OBS_DIM == 80 && 80 + 8 * ACT + 4 == REPLY_SLOT, "reply slot layout");
 /// Action dimension `(pitch, yaw, axial)`.
 pub const ACT: usize = colonav::train::ACT_DIM;
 
