@@ -10,6 +10,7 @@
 //!   seeds with a ± std band;
 //! - `plots/trajectories_<model>.png`: top-down tip paths of the first
 //!   evaluation episode (first seed) of every variant against the centerline;
+//!   `plots/trajectories3d_<model>.png` the same in a 3-D view;
 //! - `plots/bars_<model>.png`: per-variant bars of S_nav, D_geo, J and success with ± std whiskers.
 //!
 //! Text is drawn with a TrueType font (`--font`, else DejaVu/Liberation from
@@ -29,10 +30,10 @@ use super::sweep::EvalFile;
 #[derive(Debug, Args)]
 pub struct ReportArgs {
     /// A sweep's output directory (holds `results.csv`).
-    dir: PathBuf,
+    pub(crate) dir: PathBuf,
     /// TrueType font for plot text (default: a system DejaVu/Liberation Sans).
     #[arg(long)]
-    font: Option<PathBuf>,
+    pub(crate) font: Option<PathBuf>,
 }
 
 /// One row of `results.csv`.
@@ -161,7 +162,9 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
             ));
         }
         md.push('\n');
-        md.push_str(&format!("![bars]({})\n\n![trajectories]({})\n\n", format_args!("plots/bars_{m}.png"), format_args!("plots/trajectories_{m}.png")));
+        md.push_str(&format!(
+            "![bars](plots/bars_{m}.png)\n\n![trajectories](plots/trajectories_{m}.png)\n\n![trajectories 3-D](plots/trajectories3d_{m}.png)\n\n"
+        ));
     }
     let wall: f64 = {
         let mut seen = std::collections::BTreeSet::new();
@@ -179,6 +182,7 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
     for m in &models {
         bar_plot(&plots.join(format!("bars_{m}.png")), m, &rows, &vars)?;
         trajectory_plot(&plots.join(format!("trajectories_{m}.png")), &a.dir, m, &vars)?;
+        trajectory_plot_3d(&plots.join(format!("trajectories3d_{m}.png")), &a.dir, m, &vars)?;
     }
     write_atomic(&a.dir.join("report.md"), md.as_bytes())?;
     println!("wrote {} and {}", a.dir.join("report.md").display(), plots.display());
@@ -409,6 +413,84 @@ fn read_xyz(path: &Path) -> anyhow::Result<Vec<[f64; 3]>> {
         .collect())
 }
 
+/// The first evaluation episode's tip path on `model` of each variant's
+/// first seed that has one: (variant index for the colour, label, path).
+fn first_trajectories(dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<Vec<(usize, String, Vec<[f32; 3]>)>> {
+    let mut out = Vec::new();
+    for (index, (v, label)) in vars.iter().enumerate() {
+        let vdir = dir.join("runs").join(v);
+        let Ok(entries) = std::fs::read_dir(&vdir) else { continue };
+        let mut seeds: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
+        seeds.sort();
+        if let Some(f) = seeds.iter().map(|s| s.join(format!("eval-{model}.json"))).find(|p| p.exists()) {
+            let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&f)?).with_context(|| format!("{}: corrupt", f.display()))?;
+            if let Some(t) = e.trajectories.into_iter().next() {
+                out.push((index, label.clone(), t));
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// `plots/trajectories3d_<model>.png`: the same paths as [`trajectory_plot`]
+/// in a 3-D view against the centerline (C1 bends in all three axes).
+fn trajectory_plot_3d(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<()> {
+    let center = read_xyz(&dir.join("centerlines").join(format!("{model}.csv")))?;
+    if center.is_empty() {
+        return Ok(());
+    }
+    let paths = first_trajectories(dir, model, vars)?;
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in center.iter().copied().chain(paths.iter().flat_map(|(_, _, t)| t.iter().map(|q| q.map(f64::from)))) {
+        for k in 0..3 {
+            (lo[k], hi[k]) = (lo[k].min(p[k]), hi[k].max(p[k]));
+        }
+    }
+    let pad = 0.05 * (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
+    let (w, h) = (900u32, 800u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(pe)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(format!("Tip trajectories on {} (3-D, first evaluation episode; mm)", model.to_uppercase()), ("sans-serif", 20))
+            .margin(14)
+            .build_cartesian_3d((lo[0] - pad)..(hi[0] + pad), (lo[1] - pad)..(hi[1] + pad), (lo[2] - pad)..(hi[2] + pad))
+            .map_err(pe)?;
+        chart.with_projection(|mut p| {
+            p.yaw = 0.6;
+            p.pitch = 0.35;
+            p.scale = 0.8;
+            p.into_matrix()
+        });
+        chart.configure_axes().label_style(("sans-serif", 12)).draw().map_err(pe)?;
+        chart
+            .draw_series(LineSeries::new(center.iter().map(|p| (p[0], p[1], p[2])), BLACK.stroke_width(3)))
+            .map_err(pe)?
+            .label("centerline")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
+        for (i, label, t) in &paths {
+            let c = palette(*i);
+            chart
+                .draw_series(LineSeries::new(t.iter().map(|p| (p[0] as f64, p[1] as f64, p[2] as f64)), c.stroke_width(2)))
+                .map_err(pe)?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::UpperRight)
+            .label_font(("sans-serif", 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(pe)?;
+        root.present().map_err(pe)?;
+    }
+    save_png(path, &buf, w, h)
+}
+
 fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<()> {
     let center = read_xyz(&dir.join("centerlines").join(format!("{model}.csv")))?;
     if center.is_empty() {
@@ -421,21 +503,10 @@ fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String
     let mut axes = [0usize, 1, 2];
     axes.sort_by(|&a, &b| ext[b].partial_cmp(&ext[a]).unwrap_or(std::cmp::Ordering::Equal));
     let (ax, ay) = (axes[0], axes[1]);
-    // (variant index for the colour, label, projected tip path)
-    type TopDown = (usize, String, Vec<(f64, f64)>);
-    let mut paths: Vec<TopDown> = Vec::new();
-    for (index, (v, label)) in vars.iter().enumerate() {
-        let vdir = dir.join("runs").join(v);
-        let Ok(entries) = std::fs::read_dir(&vdir) else { continue };
-        let mut seeds: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
-        seeds.sort();
-        if let Some(f) = seeds.iter().map(|s| s.join(format!("eval-{model}.json"))).find(|p| p.exists()) {
-            let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&f)?).with_context(|| format!("{}: corrupt", f.display()))?;
-            if let Some(t) = e.trajectories.first() {
-                paths.push((index, label.clone(), t.iter().map(|p| (p[ax] as f64, p[ay] as f64)).collect()));
-            }
-        }
-    }
+    let paths: Vec<(usize, String, Vec<(f64, f64)>)> = first_trajectories(dir, model, vars)?
+        .into_iter()
+        .map(|(i, label, t)| (i, label, t.iter().map(|p| (p[ax] as f64, p[ay] as f64)).collect()))
+        .collect();
     let pts = center.iter().map(|p| (p[ax], p[ay])).chain(paths.iter().flat_map(|(_, _, t)| t.iter().copied()));
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for (x, y) in pts {

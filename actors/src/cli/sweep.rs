@@ -728,6 +728,14 @@ mod tests {
         std::fs::write(run_dir.join("run.json"), v.to_string()).unwrap();
         run(args()).unwrap();
         assert_eq!(strip(&std::fs::read_to_string(&results).unwrap()), strip(&first), "started over, same row");
+        // The report of the sweep: tables and every plot, the 3-D trajectories included.
+        super::super::report::run(super::super::report::ReportArgs { dir: dir.join("o"), font: None }).unwrap();
+        let md = std::fs::read_to_string(dir.join("o/report.md")).unwrap();
+        assert!(md.contains("## Evaluation on C1") && md.contains("| a |"), "{md}");
+        for plot in ["bars_c1", "trajectories_c1", "trajectories3d_c1", "learning_success"] {
+            let len = std::fs::metadata(dir.join(format!("o/plots/{plot}.png"))).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 1000, "{plot}.png: {len} bytes");
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 }
