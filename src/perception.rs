@@ -23,6 +23,7 @@
 
 use std::path::PathBuf;
 
+use crate::depth::engine::{DepthEngine, EngineOptions, Workspace};
 use crate::depth::{DepthError, DepthModel, OutputKind};
 use crate::nav::{
     DepthSource, NavConfig, NavError, NavScratch, NavTarget, TargetInput, TargetMethod, depth_quantile_target, extract_target,
@@ -121,6 +122,28 @@ pub fn check_weights_digest(want: Option<&str>, blob: Option<&[u8]>) -> Result<(
     }
 }
 
+/// The depth network of a [`Perception::Model`]: DepthColNet packed for the
+/// rollout loop ([`DepthEngine`], `nav.depth_precision`, `nav.depth_head_size`).
+pub struct DepthNet {
+    /// The packed forward pass.
+    pub engine: DepthEngine,
+    /// What the network's output means.
+    pub output: OutputKind,
+}
+
+impl DepthNet {
+    /// Packs `model` with the engine options of `nav`.
+    pub fn new(model: &DepthModel, nav: &NavConfig) -> Result<Self, DepthError> {
+        Ok(Self { engine: DepthEngine::new(&model.model, engine_options(nav))?, output: model.model.cfg.output })
+    }
+}
+
+/// The engine options `nav` selects: `nav.depth_precision`, `nav.depth_head_size`,
+/// the fastest kernels this CPU runs for that precision.
+pub fn engine_options(nav: &NavConfig) -> EngineOptions {
+    EngineOptions { precision: nav.depth_precision, isa: None, head_size: nav.depth_head_size }
+}
+
 /// The depth source of a set of tasks. See the module docs.
 pub enum Perception {
     /// Ground-truth depth as rendered.
@@ -128,7 +151,9 @@ pub enum Perception {
     /// DepthColNet on the RGB frames, one forward pass per batch of frames.
     Model {
         /// The network.
-        model: Box<DepthModel>,
+        net: Box<DepthNet>,
+        /// The engine's buffers.
+        ws: Box<Workspace>,
         /// Predicted depth of the current batch, `[n, h, w]`.
         depth: Vec<f32>,
     },
@@ -142,20 +167,29 @@ impl Perception {
             DepthSource::Model => {
                 // `NavConfig::validate` guarantees the path.
                 let path = nav.depth_weights.clone().unwrap_or_default();
-                let model = DepthModel::load(&path).map_err(|source| PerceptionError { path, source })?;
-                Ok(Perception::model(model))
+                let err = |source| PerceptionError { path: path.clone(), source };
+                let model = DepthModel::load(&path).map_err(err)?;
+                Ok(Perception::model(DepthNet::new(&model, nav).map_err(err)?))
             }
         }
     }
 
-    /// A model perception around an already built network.
-    pub fn model(model: DepthModel) -> Self {
-        Perception::Model { model: Box::new(model), depth: Vec::new() }
+    /// A model perception around an already packed network.
+    pub fn model(net: DepthNet) -> Self {
+        Perception::Model { net: Box::new(net), ws: Box::default(), depth: Vec::new() }
     }
 
     /// `true` for ground-truth depth.
     pub fn is_ground_truth(&self) -> bool {
         matches!(self, Perception::GroundTruth)
+    }
+
+    /// The network of a model perception.
+    pub fn net(&self) -> Option<&DepthNet> {
+        match self {
+            Perception::GroundTruth => None,
+            Perception::Model { net, .. } => Some(net),
+        }
     }
 
     /// The perceived frames of a batch of `width × height` frames: `rgb[i]`
@@ -176,32 +210,56 @@ impl Perception {
             Perception::GroundTruth => {
                 rgb.iter().zip(depth).map(|(r, d)| perceive_ground_truth(nav, width, height, r, d, scratch)).collect()
             }
-            Perception::Model { model, depth: pred } => {
-                let px = width * height;
-                if let Some(bad) = rgb.iter().find(|r| r.len() != 3 * px) {
-                    return Err(NavError::BadSize { what: "rgb", got: bad.len(), expected: 3 * px, width, height });
-                }
-                pred.resize(rgb.len() * px, 0.0);
-                if !rgb.is_empty() {
-                    model.predict_batch(rgb, width, height, pred);
-                }
-                if model.model.cfg.output == OutputKind::Disparity {
-                    for d in pred.iter_mut() {
-                        *d = disparity_to_depth(*d);
-                    }
-                }
-                rgb.iter()
+            Perception::Model { net, ws, depth: pred } => {
+                check_rgb(rgb, width, height)?;
+                pred.resize(rgb.len() * width * height, 0.0);
+                net.engine.predict(rgb, width, height, pred, ws);
+                let targets = predicted_targets(nav, width, height, rgb, net.output, pred, scratch)?;
+                targets
+                    .into_iter()
                     .zip(depth)
-                    .enumerate()
-                    .map(|(i, (r, gt))| {
-                        let d = &pred[i * px..(i + 1) * px];
-                        let target = extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch)?;
-                        Ok(Perceived { target, truth: truth_target(nav, width, height, gt, scratch)? })
-                    })
+                    .map(|(target, gt)| Ok(Perceived { target, truth: truth_target(nav, width, height, gt, scratch)? }))
                     .collect()
             }
         }
     }
+}
+
+/// Every frame is `3·width·height` bytes.
+pub fn check_rgb(rgb: &[&[u8]], width: usize, height: usize) -> Result<(), NavError> {
+    let px = width * height;
+    match rgb.iter().find(|r| r.len() != 3 * px) {
+        Some(bad) => Err(NavError::BadSize { what: "rgb", got: bad.len(), expected: 3 * px, width, height }),
+        None => Ok(()),
+    }
+}
+
+/// The perceived targets of a batch whose depth the network has predicted
+/// (`pred [n, height, width]`, the raw output: disparity outputs are turned
+/// into depth here, in place); `rgb` serves `nav.target`s that read colour.
+pub fn predicted_targets(
+    nav: &NavConfig,
+    width: usize,
+    height: usize,
+    rgb: &[&[u8]],
+    output: OutputKind,
+    pred: &mut [f32],
+    scratch: &mut NavScratch,
+) -> Result<Vec<NavTarget>, NavError> {
+    let px = width * height;
+    assert_eq!(pred.len(), rgb.len() * px, "one predicted map per frame");
+    if output == OutputKind::Disparity {
+        for d in pred.iter_mut() {
+            *d = disparity_to_depth(*d);
+        }
+    }
+    rgb.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let d = &pred[i * px..(i + 1) * px];
+            extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch)
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -211,11 +269,18 @@ mod tests {
     use burn::tensor::Device;
     use crate::nav::{TargetMethod, depth_quantile_target};
 
-    fn tiny_model(output: OutputKind) -> DepthModel {
+    fn tiny_model(output: OutputKind) -> DepthNet {
         let device = Device::flex();
         let mut cfg = DepthModelConfig::tiny();
         cfg.output = output;
-        DepthModel::new(DepthAnything::init(&cfg, 3, &device).unwrap(), device)
+        DepthNet::new(&DepthModel::new(DepthAnything::init(&cfg, 3, &device).unwrap(), device), &NavConfig::default()).unwrap()
+    }
+
+    /// The network's raw prediction of a batch.
+    fn predict(net: &DepthNet, r: &[&[u8]], w: usize, h: usize) -> Vec<f32> {
+        let mut pred = vec![0.0; r.len() * w * h];
+        net.engine.predict(r, w, h, &mut pred, &mut Workspace::default());
+        pred
     }
 
     fn frame(w: usize, h: usize, k: usize) -> Vec<u8> {
@@ -246,8 +311,7 @@ mod tests {
         let model = tiny_model(OutputKind::Depth);
         let rgbs: Vec<Vec<u8>> = (0..2).map(|k| frame(w, h, k)).collect();
         let r: Vec<&[u8]> = rgbs.iter().map(Vec::as_slice).collect();
-        let mut pred = vec![0.0; 2 * w * h];
-        model.predict_batch(&r, w, h, &mut pred);
+        let pred = predict(&model, &r, w, h);
         let mut scratch = NavScratch::new();
         let want: Vec<NavTarget> = (0..2)
             .map(|k| depth_quantile_target(&pred[k * w * h..(k + 1) * w * h], w, h, nav.levels, nav.level, nav.region, &mut scratch))
@@ -271,8 +335,7 @@ mod tests {
         let (w, h) = (20, 16);
         let model = tiny_model(OutputKind::Disparity);
         let rgb = frame(w, h, 1);
-        let mut disp = vec![0.0; w * h];
-        model.predict_batch(&[&rgb], w, h, &mut disp);
+        let disp = predict(&model, &[&rgb], w, h);
         let depth: Vec<f32> = disp.iter().map(|d| 1.0 / (d.max(0.0) + 1e-6)).collect();
         let mut scratch = NavScratch::new();
         let want = depth_quantile_target(&depth, w, h, nav.levels, nav.level, nav.region, &mut scratch);

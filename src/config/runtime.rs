@@ -58,6 +58,12 @@ pub struct RuntimeConfig {
     pub max_batch: usize,
     /// Longest the inference actor waits for more frames once it has some, µs, ≤ 1 s.
     pub max_wait_us: u64,
+    /// Threads the inference actor splits a learned-depth batch over, in
+    /// [0, 64]; 0 (default) = one per core. A frame's depth does not depend
+    /// on the split (`colonav::depth::engine`), so neither does the run.
+    /// Omitted from the resolved config while 0.
+    #[serde(skip_serializing_if = "is_zero")]
+    pub inference_threads: usize,
     /// How many PPO updates the acting policy may lag the learner, in [0, 8].
     /// 0 = strictly on-policy (env actors wait for the new weights at each
     /// rollout boundary); then a run does not depend on actor counts or timing.
@@ -88,6 +94,7 @@ impl Default for RuntimeConfig {
             transport: TransportKind::Iceoryx2,
             max_batch: 0,
             max_wait_us: 2_000,
+            inference_threads: 0,
             max_policy_lag: 0,
             log_frame_every: 50,
             heartbeat_timeout_s: 30.0,
@@ -112,6 +119,7 @@ impl RuntimeConfig {
         if self.max_wait_us > 1_000_000 {
             return Err(("runtime.max_wait_us".into(), format!("= {} is outside [0, 1000000]", self.max_wait_us)));
         }
+        check_count("runtime.inference_threads", self.inference_threads, 0, 64)?;
         check_count("runtime.max_policy_lag", self.max_policy_lag as usize, 0, 8)?;
         let moved = "moved to [nav]: set nav.depth_source and nav.depth_weights".to_string();
         if self.legacy_depth_source == Some(crate::nav::DepthSource::Model) {
@@ -132,8 +140,20 @@ impl RuntimeConfig {
         Ok(())
     }
 
+    /// Threads of a learned-depth batch: `inference_threads`, or one per core.
+    pub fn depth_threads(&self) -> usize {
+        match self.inference_threads {
+            0 => std::thread::available_parallelism().map_or(1, |n| n.get()),
+            n => n,
+        }
+    }
+
     /// Envs per env actor.
     pub fn envs_per_actor(&self, envs: usize) -> usize {
         envs / self.env_actors
     }
+}
+
+fn is_zero(v: &usize) -> bool {
+    *v == 0
 }

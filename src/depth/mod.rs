@@ -12,6 +12,7 @@ pub mod colormap;
 pub mod config;
 pub mod dataset;
 pub mod dpt;
+pub mod engine;
 pub mod error;
 pub mod init;
 pub mod loss;

@@ -80,6 +80,13 @@ impl DepthModel {
         Self { model, device }
     }
 
+    /// A model of `cfg` with seeded random weights ([`DepthAnything::init`]) on
+    /// the flex CPU backend (benchmarks and tests).
+    pub fn random(cfg: &super::DepthModelConfig, seed: u64) -> Result<Self, DepthError> {
+        let device = Device::flex();
+        Ok(Self { model: DepthAnything::init(cfg, seed, &device)?, device })
+    }
+
     /// Loads any weight file [`super::weights::resolve`] understands, on the flex CPU backend.
     pub fn load(path: &Path) -> Result<Self, DepthError> {
         let device = Device::flex();

@@ -18,6 +18,7 @@ pub mod target;
 use serde::{Deserialize, Serialize};
 
 use crate::config::{check_count, check_range};
+use crate::depth::engine::Precision;
 
 pub use dark_lumen::dark_lumen_target;
 pub use observation::{
@@ -104,6 +105,21 @@ pub struct NavConfig {
     /// DepthColNet weights for `depth_source = "model"`: our checkpoint or an
     /// imported safetensors file; relative to the config file's directory.
     pub depth_weights: Option<std::path::PathBuf>,
+    /// Operand precision of DepthColNet's matrix products for `depth_source =
+    /// "model"`: `f32` (default; the reference's numbers to ≈ 1e-5) or `bf16`
+    /// (bf16 operands, f32 accumulation — AMX tiles where the CPU has them; see
+    /// [`crate::depth::engine`]). Omitted from the resolved config while `f32`.
+    #[serde(skip_serializing_if = "is_f32")]
+    pub depth_precision: Precision,
+    /// Side (pixels) of the square map DepthColNet's DPT head runs at, ≥ 8;
+    /// unset (default): the model's input side, as Depth Anything. Omitted
+    /// from the resolved config while unset.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub depth_head_size: Option<usize>,
+}
+
+fn is_f32(p: &Precision) -> bool {
+    *p == Precision::F32
 }
 
 impl Default for NavConfig {
@@ -119,6 +135,8 @@ impl Default for NavConfig {
             dark_percentile: 0.05,
             depth_source: DepthSource::GroundTruth,
             depth_weights: None,
+            depth_precision: Precision::F32,
+            depth_head_size: None,
         }
     }
 }
@@ -132,6 +150,9 @@ impl NavConfig {
         check_range("nav.gate_threshold", self.gate_threshold, 0.0, 1.0, false)?;
         check_count("nav.dark_blur_radius", self.dark_blur_radius, 0, 64)?;
         check_range("nav.dark_percentile", self.dark_percentile, 0.0, 1.0, false)?;
+        if let Some(s) = self.depth_head_size {
+            check_count("nav.depth_head_size", s, 8, 4096)?;
+        }
         if self.depth_source == DepthSource::Model {
             if self.depth_weights.is_none() {
                 return Err(("nav.depth_weights".into(), "is required when nav.depth_source = \"model\"".into()));

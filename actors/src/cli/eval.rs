@@ -126,9 +126,10 @@ fn trace_episode(cfg: &ExperimentConfig, policy: &mut Policy, seed: u64, dir: &s
     use colonav::depth::colormap::colorize;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let net = match (cfg.nav.depth_source, &cfg.nav.depth_weights) {
-        (DepthSource::Model, Some(w)) => Some(DepthModel::load(w)?),
+        (DepthSource::Model, Some(w)) => Some(colonav::perception::DepthNet::new(&DepthModel::load(w)?, &cfg.nav)?),
         _ => None,
     };
+    let mut ws = colonav::depth::engine::Workspace::default();
     let (w, h) = (cfg.camera.width as usize, cfg.camera.height as usize);
     let mut csv = String::from("step,x_mm,y_mm,z_mm,s_mm,tip_contact,body_contacts,target_x,target_y,true_target_x,true_target_y,a_pitch,a_yaw,a_axial\n");
     let mut out = colonav::ppo::ActOut::default();
@@ -151,7 +152,7 @@ fn trace_episode(cfg: &ExperimentConfig, policy: &mut Policy, seed: u64, dir: &s
             let mut panels = vec![rgb.to_vec(), colorize(depth, true)];
             if let Some(net) = &net {
                 let mut pred = vec![0.0; w * h];
-                net.predict_batch(&[rgb], w, h, &mut pred);
+                net.engine.predict(&[rgb], w, h, &mut pred, &mut ws);
                 panels.push(colorize(&pred, true));
             }
             for (k, p) in panels.iter().enumerate() {

@@ -3,6 +3,7 @@
 
 mod actor;
 mod bench;
+mod bench_depth;
 mod datagen;
 mod depth;
 mod eval;
@@ -53,6 +54,9 @@ enum Command {
     /// Measure the runtime: bare simulator loop, synchronous trainer, actor
     /// pipeline with 1 and 2 env actors (threads, processes, crossbeam).
     Bench(bench::BenchArgs),
+    /// DepthColNet inference throughput: the burn reference against the
+    /// engine (f32, bf16) on 64×64 frames, batch split over threads.
+    BenchDepth(bench_depth::BenchDepthArgs),
     /// One env actor process of a running `colonav train` (started by its supervisor).
     #[command(hide = true)]
     ActorEnv(actor::ActorEnvArgs),
@@ -77,9 +81,18 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::ExportModel(a) => model::export(a),
         Command::ActorEnv(a) => actor::run(a),
         Command::Bench(a) => bench::run(a),
+        Command::BenchDepth(a) => bench_depth::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Report(a) => report::run(a),
     }
+}
+
+/// `/proc/loadavg`'s 1, 5 and 15-minute load averages (`"?"` where unreadable),
+/// printed beside every benchmark figure.
+pub fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .map(|s| s.split_whitespace().take(3).collect::<Vec<_>>().join(" "))
+        .unwrap_or_else(|_| "?".into())
 }
 
 /// The experiment config: the file if given (validated), else the defaults.

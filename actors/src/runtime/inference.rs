@@ -32,6 +32,9 @@ struct Request {
     arrived: Instant,
     slots: Vec<(u32, SlotKind, Perceived)>,
     obs: Vec<f32>,
+    /// Staged frames awaiting the batched depth pass: their first index in
+    /// the staging order (targets and observations are filled by [`complete_staged`]).
+    staged_from: Option<usize>,
 }
 
 /// Counters the inference actor reports to the logger.
@@ -105,6 +108,11 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
             if let Some(e) = err.take() {
                 return Err(e);
             }
+        }
+        if perception.staged() > 0 {
+            let t0 = Instant::now();
+            complete_staged(&mut pending, &mut perception, &mut scratch, cfg)?;
+            stats.perceive_s += t0.elapsed().as_secs_f64();
         }
 
         let version = policy.as_ref().map(Policy::version);
@@ -215,6 +223,7 @@ fn perceive_request(
     stats.frames_transport_us.push((wire::now_ns().saturating_sub(h.sent_ns) / 1000) as u32);
     let mut slots = Vec::with_capacity(n);
     let mut obs = Vec::with_capacity(n * OBS_DIM);
+    let mut staged_from = None;
     match h.kind {
         RequestKind::Act => {
             for (i, e) in entries.iter().enumerate() {
@@ -232,11 +241,20 @@ fn perceive_request(
                     (&buf[rgb_r], &buf[depth_r])
                 })
                 .unzip();
-            let seen = perception.perceive(&rgb, &depth, w, hh, &cfg.nav, scratch)?;
-            for (e, s) in entries.iter().zip(seen) {
-                obs.extend_from_slice(&observation(&s.target, cfg.nav.literal_paper_delta));
-                slots.push((e.env, e.kind, s));
-                stats.frames += 1;
+            if perception.batches() {
+                staged_from = Some(perception.staged());
+                let truths = perception.stage(&rgb, &depth, w, hh, &cfg.nav, scratch)?;
+                for (e, truth) in entries.iter().zip(truths) {
+                    slots.push((e.env, e.kind, Perceived { target: truth, truth }));
+                    stats.frames += 1;
+                }
+            } else {
+                let seen = perception.perceive(&rgb, &depth, w, hh, &cfg.nav, scratch)?;
+                for (e, s) in entries.iter().zip(seen) {
+                    obs.extend_from_slice(&observation(&s.target, cfg.nav.literal_paper_delta));
+                    slots.push((e.env, e.kind, s));
+                    stats.frames += 1;
+                }
             }
         }
     }
@@ -250,5 +268,28 @@ fn perceive_request(
         arrived: Instant::now(),
         slots,
         obs,
+        staged_from,
     })
+}
+
+/// Runs the batched depth pass over every staged frame and completes the
+/// requests that staged them: perceived target and observation per slot.
+fn complete_staged(
+    pending: &mut VecDeque<Request>,
+    perception: &mut FramePerception,
+    scratch: &mut NavScratch,
+    cfg: &colonav::config::ExperimentConfig,
+) -> anyhow::Result<()> {
+    let targets = perception.flush(&cfg.nav, scratch)?;
+    for r in pending.iter_mut() {
+        if let Some(first) = r.staged_from.take() {
+            r.obs.clear();
+            for (i, slot) in r.slots.iter_mut().enumerate() {
+                let t = *targets.get(first + i).context("inference: staged frame without a prediction")?;
+                slot.2.target = t;
+                r.obs.extend_from_slice(&observation(&t, cfg.nav.literal_paper_delta));
+            }
+        }
+    }
+    Ok(())
 }

@@ -1,0 +1,200 @@
+//! `colonav bench-depth`: DepthColNet inference throughput on this machine —
+//! the burn reference against the engine (`colonav::depth::engine`, f32 and
+//! bf16), for the architectures the navigation and the PyTorch side-by-side
+//! use, on 64×64 RGB frames, with a batch split over `--threads` threads.
+//!
+//! Timing: after one warm-up call, repeated `predict` calls of the whole
+//! batch until `--seconds` have passed; the figure is the median over
+//! `--repeats` such windows, in frames/s. Each repeat is one batch of frames
+//! to depth maps at the frame size (normalise, resize, forward, resize back),
+//! exactly what the inference actor calls per batch, so it is comparable with
+//! `experiments/perf/bench_depth_torch.py`, which times the same steps.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use clap::Args;
+use colonav::depth::engine::{DepthEngine, EngineOptions, Isa, Precision, Workspace};
+use colonav::depth::{DepthModel, DepthModelConfig};
+use serde::Serialize;
+
+/// Arguments of `colonav bench-depth`.
+#[derive(Debug, Args)]
+pub struct BenchDepthArgs {
+    /// Threads (the batch is split evenly; the burn reference gets
+    /// RAYON_NUM_THREADS, which must be set to the same number).
+    #[arg(long, default_value_t = 2)]
+    threads: usize,
+    /// Batch sizes (comma-separated).
+    #[arg(long, default_value = "1,8,32")]
+    batches: String,
+    /// Architectures (comma-separated): cpu_base, cpu, design_192x12_112, or a weight file.
+    #[arg(long, default_value = "cpu_base,cpu,design_192x12_112")]
+    models: String,
+    /// Implementations (comma-separated): burn, f32, bf16.
+    #[arg(long, default_value = "burn,f32,bf16")]
+    impls: String,
+    /// Measuring window per repeat, s.
+    #[arg(long, default_value_t = 2.0)]
+    seconds: f64,
+    /// Repeats (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    repeats: usize,
+    /// Head size of the engine (default: the input size).
+    #[arg(long)]
+    head_size: Option<usize>,
+    /// Also write the results as JSON here.
+    #[arg(long)]
+    json: Option<PathBuf>,
+}
+
+/// One measured row.
+#[derive(Debug, Serialize)]
+struct Row {
+    model: String,
+    implementation: String,
+    kernels: String,
+    batch: usize,
+    threads: usize,
+    frames_per_s: f64,
+    /// Engine stage times of the first thread's workspace (s, summed over the calls).
+    stages: Option<colonav::depth::engine::StageTimes>,
+}
+
+/// The DESIGN's budget row: 192 dim, 12 blocks, 3 heads, DPT features 32, 112 px.
+pub fn design_row() -> DepthModelConfig {
+    let mut c = DepthModelConfig::cpu();
+    c.embed_dim = 192;
+    c.depth = 12;
+    c.num_heads = 3;
+    c.ffn_dim = 768;
+    c.pos_grid = 8;
+    c.intermediate_layers = [2, 5, 8, 11];
+    c.features = 32;
+    c.out_channels = [24, 48, 96, 192];
+    c.head_hidden = 16;
+    c.input_size = 112;
+    c.adapter_bottleneck = 0;
+    c.cdeb = false;
+    c
+}
+
+/// The CPU config without adapters and CDEB (what transformers can build).
+pub fn cpu_base() -> DepthModelConfig {
+    let mut c = DepthModelConfig::cpu();
+    c.adapter_bottleneck = 0;
+    c.cdeb = false;
+    c
+}
+
+fn model(name: &str) -> anyhow::Result<DepthModel> {
+    let cfg = match name {
+        "cpu_base" => cpu_base(),
+        "cpu" => DepthModelConfig::cpu(),
+        "design_192x12_112" => design_row(),
+        path => return DepthModel::load(std::path::Path::new(path)).with_context(|| format!("--models: {path}")),
+    };
+    Ok(DepthModel::random(&cfg, 0)?)
+}
+
+/// Median frames/s of `f` (one call = `frames` frames).
+fn measure(frames: usize, seconds: f64, repeats: usize, f: &mut dyn FnMut()) -> f64 {
+    f();
+    let mut rates: Vec<f64> = (0..repeats.max(1))
+        .map(|_| {
+            let t0 = Instant::now();
+            let mut calls = 0u64;
+            while t0.elapsed() < Duration::from_secs_f64(seconds) {
+                f();
+                calls += 1;
+            }
+            calls as f64 * frames as f64 / t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    rates.sort_by(f64::total_cmp);
+    rates[rates.len() / 2]
+}
+
+/// The engine over `threads` scoped threads, one workspace each.
+fn predict_split(e: &DepthEngine, frames: &[&[u8]], w: usize, h: usize, out: &mut [f32], ws: &mut [Workspace]) {
+    let n = frames.len();
+    let per = n.div_ceil(ws.len().min(n));
+    std::thread::scope(|s| {
+        let mut parts = out.chunks_mut(per * w * h).zip(frames.chunks(per)).zip(ws.iter_mut());
+        let first = parts.next();
+        for ((o, f), wsp) in parts {
+            s.spawn(move || e.predict(f, w, h, o, wsp));
+        }
+        if let Some(((o, f), wsp)) = first {
+            e.predict(f, w, h, o, wsp);
+        }
+    });
+}
+
+/// Runs `colonav bench-depth`.
+pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
+    let rayon = std::env::var("RAYON_NUM_THREADS").ok();
+    if rayon.as_deref() != Some(&a.threads.to_string()) {
+        eprintln!("bench-depth: RAYON_NUM_THREADS is {rayon:?}; the burn rows use rayon, so set it to --threads = {}", a.threads);
+    }
+    println!("load average: {}", crate::cli::load_average());
+    let batches: Vec<usize> = a.batches.split(',').map(|s| s.trim().parse()).collect::<Result<_, _>>().context("--batches")?;
+    let (w, h) = (64usize, 64usize);
+    let max_b = batches.iter().copied().max().unwrap_or(1);
+    let frames: Vec<Vec<u8>> = (0..max_b).map(|k| (0..w * h * 3).map(|i| ((i * 7 + k * 13) % 251) as u8).collect()).collect();
+    let mut rows = Vec::new();
+    println!("| model | implementation | kernels | batch | threads | frames/s |");
+    println!("|---|---|---|---|---|---|");
+    for name in a.models.split(',').map(str::trim) {
+        let m = model(name)?;
+        for imp in a.impls.split(',').map(str::trim) {
+            let engine = match imp {
+                "burn" => None,
+                "f32" | "bf16" => {
+                    let precision = if imp == "f32" { Precision::F32 } else { Precision::Bf16 };
+                    Some(DepthEngine::new(&m.model, EngineOptions { precision, isa: None, head_size: a.head_size })?)
+                }
+                other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16)"),
+            };
+            for &b in &batches {
+                let refs: Vec<&[u8]> = frames[..b].iter().map(|f| f.as_slice()).collect();
+                let mut out = vec![0.0f32; b * w * h];
+                let (rate, kernels, stages) = match &engine {
+                    None => (measure(b, a.seconds, a.repeats, &mut || m.predict_batch(&refs, w, h, &mut out)), "burn-flex".to_string(), None),
+                    Some(e) => {
+                        let mut ws: Vec<Workspace> = (0..a.threads.max(1)).map(|_| Workspace::default()).collect();
+                        let rate = measure(b, a.seconds, a.repeats, &mut || predict_split(e, &refs, w, h, &mut out, &mut ws));
+                        (rate, e.isa().name().to_string(), Some(ws[0].times))
+                    }
+                };
+                println!("| {name} | {imp} | {kernels} | {b} | {} | {rate:.1} |", a.threads);
+                rows.push(Row { model: name.into(), implementation: imp.into(), kernels, batch: b, threads: a.threads, frames_per_s: rate, stages });
+            }
+        }
+    }
+    println!("\nwhere the engine's time goes (first thread, share of its time):");
+    println!("| model | impl | batch | frames | embed | attention | mlp | cdeb | reassemble | fusion | head | output |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for r in rows.iter().filter(|r| r.stages.is_some()) {
+        let t = r.stages.expect("filtered");
+        let total = t.frames + t.encoder + t.decoder + t.output;
+        let p = |v: f64| format!("{:.1} %", 100.0 * v / total);
+        println!(
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.model, r.implementation, r.batch, p(t.frames), p(t.enc_embed), p(t.enc_attention), p(t.enc_mlp),
+            p(t.dec_cdeb), p(t.dec_reassemble), p(t.dec_fusion), p(t.dec_head), p(t.output)
+        );
+    }
+    println!("load average: {}", crate::cli::load_average());
+    if let Some(path) = &a.json {
+        let doc = serde_json::json!({
+            "load_average_end": crate::cli::load_average(),
+            "threads": a.threads,
+            "isa_available": { "avx512": Isa::Avx512.is_available(), "amx": Isa::Amx.is_available() },
+            "rows": rows,
+        });
+        colonav::checkpoint::write_atomic(path, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+    }
+    Ok(())
+}

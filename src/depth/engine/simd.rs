@@ -1,0 +1,161 @@
+//! Hand-vectorised AVX-512 versions of the hottest [`super::ops`]
+//! (LayerNorm, attention, bilinear resize) for widths that are multiples of
+//! 16, where the compiler's own vectorisation falls short (float reductions
+//! it may not reorder, accumulators it keeps in memory). Each computes what
+//! its `ops` twin computes, up to the order of floating-point sums (tested
+//! against them in `ops::tests`).
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+use super::math;
+
+/// [`super::ops::layer_norm`] for `d % 16 == 0`: sums in 16 lanes.
+///
+/// # Safety
+/// AVX-512F must be available; the slices hold `rows` rows at their strides.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn layer_norm(x: &[f32], sx: usize, rows: usize, d: usize, gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32], sy: usize) {
+    debug_assert!(d % 16 == 0);
+    let inv_d = 1.0 / d as f32;
+    for r in 0..rows {
+        let xr = &x[r * sx..r * sx + d];
+        let yr = &mut y[r * sy..r * sy + d];
+        let mut s = _mm512_setzero_ps();
+        for c in xr.chunks_exact(16) {
+            s = _mm512_add_ps(s, unsafe { _mm512_loadu_ps(c.as_ptr()) });
+        }
+        let mean = _mm512_reduce_add_ps(s) * inv_d;
+        let m = _mm512_set1_ps(mean);
+        let mut v = _mm512_setzero_ps();
+        for c in xr.chunks_exact(16) {
+            let t = _mm512_sub_ps(unsafe { _mm512_loadu_ps(c.as_ptr()) }, m);
+            v = _mm512_fmadd_ps(t, t, v);
+        }
+        let var = _mm512_reduce_add_ps(v) * inv_d;
+        let inv = _mm512_set1_ps(1.0 / (var + eps).sqrt());
+        for (k, o) in yr.chunks_exact_mut(16).enumerate() {
+            let t = _mm512_sub_ps(unsafe { _mm512_loadu_ps(xr.as_ptr().add(16 * k)) }, m);
+            let g = unsafe { _mm512_loadu_ps(gamma.as_ptr().add(16 * k)) };
+            let b = unsafe { _mm512_loadu_ps(beta.as_ptr().add(16 * k)) };
+            unsafe { _mm512_storeu_ps(o.as_mut_ptr(), _mm512_fmadd_ps(_mm512_mul_ps(t, inv), g, b)) };
+        }
+    }
+}
+
+/// Most 16-lane score vectors per query row [`attention`] keeps in registers (T ≤ 128).
+pub const MAX_SCORE_VECTORS: usize = 8;
+
+/// [`super::ops::attention`] for `d_h % 16 == 0` and `t ≤ 16·MAX_SCORE_VECTORS`:
+/// the scores of a query row stay in registers; `kt` is `Kᵀ` scratch
+/// `[d_h][t₁₆]`.
+///
+/// # Safety
+/// AVX-512F must be available; the shapes as stated.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn attention(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize, out: &mut [f32], kt: &mut Vec<f32>) {
+    let dh = d / heads;
+    let nv = t.div_ceil(16);
+    let tp = 16 * nv;
+    debug_assert!(dh % 16 == 0 && nv <= MAX_SCORE_VECTORS);
+    let scale = 1.0 / (dh as f32).sqrt();
+    super::ops::grow(kt, dh * tp);
+    let tail: __mmask16 = if t % 16 == 0 { 0xffff } else { ((1u32 << (t % 16)) - 1) as u16 };
+    for img in 0..b {
+        let rows = &qkv[img * t * 3 * d..(img + 1) * t * 3 * d];
+        for h in 0..heads {
+            for e in 0..dh {
+                let dst = &mut kt[e * tp..(e + 1) * tp];
+                for (j, o) in dst.iter_mut().enumerate() {
+                    *o = if j < t { rows[j * 3 * d + d + h * dh + e] } else { 0.0 };
+                }
+            }
+            for i in 0..t {
+                let qi = &rows[i * 3 * d + h * dh..][..dh];
+                let mut sc = [_mm512_setzero_ps(); MAX_SCORE_VECTORS];
+                for (e, &q) in qi.iter().enumerate() {
+                    let qv = _mm512_set1_ps(q * scale);
+                    let kr = kt[e * tp..].as_ptr();
+                    for (v, s) in sc.iter_mut().enumerate().take(nv) {
+                        *s = _mm512_fmadd_ps(qv, unsafe { _mm512_loadu_ps(kr.add(16 * v)) }, *s);
+                    }
+                }
+                // Padded keys must not win the max nor enter the sum.
+                let ninf = _mm512_set1_ps(f32::NEG_INFINITY);
+                sc[nv - 1] = _mm512_mask_blend_ps(tail, ninf, sc[nv - 1]);
+                let mut mx = sc[0];
+                for s in sc.iter().take(nv).skip(1) {
+                    mx = _mm512_max_ps(mx, *s);
+                }
+                let m = _mm512_set1_ps(_mm512_reduce_max_ps(mx));
+                let mut p = [0.0f32; 16 * MAX_SCORE_VECTORS];
+                let mut sum = 0.0;
+                for (v, s) in sc.iter().enumerate().take(nv) {
+                    unsafe { _mm512_storeu_ps(p.as_mut_ptr().add(16 * v), _mm512_sub_ps(*s, m)) };
+                }
+                for x in p[..tp].iter_mut() {
+                    *x = math::exp(*x);
+                }
+                for x in p[t..tp].iter_mut() {
+                    *x = 0.0;
+                }
+                for x in &p[..t] {
+                    sum += x;
+                }
+                let inv = 1.0 / sum;
+                let oi = &mut out[(img * t + i) * d + h * dh..][..dh];
+                for (k, o) in oi.chunks_exact_mut(16).enumerate() {
+                    let mut acc = _mm512_setzero_ps();
+                    for (j, &pj) in p[..t].iter().enumerate() {
+                        let vj = unsafe { _mm512_loadu_ps(rows.as_ptr().add(j * 3 * d + 2 * d + h * dh + 16 * k)) };
+                        acc = _mm512_fmadd_ps(_mm512_set1_ps(pj), vj, acc);
+                    }
+                    unsafe { _mm512_storeu_ps(o.as_mut_ptr(), _mm512_mul_ps(acc, _mm512_set1_ps(inv))) };
+                }
+            }
+        }
+    }
+}
+
+/// [`super::ops::bilinear`] for `c % 16 == 0`.
+///
+/// # Safety
+/// AVX-512F must be available; the shapes as for `ops::bilinear`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn bilinear(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: &[super::ops::Tap], tx: &[super::ops::Tap], y: &mut [f32]) {
+    debug_assert!(c % 16 == 0);
+    let (h1, w1) = (ty.len(), tx.len());
+    assert!(x.len() >= b * h0 * w0 * c && y.len() >= b * h1 * w1 * c);
+    let xp = x.as_ptr();
+    let yp = y.as_mut_ptr();
+    for img in 0..b {
+        for (oy, t) in ty.iter().enumerate() {
+            let r0 = unsafe { xp.add((img * h0 + t.i0) * w0 * c) };
+            let r1 = unsafe { xp.add((img * h0 + t.i1) * w0 * c) };
+            let fy = _mm512_set1_ps(t.f);
+            for (ox, u) in tx.iter().enumerate() {
+                let dst = unsafe { yp.add(((img * h1 + oy) * w1 + ox) * c) };
+                let fx = _mm512_set1_ps(u.f);
+                let (o0, o1) = (u.i0 * c, u.i1 * c);
+                for ch in (0..c).step_by(16) {
+                    // SAFETY: every index is inside the maps (taps are clamped to the source).
+                    unsafe {
+                        let a0 = _mm512_loadu_ps(r0.add(o0 + ch));
+                        let a1 = _mm512_loadu_ps(r0.add(o1 + ch));
+                        let b0 = _mm512_loadu_ps(r1.add(o0 + ch));
+                        let b1 = _mm512_loadu_ps(r1.add(o1 + ch));
+                        let top = _mm512_fmadd_ps(_mm512_sub_ps(a1, a0), fx, a0);
+                        let bot = _mm512_fmadd_ps(_mm512_sub_ps(b1, b0), fx, b0);
+                        _mm512_storeu_ps(dst.add(ch), _mm512_fmadd_ps(_mm512_sub_ps(bot, top), fy, top));
+                    }
+                }
+            }
+        }
+    }
+}
