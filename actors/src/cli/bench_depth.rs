@@ -15,9 +15,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Args;
-use colonav::depth::engine::{DepthEngine, EngineOptions, Isa, Precision, Workspace};
+use colonav::depth::engine::{DepthEngine, EngineOptions, Isa, Precision};
 use colonav::depth::{DepthModel, DepthModelConfig};
 use serde::Serialize;
+
+use crate::runtime::depth_pool::DepthPool;
 
 /// Arguments of `colonav bench-depth`.
 #[derive(Debug, Args)]
@@ -116,22 +118,6 @@ fn measure(frames: usize, seconds: f64, repeats: usize, f: &mut dyn FnMut()) -> 
     rates[rates.len() / 2]
 }
 
-/// The engine over `threads` scoped threads, one workspace each.
-fn predict_split(e: &DepthEngine, frames: &[&[u8]], w: usize, h: usize, out: &mut [f32], ws: &mut [Workspace]) {
-    let n = frames.len();
-    let per = n.div_ceil(ws.len().min(n));
-    std::thread::scope(|s| {
-        let mut parts = out.chunks_mut(per * w * h).zip(frames.chunks(per)).zip(ws.iter_mut());
-        let first = parts.next();
-        for ((o, f), wsp) in parts {
-            s.spawn(move || e.predict(f, w, h, o, wsp));
-        }
-        if let Some(((o, f), wsp)) = first {
-            e.predict(f, w, h, o, wsp);
-        }
-    });
-}
-
 /// Runs `colonav bench-depth`.
 pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
     let rayon = std::env::var("RAYON_NUM_THREADS").ok();
@@ -163,9 +149,9 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                 let (rate, kernels, stages) = match &engine {
                     None => (measure(b, a.seconds, a.repeats, &mut || m.predict_batch(&refs, w, h, &mut out)), "burn-flex".to_string(), None),
                     Some(e) => {
-                        let mut ws: Vec<Workspace> = (0..a.threads.max(1)).map(|_| Workspace::default()).collect();
-                        let rate = measure(b, a.seconds, a.repeats, &mut || predict_split(e, &refs, w, h, &mut out, &mut ws));
-                        (rate, e.isa().name().to_string(), Some(ws[0].times))
+                        let mut pool = DepthPool::new(a.threads)?;
+                        let rate = measure(b, a.seconds, a.repeats, &mut || pool.predict(e, &refs, w, h, &mut out));
+                        (rate, e.isa().name().to_string(), Some(pool.workspaces()[0].times))
                     }
                 };
                 println!("| {name} | {imp} | {kernels} | {b} | {} | {rate:.1} |", a.threads);

@@ -13,9 +13,10 @@
 
 use anyhow::Context;
 use colonav::config::ExperimentConfig;
-use colonav::depth::engine::Workspace;
 use colonav::nav::{NavConfig, NavScratch, NavTarget};
 use colonav::perception::{self, Perceived, Perception, truth_target};
+
+use super::depth_pool::DepthPool;
 
 /// The depth source of one inference actor.
 pub struct FramePerception {
@@ -28,8 +29,8 @@ pub struct FramePerception {
     staged_size: (usize, usize),
     /// Predicted depth of the staged frames.
     pred: Vec<f32>,
-    /// One engine workspace per thread.
-    workspaces: Vec<Workspace>,
+    /// Worker threads of the batched network pass.
+    pool: Option<DepthPool>,
     /// Bytes copied out of the transport (staged RGB, decoded depth).
     pub bytes_copied: u64,
 }
@@ -39,7 +40,7 @@ impl FramePerception {
     /// `model`, with `runtime.inference_threads` workspaces).
     pub fn new(cfg: &ExperimentConfig) -> anyhow::Result<Self> {
         let inner = Perception::from_config(&cfg.nav).context("inference actor")?;
-        let threads = if inner.is_ground_truth() { 0 } else { cfg.runtime.depth_threads() };
+        let pool = if inner.is_ground_truth() { None } else { Some(DepthPool::new(cfg.runtime.depth_threads())?) };
         Ok(Self {
             inner,
             unaligned: Vec::new(),
@@ -47,7 +48,7 @@ impl FramePerception {
             staged_n: 0,
             staged_size: (0, 0),
             pred: Vec::new(),
-            workspaces: (0..threads).map(|_| Workspace::default()).collect(),
+            pool,
             bytes_copied: 0,
         })
     }
@@ -116,18 +117,7 @@ impl FramePerception {
         let net = self.inner.net().expect("staging needs a network");
         let frames: Vec<&[u8]> = self.staged.chunks_exact(fb).collect();
         self.pred.resize(n * px, 0.0);
-        let threads = self.workspaces.len().clamp(1, n);
-        let per = n.div_ceil(threads);
-        std::thread::scope(|s| {
-            let mut parts = self.pred.chunks_mut(per * px).zip(frames.chunks(per)).zip(self.workspaces.iter_mut());
-            let first = parts.next();
-            for ((out, fr), ws) in parts {
-                s.spawn(move || net.engine.predict(fr, w, h, out, ws));
-            }
-            if let Some(((out, fr), ws)) = first {
-                net.engine.predict(fr, w, h, out, ws);
-            }
-        });
+        self.pool.as_mut().expect("a network has a pool").predict(&net.engine, &frames, w, h, &mut self.pred);
         let targets = perception::predicted_targets(nav, w, h, &frames, net.output, &mut self.pred, scratch)?;
         self.staged.clear();
         self.staged_n = 0;

@@ -372,8 +372,24 @@ unsafe fn block<const R: usize, const V: usize>(
             if ep.accumulate {
                 x = _mm512_add_ps(x, unsafe { _mm512_maskz_loadu_ps(mask, d.add(lo)) });
             }
-            unsafe { _mm512_mask_storeu_ps(d.add(lo), mask, x) };
+            unsafe { store16(d.add(lo), mask, x) };
         }
+    }
+}
+
+/// Stores the `mask` lanes of `x` at `p` (a plain store for a full mask:
+/// masked stores are slower even when every lane is set).
+///
+/// # Safety
+/// AVX-512F; `p` writable for the masked lanes.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+unsafe fn store16(p: *mut f32, mask: __mmask16, x: __m512) {
+    if mask == 0xffff {
+        unsafe { _mm512_storeu_ps(p, x) }
+    } else {
+        unsafe { _mm512_mask_storeu_ps(p, mask, x) }
     }
 }
 
@@ -429,7 +445,7 @@ pub(super) unsafe fn store_block(acc: *const f32, stride: usize, rows: usize, ds
             if ep.accumulate {
                 x = _mm512_add_ps(x, unsafe { _mm512_maskz_loadu_ps(mask, d.add(lo)) });
             }
-            unsafe { _mm512_mask_storeu_ps(d.add(lo), mask, x) };
+            unsafe { store16(d.add(lo), mask, x) };
         }
     }
 }

@@ -75,7 +75,7 @@ impl Default for EngineOptions {
 }
 
 /// Images the decoder processes at once ([`DepthEngine::predict`]).
-const DECODER_CHUNK: usize = 2;
+const DECODER_CHUNK: usize = 1;
 
 /// Time spent per stage by the calls that used a [`Workspace`], seconds.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]

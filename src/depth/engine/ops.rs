@@ -100,6 +100,28 @@ pub fn bilinear(isa: Isa, x: &[f32], b: usize, h0: usize, w0: usize, c: usize, t
     bilinear_auto(isa, x, b, h0, w0, c, ty, tx, y)
 }
 
+/// A 1 × 1 convolution to one channel with ReLU (see [`project_relu_auto`]).
+pub fn project_relu(isa: Isa, x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable && c % 16 == 0 {
+        assert!(x.len() >= y.len() * c && w.len() >= c);
+        // SAFETY: non-portable engines run only where AVX-512 does; shapes checked.
+        return unsafe { super::simd::project_relu(x, c, w, b, y) };
+    }
+    project_relu_auto(isa, x, c, w, b, y)
+}
+
+/// Zero-padding into bf16 with channels padded to `cp` (see [`pad_map_bf16_auto`]).
+#[allow(clippy::too_many_arguments)]
+pub fn pad_map_bf16(isa: Isa, x: &[f32], b: usize, h: usize, w: usize, c: usize, cp: usize, p: usize, relu: bool, out: &mut [u16]) {
+    #[cfg(target_arch = "x86_64")]
+    if isa != Isa::Portable && c % 16 == 0 && cp == c && super::isa::avx512_available() {
+        // SAFETY: AVX-512 (with BF16) checked; the function checks the lengths.
+        return unsafe { super::simd::pad_map_bf16(x, b, h, w, c, p, relu, out) };
+    }
+    pad_map_bf16_auto(isa, x, b, h, w, c, cp, p, relu, out)
+}
+
 /// Buffers [`attention`] reuses.
 #[derive(Debug, Default)]
 pub struct AttentionScratch {
@@ -263,7 +285,7 @@ multiversion! {
 
 multiversion! {
     /// [`pad_map`] into bf16 with the channels padded from `c` to `cp` (zeros).
-    pub fn pad_map_bf16(x: &[f32], b: usize, h: usize, w: usize, c: usize, cp: usize, p: usize, relu: bool, out: &mut [u16]) {
+    pub fn pad_map_bf16_auto(x: &[f32], b: usize, h: usize, w: usize, c: usize, cp: usize, p: usize, relu: bool, out: &mut [u16]) {
         let (hp, wp) = (h + 2 * p, w + 2 * p);
         for img in 0..b {
             let dst = &mut out[img * hp * wp * cp..(img + 1) * hp * wp * cp];
@@ -429,7 +451,7 @@ multiversion! {
 multiversion! {
     /// A 1 × 1 convolution to one channel with ReLU: `y[p] = max(b + Σ_c w[c]·x[p, c], 0)`
     /// for the pixels `p` of `x [n, c]` (`y` has `n` values).
-    pub fn project_relu(x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]) {
+    pub fn project_relu_auto(x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]) {
         for (o, px) in y.iter_mut().zip(x.chunks_exact(c)) {
             let mut s = 0.0f32;
             for (&v, &k) in px.iter().zip(w) {
@@ -532,6 +554,16 @@ mod tests {
         bilinear(Isa::Portable, &x, 2, 5, 7, 32, &ty, &tx, &mut a);
         bilinear(Isa::Avx512, &x, 2, 5, 7, 32, &ty, &tx, &mut b);
         assert!(close(&b, &a), "bilinear");
+        let (x, w) = (v(9 * 32, 5), v(32, 6));
+        let (mut a, mut b) = (vec![0.0; 9], vec![0.0; 9]);
+        project_relu(Isa::Portable, &x, 32, &w, 0.1, &mut a);
+        project_relu(Isa::Avx512, &x, 32, &w, 0.1, &mut b);
+        assert!(close(&b, &a), "project_relu");
+        let x = v(2 * 3 * 4 * 32, 7);
+        let (mut a, mut b) = (vec![7u16; 2 * 5 * 6 * 32], vec![9u16; 2 * 5 * 6 * 32]);
+        pad_map_bf16(Isa::Portable, &x, 2, 3, 4, 32, 32, 1, true, &mut a);
+        pad_map_bf16(Isa::Avx512, &x, 2, 3, 4, 32, 32, 1, true, &mut b);
+        assert_eq!(a, b, "pad_map_bf16 (round to nearest even both ways)");
     }
 
     #[test]

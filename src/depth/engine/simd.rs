@@ -159,3 +159,60 @@ pub unsafe fn bilinear(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: 
         }
     }
 }
+
+/// [`super::ops::project_relu`] for `c % 16 == 0`.
+///
+/// # Safety
+/// AVX-512F must be available; `x` holds `y.len()·c` values, `w` `c`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+pub unsafe fn project_relu(x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]) {
+    debug_assert!(c % 16 == 0 && x.len() >= y.len() * c && w.len() >= c);
+    let nv = c / 16;
+    for (o, px) in y.iter_mut().zip(x.chunks_exact(c)) {
+        let mut s = _mm512_setzero_ps();
+        for v in 0..nv {
+            // SAFETY: `16·v + 16 ≤ c` values of the pixel and the weights.
+            unsafe { s = _mm512_fmadd_ps(_mm512_loadu_ps(px.as_ptr().add(16 * v)), _mm512_loadu_ps(w.as_ptr().add(16 * v)), s) };
+        }
+        *o = (_mm512_reduce_add_ps(s) + b).max(0.0);
+    }
+}
+
+/// [`super::ops::pad_map_bf16`] (with `cp = c`) for `c % 16 == 0`, converting
+/// with `vcvtneps2bf16`.
+///
+/// # Safety
+/// AVX-512F and AVX-512 BF16 must be available; the shapes as for `ops::pad_map_bf16`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bf16,avx512bw,avx512vl")]
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn pad_map_bf16(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [u16]) {
+    debug_assert!(c % 16 == 0);
+    let (hp, wp) = (h + 2 * p, w + 2 * p);
+    assert!(x.len() >= b * h * w * c && out.len() >= b * hp * wp * c);
+    let zero = _mm512_setzero_ps();
+    for img in 0..b {
+        let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
+        dst[..p * wp * c].fill(0);
+        dst[(p + h) * wp * c..].fill(0);
+        for y in 0..h {
+            let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
+            row[..p * c].fill(0);
+            row[(p + w) * c..].fill(0);
+            let src = &x[(img * h + y) * w * c..(img * h + y + 1) * w * c];
+            let dp = row[p * c..].as_mut_ptr();
+            for k in 0..w * c / 16 {
+                // SAFETY: `16·k + 16 ≤ w·c` in the source row and the destination's interior.
+                unsafe {
+                    let mut v = _mm512_loadu_ps(src.as_ptr().add(16 * k));
+                    if relu {
+                        v = _mm512_max_ps(v, zero);
+                    }
+                    let h16: __m256bh = _mm512_cvtneps_pbh(v);
+                    _mm256_storeu_si256(dp.add(16 * k).cast(), std::mem::transmute::<__m256bh, __m256i>(h16));
+                }
+            }
+        }
+    }
+}
