@@ -241,10 +241,33 @@ fn the_inference_actor_can_take_depth_from_a_network() {
     let weights = d.join("tiny-depth.safetensors");
     fs::write(&weights, colonav::depth::weights::encode_model(&model, Default::default(), Default::default())).unwrap();
     let cfg = d.join("net.toml");
-    fs::write(&cfg, format!("{TINY}[nav]\ndepth_source = \"model\"\ndepth_weights = \"{}\"\n", weights.display())).unwrap();
-    let out = d.join("run");
-    let o = train(&cfg, &out, &["--max-updates", "2"]);
-    assert!(String::from_utf8_lossy(&o.stdout).contains("2 updates"), "{}", stderr(&o));
+    for precision in ["f32", "bf16"] {
+        fs::write(
+            &cfg,
+            format!("{TINY}[nav]\ndepth_source = \"model\"\ndepth_weights = \"{}\"\ndepth_precision = \"{precision}\"\n", weights.display()),
+        )
+        .unwrap();
+        // The engine gives every frame the same depth whatever its batch or
+        // thread, so a learned-depth run does not depend on the layout either.
+        let layouts: [(&str, &[&str]); 3] = [
+            ("one-actor", &["--env-actors", "1", "--envs-per-actor", "4"]),
+            ("two-threads", &[]),
+            ("two-processes", &["--isolation", "process"]),
+        ];
+        let mut reference = None;
+        for (name, extra) in layouts {
+            let out = d.join(format!("{precision}-{name}"));
+            let mut args = vec!["--max-updates", "2"];
+            args.extend_from_slice(extra);
+            let o = train(&cfg, &out, &args);
+            assert!(String::from_utf8_lossy(&o.stdout).contains("2 updates"), "{}", stderr(&o));
+            let h = hashes(&out.join("checkpoints/ckpt-0000000002.cnav"));
+            match &reference {
+                None => reference = Some(h),
+                Some(r) => assert_eq!(&h, r, "{precision}: {name} differs from one-actor"),
+            }
+        }
+    }
     // Without weights the config is rejected with the field named.
     fs::write(&cfg, format!("{TINY}[nav]\ndepth_source = \"model\"\n")).unwrap();
     let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", d.join("r2").to_str().unwrap()]);

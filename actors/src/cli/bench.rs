@@ -52,6 +52,13 @@ pub struct BenchArgs {
     /// Run directory of the soak run.
     #[arg(long, default_value = "runs/soak")]
     soak_dir: PathBuf,
+    /// Also run the `sync` and actor variants with learned depth from these
+    /// DepthColNet weights (`nav.depth_source = "model"`), in the same invocation.
+    #[arg(long)]
+    depth_weights: Option<PathBuf>,
+    /// `nav.depth_precision` of the learned-depth rows.
+    #[arg(long, default_value = "bf16")]
+    depth_precision: String,
 }
 
 /// The soak run: trains until the time is up, then reports memory at the start and end.
@@ -126,7 +133,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     if let Some(min) = a.soak_minutes {
         return soak(&base, min, &a.soak_dir, a.envs_per_actor);
     }
-    let want = |v: &str| a.only.as_deref().is_none_or(|o| o.split(',').any(|x| x.trim() == v));
+    let want = |v: &str| wanted(a.only.as_deref(), v);
     let mut rows = Vec::new();
     let m = a.envs_per_actor;
     let horizon = base.ppo.horizon;
@@ -137,6 +144,40 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         let steps = bare_loop(&base, m, (a.updates as usize * horizon).max(200))?;
         rows.push(Row { variant: "bare simulator loop, 1 thread".into(), env_actors: 0, envs: m, steps_per_s: steps, ..empty_row() });
     }
+    let mut bases = vec![(String::new(), base.clone())];
+    if let Some(w) = &a.depth_weights {
+        let mut cfg = base.clone();
+        cfg.nav.depth_source = colonav::nav::DepthSource::Model;
+        cfg.nav.depth_weights = Some(w.clone());
+        cfg.nav.depth_precision = match a.depth_precision.as_str() {
+            "f32" => colonav::depth::engine::Precision::F32,
+            "bf16" => colonav::depth::engine::Precision::Bf16,
+            other => anyhow::bail!("--depth-precision: {other:?} is neither f32 nor bf16"),
+        };
+        bases.push((format!(" + DepthColNet ({})", a.depth_precision), cfg));
+    }
+    for (suffix, base) in &bases {
+        variant_rows(&a, base, suffix, m, ice_rtt, xb_rtt, &mut rows)?;
+    }
+
+    let mut text = markdown(&rows, &base, a.updates);
+    text.push_str(&lat_text);
+    println!("{text}");
+    if let Some(p) = &a.json {
+        colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Whether `--only` (comma-separated variant keys; none = all) selects `v`.
+fn wanted(only: Option<&str>, v: &str) -> bool {
+    only.is_none_or(|o| o.split(',').any(|x| x.trim() == v))
+}
+
+/// The `sync` and actor-pipeline rows of `base` (labels end in `suffix`).
+#[allow(clippy::too_many_arguments)]
+fn variant_rows(a: &BenchArgs, base: &ExperimentConfig, suffix: &str, m: usize, ice_rtt: u32, xb_rtt: u32, rows: &mut Vec<Row>) -> anyhow::Result<()> {
+    let want = |v: &str| wanted(a.only.as_deref(), v);
     if want("sync") {
         let mut cfg = base.clone();
         cfg.train.envs = m;
@@ -147,7 +188,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             t.iteration()?;
         }
         let sps = t.counters().env_steps as f64 / t0.elapsed().as_secs_f64();
-        rows.push(Row { variant: "synchronous trainer, 1 thread".into(), env_actors: 0, envs: m, steps_per_s: sps, ..empty_row() });
+        rows.push(Row { variant: format!("synchronous trainer, 1 thread{suffix}"), env_actors: 0, envs: m, steps_per_s: sps, ..empty_row() });
     }
     let variants: [(&str, &str, usize, Isolation, TransportKind); 5] = [
         ("t1", "actors: 1 env actor (thread), iceoryx2", 1, Isolation::Thread, TransportKind::Iceoryx2),
@@ -170,16 +211,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("bench config: field `{f}`: {msg}"))?;
         let s = actors_run(&cfg, a.updates)?;
         let rtt = if tr == TransportKind::Iceoryx2 { ice_rtt } else { xb_rtt };
-        rows.push(row_of(name, &cfg, &s, rtt));
-        eprintln!("{name}: {:.0} steps/s", s.log.sps);
+        rows.push(row_of(&format!("{name}{suffix}"), &cfg, &s, rtt));
+        eprintln!("{name}{suffix}: {:.0} steps/s", s.log.sps);
     }
 
-    let mut text = markdown(&rows, &base, a.updates);
-    text.push_str(&lat_text);
-    println!("{text}");
-    if let Some(p) = &a.json {
-        colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
-    }
     Ok(())
 }
 

@@ -13,7 +13,7 @@ use colonav::datagen::{decode_png, encode_rgb_png};
 use colonav::depth::colormap::colorize;
 use colonav::depth::dataset::DepthSet;
 use colonav::depth::npy::encode_f32;
-use colonav::depth::train::{DepthTrainer, evaluate_with_targets};
+use colonav::depth::train::{DepthTrainer, evaluate_predictor};
 use colonav::nav::NavConfig;
 use colonav::depth::train_config::DepthTrainConfig;
 use colonav::depth::{DepthModel, OutputKind};
@@ -74,6 +74,24 @@ pub struct EvalArgs {
     /// Also write the metrics as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
+    /// Which forward pass: the burn reference, or the inference engine the
+    /// rollout loop runs (`f32` or `bf16`, as `nav.depth_precision`).
+    #[arg(long, default_value = "reference")]
+    engine: EvalEngine,
+    /// The engine's head size (as `nav.depth_head_size`; needs `--engine f32|bf16`).
+    #[arg(long)]
+    head_size: Option<usize>,
+}
+
+/// Forward pass of `colonav depth-eval`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EvalEngine {
+    /// The burn model (training's forward pass).
+    Reference,
+    /// The engine, f32.
+    F32,
+    /// The engine, bf16 operands.
+    Bf16,
 }
 
 /// RGB8 of a PNG file: alpha dropped, grey replicated, 16-bit reduced to 8.
@@ -185,8 +203,24 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
 /// Evaluates a model on held-out sets: pixel metrics (per-image median
 /// scaling) and the agreement of the navigation targets (default `[nav]`).
 pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    use colonav::depth::engine::{DepthEngine, EngineOptions, Precision, Workspace};
     let model = DepthModel::load(&a.weights)?;
     let nav = NavConfig::default();
+    let engine = match a.engine {
+        EvalEngine::Reference => {
+            anyhow::ensure!(a.head_size.is_none(), "--head-size: needs --engine f32 or bf16");
+            None
+        }
+        e => {
+            let precision = if e == EvalEngine::F32 { Precision::F32 } else { Precision::Bf16 };
+            Some(DepthEngine::new(&model.model, EngineOptions { precision, isa: None, head_size: a.head_size })?)
+        }
+    };
+    let mut ws = Workspace::default();
+    let mut predict = |rgb: &[&[u8]], w: usize, h: usize, out: &mut [f32]| match &engine {
+        Some(e) => e.predict(rgb, w, h, out, &mut ws),
+        None => model.predict_batch(rgb, w, h, out),
+    };
     println!(
         "{:<28} {:>6} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7} {:>8} {:>8} {:>6}",
         "set", "images", "AbsRel", "SqRel", "RMSE(mm)", "RMSElog", "d1", "d2", "d3", "tgt_err", "tgt_p90", "gate"
@@ -194,7 +228,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let mut rows = Vec::new();
     for dir in &a.data {
         let set = DepthSet::open(dir)?;
-        let (m, t) = evaluate_with_targets(&model.model, &model.device, &set, a.max_images, a.batch, Some(&nav))?;
+        let (m, t) = evaluate_predictor(model.model.cfg.output, &set, a.max_images, a.batch, Some(&nav), &mut predict)?;
         let t = t.expect("asked for target agreement");
         println!(
             "{:<28} {:>6} {:>8.4} {:>8.4} {:>9.3} {:>9.4} {:>7.4} {:>7.4} {:>7.4} {:>8.4} {:>8.4} {:>6.3}",
@@ -214,7 +248,14 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         rows.push(serde_json::json!({ "set": dir, "metrics": m, "target": t }));
     }
     if let Some(p) = &a.json {
-        let doc = serde_json::json!({ "weights": a.weights, "results": rows });
+        let kernels = engine.as_ref().map(|e| e.isa().name());
+        let doc = serde_json::json!({
+            "weights": a.weights,
+            "engine": format!("{:?}", a.engine).to_lowercase(),
+            "kernels": kernels,
+            "head_size": engine.as_ref().map(|e| e.head_size()),
+            "results": rows,
+        });
         write_atomic(&super::ensure_parent(p)?, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())
