@@ -368,7 +368,7 @@ pub struct RobotConfig {
     pub forward_speed_mm_s: f32,
     /// Axial speed added by action component `a[2] = ±1`, mm/s, in [0, 200].
     /// Positive (insertion) motion is only allowed while the gate is open;
-    /// retraction is always allowed.
+    /// retraction is allowed unless `retract_while_gated = false`.
     pub axial_speed_mm_s: f32,
     /// Radius of the tip's collision sphere in mm, in (0, 15].
     pub tip_radius_mm: f32,
@@ -387,6 +387,18 @@ pub struct RobotConfig {
     /// and left out of the resolved config.
     #[serde(skip_serializing_if = "is_zero3")]
     pub command_filter: [f32; 3],
+    /// Whether the tip may retract (`a_z < 0`) while the navigation gate is
+    /// closed. `true` (default; ours): retraction is always allowed. `false`
+    /// (the paper: "otherwise, the translational component is suppressed"):
+    /// no axial motion at all while the gate is closed. Left out of the
+    /// resolved config while `true`.
+    #[serde(skip_serializing_if = "is_true")]
+    pub retract_while_gated: bool,
+}
+
+/// `true` (serde: an option left out of the resolved config at its default).
+fn is_true(x: &bool) -> bool {
+    *x
 }
 
 /// All three components 0 (serde: the command filter is left out of the
@@ -409,6 +421,7 @@ impl Default for RobotConfig {
             body_radius_mm: 5.0,
             max_bend_deg: 80.0,
             command_filter: [0.0; 3],
+            retract_while_gated: true,
         }
     }
 }

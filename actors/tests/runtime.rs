@@ -97,6 +97,37 @@ fn a_run_is_the_same_whatever_its_layout() {
     }
 }
 
+/// The README's claim at its own scale: 16 envs as 1×16, 2×8 and 4×4 env
+/// actors, as threads and as processes (and 2×8 over crossbeam), give
+/// bitwise the same checkpoint after two updates.
+#[test]
+fn sixteen_envs_give_the_same_run_as_1x16_2x8_4x4_threads_and_processes() {
+    let d = scratch("layout16");
+    let cfg = d.join("sixteen.toml");
+    fs::write(&cfg, TINY.replace("envs = 4", "envs = 16").replace("horizon = 16", "horizon = 8").replace("minibatch_size = 64", "minibatch_size = 128")).unwrap();
+    let layouts: [(&str, &[&str]); 6] = [
+        ("1x16", &["--env-actors", "1", "--envs-per-actor", "16"]),
+        ("2x8", &["--env-actors", "2", "--envs-per-actor", "8"]),
+        ("4x4", &["--env-actors", "4", "--envs-per-actor", "4"]),
+        ("2x8-processes", &["--env-actors", "2", "--envs-per-actor", "8", "--isolation", "process"]),
+        ("4x4-processes", &["--env-actors", "4", "--envs-per-actor", "4", "--isolation", "process"]),
+        ("2x8-crossbeam", &["--env-actors", "2", "--envs-per-actor", "8", "--transport", "crossbeam"]),
+    ];
+    let mut reference = None;
+    for (name, extra) in layouts {
+        let out = d.join(name);
+        let mut args = vec!["--max-updates", "2"];
+        args.extend_from_slice(extra);
+        train(&cfg, &out, &args);
+        let h = hashes(&out.join("checkpoints/ckpt-0000000002.cnav"));
+        assert!(h.contains("env steps") && h.contains("256"), "{name}: {h}");
+        match &reference {
+            None => reference = Some(h),
+            Some(r) => assert_eq!(&h, r, "{name} differs from 1x16"),
+        }
+    }
+}
+
 #[test]
 fn resume_continues_bitwise_and_refuses_another_config() {
     let d = scratch("resume");

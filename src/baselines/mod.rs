@@ -9,11 +9,15 @@
 //! - **HI-PPO** ([`imitation`]): behaviour cloning from expert demonstrations,
 //!   an exploration bonus and a collision penalty.
 //!
+//! [`follower`] is a scripted follower of the perceived target, a check that
+//! the simulator lets a target-following method reach the end.
+//!
 //! [`BaselineTraining`] is what the synchronous trainer runs beside plain PPO
 //! for C-PPO and HI-PPO; it is deterministic and checkpointed with the run.
 
 pub mod config;
 pub mod expert;
+pub mod follower;
 pub mod imitation;
 pub mod lagrangian;
 

@@ -8,6 +8,7 @@ pub mod import;
 pub mod preview;
 pub mod mesh;
 pub mod robot;
+pub mod suite;
 pub mod texture;
 pub mod world;
 

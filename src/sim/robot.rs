@@ -264,10 +264,16 @@ impl FtlRobot {
     }
 
     /// Axial speed, mm/s: `v = g·v_fwd + a_z·v_axial`, where `g = 1` while the
-    /// navigation gate is open; insertion (`v > 0`) is suppressed while it is closed.
+    /// navigation gate is open; insertion (`v > 0`) is suppressed while it is
+    /// closed, and retraction too with `robot.retract_while_gated = false`
+    /// (the paper's "the translational component is suppressed").
     pub fn axial_speed(&self, a_axial: f32, gate_open: bool) -> f32 {
         let v = if gate_open { self.cfg.forward_speed_mm_s } else { 0.0 } + a_axial * self.cfg.axial_speed_mm_s;
-        if gate_open { v } else { v.min(0.0) }
+        match (gate_open, self.cfg.retract_while_gated) {
+            (true, _) => v,
+            (false, true) => v.min(0.0),
+            (false, false) => 0.0,
+        }
     }
 
     /// Pulls the tip back along its own path by up to `dist` mm (FTL retraction),
@@ -357,6 +363,23 @@ mod tests {
         let st = r.step([0.0, 0.0, -1.0], false, &w);
         assert!(st.advanced_mm < 0.0);
         assert!((r.tip_position().z - (z0 - cfg().axial_speed_mm_s * cfg().dt_s)).abs() < 1e-3);
+    }
+
+    /// The paper's gate (`robot.retract_while_gated = false`): no axial
+    /// motion at all while closed; the constant forward speed while open.
+    #[test]
+    fn the_papers_gate_suppresses_every_translation() {
+        let m = ColonModel::straight_tube(300.0, 20.0);
+        let w = ContactWorld::for_model(&m, 0.3, 0.0).unwrap();
+        let c = RobotConfig { retract_while_gated: false, forward_speed_mm_s: 1.0, axial_speed_mm_s: 0.0, ..cfg() };
+        let mut r = FtlRobot::on_centerline(&c, &m, 100.0, Vec3::ZERO, Quat::IDENTITY);
+        let z0 = r.tip_position().z;
+        for a in [1.0, -1.0, 0.0] {
+            let st = r.step([0.0, 0.0, a], false, &w);
+            assert_eq!((r.tip_position().z, st.advanced_mm), (z0, 0.0), "a_z = {a}");
+        }
+        r.step([0.0, 0.0, -1.0], true, &w);
+        assert!((r.tip_position().z - (z0 + 0.1)).abs() < 1e-4, "1 mm/s for 0.1 s: {}", r.tip_position().z - z0);
     }
 
     #[test]

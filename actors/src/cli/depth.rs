@@ -254,6 +254,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
             "engine": format!("{:?}", a.engine).to_lowercase(),
             "kernels": kernels,
             "head_size": engine.as_ref().map(|e| e.head_size()),
+            "commit": super::train::current_commit(),
             "results": rows,
         });
         write_atomic(&super::ensure_parent(p)?, serde_json::to_string_pretty(&doc)?.as_bytes())?;

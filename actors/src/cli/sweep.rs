@@ -27,11 +27,12 @@ use clap::Args;
 use colonav::baselines::expert::Expert;
 use colonav::checkpoint::{Checkpoint, CheckpointDir, write_atomic};
 use colonav::config::{ColonModelName, ExperimentConfig};
-use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary};
+use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary, summarize};
 use colonav::nav::DepthSource;
 use colonav::ppo::Policy;
 use colonav::reward::RewardConfig;
 use colonav::sim::colon::ColonModel;
+use colonav::sim::suite::{suite, suite_colon};
 use colonav::train::{EvalRun, IterationStats, SyncTrainer, evaluate_controller, evaluate_policy};
 use serde::{Deserialize, Serialize};
 
@@ -85,11 +86,26 @@ pub struct EvalSpec {
     pub seed: u64,
     /// Episodes whose trajectories are kept for plots, 0–episodes.
     pub trajectories: usize,
+    /// Colons of the procedural evaluation suite (`colonav::sim::suite`), 0–1000;
+    /// 0: no suite. Evaluated as one more model, `suite`: every colon's episodes
+    /// pooled, trajectories of the hardest (last) colon.
+    pub suite: usize,
+    /// Seed of the suite's colons.
+    pub suite_seed: u64,
+    /// Episodes per suite colon (default: `episodes`), 1–100000.
+    pub suite_episodes: Option<usize>,
 }
 
 impl Default for EvalSpec {
     fn default() -> Self {
-        Self { models: vec!["c1".into()], episodes: 10, seed: 1000, trajectories: 1 }
+        Self { models: vec!["c1".into()], episodes: 10, seed: 1000, trajectories: 1, suite: 0, suite_seed: 0, suite_episodes: None }
+    }
+}
+
+impl EvalSpec {
+    /// Episodes per suite colon.
+    pub fn episodes_per_suite_colon(&self) -> usize {
+        self.suite_episodes.unwrap_or(self.episodes)
     }
 }
 
@@ -170,6 +186,15 @@ impl SweepFile {
         }
         for (i, m) in s.eval.models.iter().enumerate() {
             m.parse::<ColonModelName>().map_err(|e| fail(&format!("eval.models[{i}]"), e))?;
+        }
+        if s.eval.suite > 1000 {
+            return Err(fail("eval.suite", format!("= {} is outside [0, 1000]", s.eval.suite)));
+        }
+        if let Some(k) = s.eval.suite_episodes.filter(|k| !(1..=100_000).contains(k)) {
+            return Err(fail("eval.suite_episodes", format!("= {k} is outside [1, 100000]")));
+        }
+        if s.eval.suite > 0 && s.eval.trajectories > s.eval.episodes_per_suite_colon() {
+            return Err(fail("eval.trajectories", format!("= {} exceeds eval.suite_episodes = {}", s.eval.trajectories, s.eval.episodes_per_suite_colon())));
         }
         let mut names = std::collections::BTreeSet::new();
         for (i, v) in s.variants.iter().enumerate() {
@@ -255,6 +280,9 @@ pub struct EvalFile {
     pub episodes: Vec<colonav::eval::EpisodeMetrics>,
     /// Tip positions (mm) of the first episodes.
     pub trajectories: Vec<Vec<[f32; 3]>>,
+    /// For the suite: each colon's name and summary (the pooled summary is `summary`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub colons: Vec<(String, EvalSummary)>,
 }
 
 /// What `done.json` holds: the run finished training and every evaluation.
@@ -334,7 +362,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_centerlines(&out, &sweep.eval.models)?;
+    write_centerlines(&out, &sweep.eval)?;
 
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
@@ -416,12 +444,13 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
             summary: run.summary,
             episodes: run.metrics,
             trajectories: run.records.iter().map(trajectory).collect(),
+            colons: Vec::new(),
         };
-        write_atomic(&r.dir.join(format!("eval-{}.json", file.model)), serde_json::to_string(&file)?.as_bytes())?;
-        eprintln!(
-            "{} seed {} on {}: success {:.2} D_geo {} S_nav {} J {}",
-            r.variant.name, r.seed, file.model, file.summary.success_rate.mean, file.summary.d_geo, file.summary.s_nav, file.summary.jerk_mm_s3
-        );
+        write_eval(r, &file)?;
+    }
+    if sweep.eval.suite > 0 {
+        let file = evaluate_suite(&sweep.eval, r, policy.as_mut())?;
+        write_eval(r, &file)?;
     }
     let done = DoneFile {
         variant: r.variant.name.clone(),
@@ -440,12 +469,51 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Writes `eval-<model>.json` of a run and prints its headline.
+fn write_eval(r: &Run, file: &EvalFile) -> anyhow::Result<()> {
+    write_atomic(&r.dir.join(format!("eval-{}.json", file.model)), serde_json::to_string(file)?.as_bytes())?;
+    eprintln!(
+        "{} seed {} on {}: success {:.2} D_geo {} S_nav (paper) {} J {}",
+        r.variant.name, r.seed, file.model, file.summary.success_rate.mean, file.summary.d_geo, file.summary.s_nav_literal, file.summary.jerk_mm_s3
+    );
+    Ok(())
+}
+
+/// The run's policy (or the expert, when `policy` is `None`) on every colon of
+/// the evaluation suite, `suite_episodes` episodes each from the evaluation
+/// seed; the summary pools all of them, `colons` holds each colon's.
+fn evaluate_suite(spec: &EvalSpec, r: &Run, mut policy: Option<&mut Policy>) -> anyhow::Result<EvalFile> {
+    let (mut metrics, mut colons, mut trajectories) = (Vec::new(), Vec::new(), Vec::new());
+    for (k, colon) in suite(spec.suite_seed, spec.suite).into_iter().enumerate() {
+        let mut cfg = r.cfg.clone();
+        cfg.colon.model = None;
+        cfg.colon.mesh = None;
+        cfg.colon.procedural = Some(colon.clone());
+        let keep = if k + 1 == spec.suite { spec.trajectories } else { 0 };
+        let episodes = spec.episodes_per_suite_colon();
+        let run: EvalRun = match policy.as_deref_mut() {
+            Some(p) => evaluate_policy(&cfg, p, episodes, spec.seed, keep)?,
+            None => {
+                let mut expert = Expert::new(&cfg.baseline.expert, &cfg.robot, spec.seed);
+                evaluate_controller(&cfg, &mut expert, episodes, spec.seed, keep)?
+            }
+        };
+        trajectories.extend(run.records.iter().map(trajectory));
+        colons.push((colon.name, run.summary));
+        metrics.extend(run.metrics);
+    }
+    Ok(EvalFile { model: SUITE_MODEL.into(), summary: summarize(&metrics), episodes: metrics, trajectories, colons })
+}
+
+/// The evaluation-model name of the procedural suite in results and plots.
+pub const SUITE_MODEL: &str = "suite";
+
 fn trajectory(rec: &EpisodeRecord) -> Vec<[f32; 3]> {
     rec.steps.iter().map(|s| s.tip_mm.to_array()).collect()
 }
 
 /// Header of a run's `metrics.csv`.
-const METRICS_HEADER: &str = "update,env_steps,episodes,mean_return,success_rate,progress,mean_length,mean_reward,kl,lambda,episode_cost,bc_loss,wall_s";
+const METRICS_HEADER: &str = "update,env_steps,episodes,mean_return,success_rate,progress,mean_length,mean_reward,kl,lambda,episode_cost,bc_loss,wall_s,lr,entropy,v_loss,explained_variance,clip_frac";
 
 /// Trains one run with the synchronous trainer to `train.total_steps`, resuming
 /// from its newest checkpoint; returns the final policy, env steps, updates and
@@ -515,9 +583,10 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
         };
         let w = &it.window;
         rows.push(format!(
-            "{},{},{},{:.4},{:.4},{:.4},{:.1},{:.5},{:.5},{:.4},{:.4},{:.5},{:.2}",
+            "{},{},{},{:.4},{:.4},{:.4},{:.1},{:.5},{:.5},{:.4},{:.4},{:.5},{:.2},{:.3e},{:.4},{:.5},{:.4},{:.4}",
             it.updates, it.env_steps, it.episodes, w.mean_return, w.success_rate, w.mean_progress, w.mean_length,
-            it.rollout.mean_reward, it.update.kl, lambda, cost, bc, wall_before + started.elapsed().as_secs_f64()
+            it.rollout.mean_reward, it.update.kl, lambda, cost, bc, wall_before + started.elapsed().as_secs_f64(),
+            it.update.lr, it.update.entropy, it.update.v_loss, it.update.explained_variance, it.update.clip_frac
         ));
         if it.updates.is_multiple_of(cfg.train.checkpoint_every) {
             save(&trainer, &rows, wall_before + started.elapsed().as_secs_f64())?;
@@ -529,24 +598,32 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
     Ok((policy, trainer.counters().env_steps, trainer.updates(), wall_before))
 }
 
-/// `centerlines/<model>.csv`: `x,y,z` of every centerline station (for trajectory plots).
-fn write_centerlines(out: &Path, models: &[String]) -> anyhow::Result<()> {
+/// `centerlines/<model>.csv`: `x,y,z` of every centerline station (for
+/// trajectory plots); `suite.csv` is the suite's hardest (last) colon.
+fn write_centerlines(out: &Path, spec: &EvalSpec) -> anyhow::Result<()> {
     let dir = out.join("centerlines");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    for m in models {
+    let mut models = Vec::new();
+    for m in &spec.models {
         let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
-        let model = ColonModel::builtin(name);
+        models.push((m.to_ascii_lowercase(), ColonModel::builtin(name)));
+    }
+    if spec.suite > 0 {
+        let hardest = suite_colon(spec.suite_seed, spec.suite - 1, spec.suite);
+        models.push((SUITE_MODEL.into(), ColonModel::procedural(&hardest)?));
+    }
+    for (m, model) in models {
         let mut text = String::from("x,y,z\n");
         for f in model.centerline.frames() {
             text.push_str(&format!("{:.3},{:.3},{:.3}\n", f.pos.x, f.pos.y, f.pos.z));
         }
-        write_atomic(&dir.join(format!("{}.csv", m.to_ascii_lowercase())), text.as_bytes())?;
+        write_atomic(&dir.join(format!("{m}.csv")), text.as_bytes())?;
     }
     Ok(())
 }
 
 /// Header of `results.csv`.
-pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,d_geo_true,d_geo_true_std,commit";
+pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,d_geo_true,d_geo_true_std,commit,s_nav_literal_std,s_nav_excess,s_nav_excess_std";
 
 /// `results.csv`: one row per finished cell (run × evaluation model), in sweep order.
 fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
@@ -566,7 +643,7 @@ fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
             let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&p)?).with_context(|| format!("{}: corrupt", p.display()))?;
             let m = &e.summary;
             text.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 done.variant,
                 done.label.replace(',', ";"),
                 serde_json::to_value(done.method)?.as_str().unwrap_or("ppo"),
@@ -592,7 +669,10 @@ fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
                 f(&m.path_length_mm),
                 f(&m.d_geo_true),
                 s(&m.d_geo_true),
-                done.commit
+                done.commit,
+                s(&m.s_nav_literal),
+                f(&m.s_nav_excess),
+                s(&m.s_nav_excess),
             ));
         }
     }

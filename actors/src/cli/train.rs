@@ -74,15 +74,23 @@ pub struct TrainArgs {
 }
 
 /// The commit the binary runs from (`git rev-parse HEAD` in the working
-/// directory), or `unknown`.
+/// directory), with `-dirty` appended when `src/`, `actors/`, `configs/` or
+/// the Cargo files differ from it; `unknown` outside a git checkout.
 pub fn current_commit() -> String {
-    std::process::Command::new("git")
+    let head = std::process::Command::new("git")
         .args(["rev-parse", "--short=12", "HEAD"])
         .output()
         .ok()
         .filter(|o| o.status.success())
-        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string())
-        .unwrap_or_else(|| "unknown".into())
+        .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    let Some(head) = head else { return "unknown".into() };
+    // Uncommitted changes to what defines a run (code, configs) are marked:
+    // such a result names a commit it was not made from.
+    let clean = std::process::Command::new("git")
+        .args(["diff", "--quiet", "HEAD", "--", "src", "actors", "configs", "Cargo.toml", "Cargo.lock"])
+        .status()
+        .map_or(true, |s| s.success());
+    if clean { head } else { format!("{head}-dirty") }
 }
 
 fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
