@@ -344,6 +344,21 @@ pub fn evaluate_with_targets(
     batch: usize,
     nav: Option<&NavConfig>,
 ) -> Result<(DepthMetrics, Option<TargetAgreement>), DepthError> {
+    let mut predict = |rgb: &[&[u8]], w: usize, h: usize, out: &mut [f32]| predict_frames(model, device, rgb, w, h, out);
+    evaluate_predictor(model.cfg.output, set, max, batch, nav, &mut predict)
+}
+
+/// [`evaluate_with_targets`] of any predictor of `[n, h, w]` maps from RGB8
+/// frames (the burn reference, or the inference engine at some precision and
+/// head size), whose output means `output`.
+pub fn evaluate_predictor(
+    output: OutputKind,
+    set: &DepthSet,
+    max: Option<usize>,
+    batch: usize,
+    nav: Option<&NavConfig>,
+    predict: &mut dyn FnMut(&[&[u8]], usize, usize, &mut [f32]),
+) -> Result<(DepthMetrics, Option<TargetAgreement>), DepthError> {
     let n = max.map_or(set.len(), |m| m.min(set.len()));
     let (w, h) = set.size();
     let mut acc = MetricsAccumulator::default();
@@ -354,10 +369,10 @@ pub fn evaluate_with_targets(
         let samples: Vec<_> = (start..end).map(|i| set.load(i)).collect::<Result<_, _>>()?;
         let rgb: Vec<&[u8]> = samples.iter().map(|s| s.rgb.as_slice()).collect();
         let mut out = vec![0.0f32; rgb.len() * w * h];
-        predict_frames(model, device, &rgb, w, h, &mut out);
+        predict(&rgb, w, h, &mut out);
         for (k, s) in samples.iter().enumerate() {
             let mut p = out[k * w * h..(k + 1) * w * h].to_vec();
-            if model.cfg.output == OutputKind::Disparity {
+            if output == OutputKind::Disparity {
                 p.iter_mut().for_each(|v| *v = super::predict::disparity_to_depth(*v));
             }
             acc.add(&p, &s.depth_mm);

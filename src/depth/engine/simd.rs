@@ -48,9 +48,13 @@ pub unsafe fn layer_norm(x: &[f32], sx: usize, rows: usize, d: usize, gamma: &[f
 /// Most 16-lane score vectors per query row [`attention`] keeps in registers (T ≤ 128).
 pub const MAX_SCORE_VECTORS: usize = 8;
 
-/// [`super::ops::attention`] for `d_h % 16 == 0` and `t ≤ 16·MAX_SCORE_VECTORS`:
-/// the scores of a query row stay in registers; `kt` is `Kᵀ` scratch
-/// `[d_h][t₁₆]`.
+/// Most 16-lane vectors of a head (`d_h ≤ 128`).
+pub const MAX_HEAD_VECTORS: usize = 8;
+
+/// [`super::ops::attention`] for `d_h % 16 == 0`, `d_h ≤ 16·MAX_HEAD_VECTORS`
+/// and `t ≤ 16·MAX_SCORE_VECTORS`: a query row's scores and output stay in
+/// registers (the vector counts are compile-time constants); `kt` is `Kᵀ`
+/// scratch `[d_h][t₁₆]`.
 ///
 /// # Safety
 /// AVX-512F must be available; the shapes as stated.
@@ -59,9 +63,146 @@ pub const MAX_SCORE_VECTORS: usize = 8;
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn attention(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize, out: &mut [f32], kt: &mut Vec<f32>) {
     let dh = d / heads;
+    let (nv, dv) = (t.div_ceil(16), dh / 16);
+    macro_rules! dispatch {
+        ($($n:literal)*) => {
+            match (nv, dv) {
+                $(($n, 1) => unsafe { attention_nv::<$n, 1>(qkv, b, t, d, heads, out, kt) },
+                  ($n, 2) => unsafe { attention_nv::<$n, 2>(qkv, b, t, d, heads, out, kt) },
+                  ($n, 4) => unsafe { attention_nv::<$n, 4>(qkv, b, t, d, heads, out, kt) },
+                  ($n, 8) => unsafe { attention_nv::<$n, 8>(qkv, b, t, d, heads, out, kt) },)*
+                _ => unsafe { attention_any(qkv, b, t, d, heads, out, kt) },
+            }
+        };
+    }
+    dispatch!(1 2 3 4 5 6 7 8);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn attention_nv<const NV: usize, const DV: usize>(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize, out: &mut [f32], kt: &mut Vec<f32>) {
+    let dh = d / heads;
+    let tp = 16 * NV;
+    debug_assert!(dh == 16 * DV && t <= tp);
+    let scale = 1.0 / (dh as f32).sqrt();
+    super::ops::grow(kt, dh * tp);
+    let row = 3 * d;
+    for img in 0..b {
+        let rows = &qkv[img * t * row..(img + 1) * t * row];
+        for h in 0..heads {
+            for e in 0..dh {
+                let dst = &mut kt[e * tp..(e + 1) * tp];
+                for (j, o) in dst.iter_mut().enumerate() {
+                    *o = if j < t { rows[j * row + d + h * dh + e] } else { 0.0 };
+                }
+            }
+            // Two query rows at a time: twice the independent FMA chains, and
+            // every K and V vector loaded once for both (an odd last row is
+            // computed with itself and stored once).
+            let mut i = 0;
+            while i < t {
+                let i1 = if i + 1 < t { i + 1 } else { i };
+                // SAFETY: every pointer stays inside `rows`, `kt` and `out` (shapes as documented).
+                unsafe { query_pair::<NV, DV>(rows.as_ptr(), row, d, h * dh, t, i, i1, kt.as_ptr(), scale, out.as_mut_ptr().add(img * t * d)) };
+                i += 2;
+            }
+        }
+    }
+}
+
+/// Softmax attention of query rows `i0` and `i1` of one image and head
+/// (`off` = the head's first column), into `out` rows `i0`, `i1` (once when equal).
+///
+/// # Safety
+/// AVX-512F; `rows` holds the image's `t` rows of `row` floats, `kt` the
+/// head's `Kᵀ [d_h][16·NV]`, `out` the image's `t` rows of `d`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[inline]
+#[allow(clippy::too_many_arguments)]
+unsafe fn query_pair<const NV: usize, const DV: usize>(
+    rows: *const f32,
+    row: usize,
+    d: usize,
+    off: usize,
+    t: usize,
+    i0: usize,
+    i1: usize,
+    kt: *const f32,
+    scale: f32,
+    out: *mut f32,
+) {
+    let tp = 16 * NV;
+    let dh = 16 * DV;
+    let tail: __mmask16 = if t % 16 == 0 { 0xffff } else { ((1u32 << (t % 16)) - 1) as u16 };
+    unsafe {
+        let (q0, q1) = (rows.add(i0 * row + off), rows.add(i1 * row + off));
+        let mut s0 = [_mm512_setzero_ps(); NV];
+        let mut s1 = [_mm512_setzero_ps(); NV];
+        for e in 0..dh {
+            let a = _mm512_set1_ps(*q0.add(e) * scale);
+            let c = _mm512_set1_ps(*q1.add(e) * scale);
+            let kr = kt.add(e * tp);
+            for v in 0..NV {
+                let k = _mm512_loadu_ps(kr.add(16 * v));
+                s0[v] = _mm512_fmadd_ps(a, k, s0[v]);
+                s1[v] = _mm512_fmadd_ps(c, k, s1[v]);
+            }
+        }
+        let ninf = _mm512_set1_ps(f32::NEG_INFINITY);
+        s0[NV - 1] = _mm512_mask_blend_ps(tail, ninf, s0[NV - 1]);
+        s1[NV - 1] = _mm512_mask_blend_ps(tail, ninf, s1[NV - 1]);
+        let probs = |s: &[__m512; NV], p: &mut [f32; 16 * MAX_SCORE_VECTORS]| -> f32 {
+            let mut mx = s[0];
+            for x in &s[1..] {
+                mx = _mm512_max_ps(mx, *x);
+            }
+            let m = _mm512_set1_ps(_mm512_reduce_max_ps(mx));
+            for (v, x) in s.iter().enumerate() {
+                _mm512_storeu_ps(p.as_mut_ptr().add(16 * v), _mm512_sub_ps(*x, m));
+            }
+            for x in p[..tp].iter_mut() {
+                *x = math::exp(*x);
+            }
+            1.0 / p[..t].iter().sum::<f32>()
+        };
+        let mut p0 = [0.0f32; 16 * MAX_SCORE_VECTORS];
+        let mut p1 = [0.0f32; 16 * MAX_SCORE_VECTORS];
+        let inv0 = probs(&s0, &mut p0);
+        let inv1 = probs(&s1, &mut p1);
+        let mut a0 = [_mm512_setzero_ps(); DV];
+        let mut a1 = [_mm512_setzero_ps(); DV];
+        let vp = rows.add(2 * d + off);
+        for j in 0..t {
+            let (w0, w1) = (_mm512_set1_ps(p0[j]), _mm512_set1_ps(p1[j]));
+            let vj = vp.add(j * row);
+            for k in 0..DV {
+                let v = _mm512_loadu_ps(vj.add(16 * k));
+                a0[k] = _mm512_fmadd_ps(w0, v, a0[k]);
+                a1[k] = _mm512_fmadd_ps(w1, v, a1[k]);
+            }
+        }
+        let (o0, o1) = (out.add(i0 * d + off), out.add(i1 * d + off));
+        for k in 0..DV {
+            _mm512_storeu_ps(o0.add(16 * k), _mm512_mul_ps(a0[k], _mm512_set1_ps(inv0)));
+        }
+        if i1 != i0 {
+            for k in 0..DV {
+                _mm512_storeu_ps(o1.add(16 * k), _mm512_mul_ps(a1[k], _mm512_set1_ps(inv1)));
+            }
+        }
+    }
+}
+
+/// The same for vector counts without a specialisation.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn attention_any(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize, out: &mut [f32], kt: &mut Vec<f32>) {
+    let dh = d / heads;
     let nv = t.div_ceil(16);
     let tp = 16 * nv;
-    debug_assert!(dh % 16 == 0 && nv <= MAX_SCORE_VECTORS);
     let scale = 1.0 / (dh as f32).sqrt();
     super::ops::grow(kt, dh * tp);
     let tail: __mmask16 = if t % 16 == 0 { 0xffff } else { ((1u32 << (t % 16)) - 1) as u16 };
@@ -84,25 +225,20 @@ pub unsafe fn attention(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize,
                         *s = _mm512_fmadd_ps(qv, unsafe { _mm512_loadu_ps(kr.add(16 * v)) }, *s);
                     }
                 }
-                // Padded keys must not win the max nor enter the sum.
-                let ninf = _mm512_set1_ps(f32::NEG_INFINITY);
-                sc[nv - 1] = _mm512_mask_blend_ps(tail, ninf, sc[nv - 1]);
+                sc[nv - 1] = _mm512_mask_blend_ps(tail, _mm512_set1_ps(f32::NEG_INFINITY), sc[nv - 1]);
                 let mut mx = sc[0];
                 for s in sc.iter().take(nv).skip(1) {
                     mx = _mm512_max_ps(mx, *s);
                 }
                 let m = _mm512_set1_ps(_mm512_reduce_max_ps(mx));
                 let mut p = [0.0f32; 16 * MAX_SCORE_VECTORS];
-                let mut sum = 0.0;
                 for (v, s) in sc.iter().enumerate().take(nv) {
                     unsafe { _mm512_storeu_ps(p.as_mut_ptr().add(16 * v), _mm512_sub_ps(*s, m)) };
                 }
                 for x in p[..tp].iter_mut() {
                     *x = math::exp(*x);
                 }
-                for x in p[t..tp].iter_mut() {
-                    *x = 0.0;
-                }
+                let mut sum = 0.0;
                 for x in &p[..t] {
                     sum += x;
                 }
