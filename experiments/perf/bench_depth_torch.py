@@ -42,6 +42,14 @@ def build(name):
     return DepthAnythingForDepthEstimation(cfg).eval(), size
 
 
+def commit():
+    try:
+        import subprocess
+        return subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True, check=True).stdout.strip()
+    except Exception:
+        return "unknown"
+
+
 def load_average():
     try:
         return " ".join(open("/proc/loadavg").read().split()[:3])
@@ -96,7 +104,7 @@ def main():
     if args.json:
         tmp = args.json + ".tmp"
         with open(tmp, "w") as f:
-            json.dump({"load_average_end": load_average(), "threads": args.threads, "torch": torch.__version__,
+            json.dump({"commit": commit(), "load_average_end": load_average(), "threads": args.threads, "torch": torch.__version__,
                        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"), "rows": rows}, f, indent=2)
         os.replace(tmp, args.json)
 

@@ -160,11 +160,20 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         variant_rows(&a, base, suffix, m, ice_rtt, xb_rtt, &mut rows)?;
     }
 
-    let mut text = markdown(&rows, &base, a.updates);
+    let mut text = format!("load average: {}\n", crate::cli::load_average());
+    text.push_str(&markdown(&rows, &base, a.updates));
     text.push_str(&lat_text);
     println!("{text}");
     if let Some(p) = &a.json {
-        colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
+        let doc = serde_json::json!({
+            "commit": super::train::current_commit(),
+            "uncommitted_changes": super::train::tree_dirty(),
+            "load_average_end": crate::cli::load_average(),
+            "config": a.config,
+            "updates": a.updates,
+            "rows": rows,
+        });
+        colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
     Ok(())
 }

@@ -175,6 +175,8 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
     println!("load average: {}", crate::cli::load_average());
     if let Some(path) = &a.json {
         let doc = serde_json::json!({
+            "commit": super::train::current_commit(),
+            "uncommitted_changes": super::train::tree_dirty(),
             "load_average_end": crate::cli::load_average(),
             "threads": a.threads,
             "isa_available": { "avx512": Isa::Avx512.is_available(), "amx": Isa::Amx.is_available() },

@@ -250,6 +250,8 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     if let Some(p) = &a.json {
         let kernels = engine.as_ref().map(|e| e.isa().name());
         let doc = serde_json::json!({
+            "commit": super::train::current_commit(),
+            "uncommitted_changes": super::train::tree_dirty(),
             "weights": a.weights,
             "engine": format!("{:?}", a.engine).to_lowercase(),
             "kernels": kernels,

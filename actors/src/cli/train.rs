@@ -85,6 +85,17 @@ pub fn current_commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// Whether the working tree has uncommitted changes to tracked files
+/// (`git status --porcelain --untracked-files=no` non-empty); `None` outside git.
+pub fn tree_dirty() -> Option<bool> {
+    std::process::Command::new("git")
+        .args(["status", "--porcelain", "--untracked-files=no"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| !o.stdout.is_empty())
+}
+
 fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
     let mut cfg = ExperimentConfig::load(&a.config)?;
     if let Some(s) = a.seed {
