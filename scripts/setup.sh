@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
 # System packages the project needs, installed once (apt, as root or via sudo):
 # - libclang-dev: bindgen generates iceoryx2's POSIX bindings at build time;
-# - fonts-dejavu-core: the TrueType font `colonav report` draws plot text with.
+# - fonts-dejavu-core: the TrueType font `colonav report` draws plot text with;
+# - python3-venv: the Python package's tests run in their own venv (only
+#   where the system Python lacks venv/ensurepip, e.g. Debian's python3).
 set -euo pipefail
 have_libclang() {
     # bindgen needs libclang *and* clang's headers: the -dev package, not only libclang1.
@@ -14,6 +16,7 @@ have_libclang() {
 need=()
 have_libclang || need+=(libclang-dev)
 [ -f /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf ] || need+=(fonts-dejavu-core)
+python3 -c "import venv, ensurepip" 2>/dev/null || need+=(python3-venv)
 if [ ${#need[@]} -gt 0 ]; then
     echo "setup: installing ${need[*]}" >&2
     SUDO=""

@@ -16,7 +16,7 @@
 use crate::nav::{NavScratch, observation};
 use crate::perception::{Perceived, Perception};
 
-use super::{NavTask, TaskError, TaskStep};
+use super::{NavTask, Reached, TaskError, TaskStep};
 
 /// Steps a set of tasks with targets from one perception. See the module docs.
 pub struct BatchStepper {
@@ -55,15 +55,35 @@ impl BatchStepper {
     /// # Panics
     /// If `actions.len() != tasks.len()`.
     pub fn step(&mut self, tasks: &mut [NavTask], actions: &[[f32; 3]]) -> Result<Vec<TaskStep>, TaskError> {
+        self.step_observed(tasks, actions, &mut |_, _| {})
+    }
+
+    /// [`BatchStepper::step`] that also shows `reached(i, frame)` the frame
+    /// of the state task `i` reached, before any episode reset replaces it
+    /// (as [`NavTask::step_observed`]).
+    ///
+    /// # Panics
+    /// If `actions.len() != tasks.len()`.
+    pub fn step_observed(
+        &mut self,
+        tasks: &mut [NavTask],
+        actions: &[[f32; 3]],
+        reached: &mut dyn FnMut(usize, Reached<'_>),
+    ) -> Result<Vec<TaskStep>, TaskError> {
         assert_eq!(actions.len(), tasks.len(), "one action per task");
         if self.perception.is_ground_truth() {
-            return tasks.iter_mut().zip(actions).map(|(t, a)| t.step(*a)).collect();
+            return tasks.iter_mut().zip(actions).enumerate().map(|(i, (t, a))| t.step_observed(*a, |f| reached(i, f))).collect();
         }
-        self.step_batched(tasks, actions)
+        self.step_batched(tasks, actions, reached)
     }
 
     /// The batched path of [`BatchStepper::step`] (any perception).
-    fn step_batched(&mut self, tasks: &mut [NavTask], actions: &[[f32; 3]]) -> Result<Vec<TaskStep>, TaskError> {
+    fn step_batched(
+        &mut self,
+        tasks: &mut [NavTask],
+        actions: &[[f32; 3]],
+        reached: &mut dyn FnMut(usize, Reached<'_>),
+    ) -> Result<Vec<TaskStep>, TaskError> {
         let advanced: Vec<_> = tasks.iter_mut().zip(actions).map(|(t, a)| t.advance(*a)).collect();
         let all: Vec<usize> = (0..tasks.len()).collect();
         for task in tasks.iter_mut() {
@@ -73,6 +93,8 @@ impl BatchStepper {
         let mut out = Vec::with_capacity(tasks.len());
         let mut endings = Vec::new();
         for (i, (task, (adv, p))) in tasks.iter_mut().zip(advanced.into_iter().zip(&seen)).enumerate() {
+            let (rgb, depth) = task.frame();
+            reached(i, Reached { rgb, depth, seen: *p });
             let final_obs = observation(&p.target, task.nav().literal_paper_delta);
             out.push(TaskStep { reward: adv.reward, termination: adv.termination, final_obs, episode: None });
             match task.end_episode(adv) {
@@ -138,8 +160,16 @@ mod tests {
             let actions: Vec<[f32; 3]> = (0..3)
                 .map(|i| [((t * 7 + i) % 11) as f32 / 5.5 - 1.0, ((t * 3 + 2 * i) % 7) as f32 / 3.5 - 1.0, 0.7])
                 .collect();
-            let want: Vec<TaskStep> = single.iter_mut().zip(&actions).map(|(k, a)| k.step(*a).unwrap()).collect();
-            let got = stepper.step_batched(&mut batched, &actions).unwrap();
+            let mut want_frames = vec![Vec::new(); 3];
+            let want: Vec<TaskStep> = single
+                .iter_mut()
+                .zip(&actions)
+                .zip(&mut want_frames)
+                .map(|((k, a), f)| k.step_observed(*a, |r| *f = r.rgb.to_vec()).unwrap())
+                .collect();
+            let mut got_frames = vec![Vec::new(); 3];
+            let got = stepper.step_batched(&mut batched, &actions, &mut |i, r| got_frames[i] = r.rgb.to_vec()).unwrap();
+            assert_eq!(got_frames, want_frames, "step {t}: the frames of the states reached");
             ends += want.iter().filter(|s| s.episode.is_some()).count();
             assert_eq!(got, want, "step {t}");
             for (a, b) in single.iter().zip(&batched) {

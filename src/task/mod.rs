@@ -155,6 +155,15 @@ impl NavTask {
         Ok(task)
     }
 
+    /// Abandons the current episode (it is not recorded) and starts a new
+    /// one from the next start of the task's reset stream, perceived with
+    /// ground-truth depth as after [`NavTask::new`] (with `nav.depth_source =
+    /// "model"`, re-perceive with [`BatchStepper::perceive`]). The Python
+    /// binding's `reset()` without a seed.
+    pub fn reset(&mut self) -> Result<(), TaskError> {
+        self.begin_episode()
+    }
+
     /// Resets counters and the env, renders the first frame.
     fn begin_episode(&mut self) -> Result<(), TaskError> {
         self.reset_episode();
@@ -261,9 +270,17 @@ impl NavTask {
     /// reached, then [`NavTask::complete`] with its target — the path the
     /// actor runtime takes with the target computed elsewhere.
     pub fn step(&mut self, action: [f32; 3]) -> Result<TaskStep, TaskError> {
+        self.step_observed(action, |_| {})
+    }
+
+    /// [`NavTask::step`] that also shows `reached` the frame of the state the
+    /// step reached, with its targets, before any episode reset replaces it
+    /// (the Python binding returns it as the terminal observation).
+    pub fn step_observed(&mut self, action: [f32; 3], reached: impl FnOnce(Reached<'_>)) -> Result<TaskStep, TaskError> {
         let advanced = self.advance(action);
         self.perceive()?;
         let seen = Perceived { target: self.target, truth: self.truth };
+        reached(Reached { rgb: &self.rgb, depth: &self.depth, seen });
         let episode = self.complete(advanced, seen);
         let final_obs = observation(&seen.target, self.nav.literal_paper_delta);
         if episode.is_some() {
@@ -376,6 +393,18 @@ impl NavTask {
     }
 }
 
+/// The frame of the state a step reached, before any episode reset: RGB8
+/// `[H·W·3]`, ground-truth depth in mm `[H·W]`, and its perceived targets.
+#[derive(Debug, Clone, Copy)]
+pub struct Reached<'a> {
+    /// RGB8 `[H·W·3]`.
+    pub rgb: &'a [u8],
+    /// Ground-truth z-depth in mm `[H·W]`.
+    pub depth: &'a [f32],
+    /// The frame's perceived target `c_{t+1}` and its truth.
+    pub seen: Perceived,
+}
+
 /// An episode whose last step is done but whose last frame's target is not yet known.
 #[derive(Debug, Clone, PartialEq)]
 #[must_use = "the episode is finished by EndingEpisode::finish"]
@@ -453,12 +482,25 @@ mod tests {
         let (mut ends_a, mut ends_b) = (Vec::new(), Vec::new());
         for t in 0..200 {
             let act = [((t * 7) % 11) as f32 / 5.5 - 1.0, ((t * 3) % 7) as f32 / 3.5 - 1.0, 0.8];
-            let sa = a.step(act).unwrap();
+            let mut seen_rgb = Vec::new();
+            let mut seen_target = None;
+            let sa = a
+                .step_observed(act, |f| {
+                    seen_rgb = f.rgb.to_vec();
+                    seen_target = Some(f.seen);
+                })
+                .unwrap();
             let adv = b.advance(act);
             assert_eq!(adv.reward, sa.reward, "step {t}");
             b.render_into(&mut rgb, &mut depth).unwrap();
             let target = NavTask::target_of(&cfg.nav, w, h, &rgb, &depth, &mut scratch).unwrap();
             assert_eq!(observation(&target.target, cfg.nav.literal_paper_delta), sa.final_obs, "step {t}");
+            // `step_observed` shows the frame of the state reached, also when the episode then resets.
+            assert_eq!(seen_rgb, rgb, "step {t}");
+            assert_eq!(seen_target, Some(target), "step {t}");
+            if sa.episode.is_some() {
+                assert_ne!(a.frame().0, &rgb[..], "step {t}: after the reset the task holds the new start's frame");
+            }
             match b.end_episode(adv) {
                 Ok(ending) => {
                     let fin = ending.finish(target);
@@ -476,6 +518,31 @@ mod tests {
         }
         assert!(ends_a.len() >= 3, "the test must cross episode ends");
         assert_eq!(ends_a, ends_b);
+    }
+
+    /// `reset()` starts from the same next start of the reset stream as an
+    /// episode end does, and discards the current episode unrecorded.
+    #[test]
+    fn reset_draws_the_start_an_episode_end_would() {
+        let mut cfg = ExperimentConfig::default();
+        cfg.camera.width = 24;
+        cfg.camera.height = 24;
+        cfg.reward.horizon_steps = 5;
+        let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).unwrap());
+        let wall = wall_shape(&model).unwrap();
+        let mut ended = NavTask::new(&cfg, Arc::clone(&model), wall.clone(), 3, true).unwrap();
+        let mut reset = NavTask::new(&cfg, model, wall, 3, true).unwrap();
+        let first = reset.state();
+        for t in 0..5 {
+            let out = ended.step([0.1, -0.2, 0.5]).unwrap();
+            assert_eq!(out.episode.is_some(), t == 4);
+        }
+        reset.step([0.3, 0.3, 0.3]).unwrap();
+        reset.reset().unwrap();
+        assert_ne!(reset.state().env, first.env, "a new start");
+        assert_eq!(reset.state(), ended.state());
+        assert_eq!(reset.observation(), ended.observation());
+        assert_eq!(reset.frame(), ended.frame());
     }
 
     /// With the action-rate term on, `a_{t−1}` travels in the task state: a
