@@ -1,16 +1,12 @@
 #!/usr/bin/env bash
-# The Python package's tests (python/tests, pytest): builds the extension
-# into the venv of scripts/python-venv.sh with maturin (dev profile: reuses
-# the workspace test build's dependencies) and runs pytest with the
-# `colonav` CLI of the same build, whose error messages the tests compare.
-# Extra arguments go to pytest.
+# The Python package's tests alone (python/tests, pytest), with pytest's
+# output shown: the workspace test build (which builds the extension module
+# `colonav._colonav` and the `colonav` CLI in one feature resolution), then
+# only the integration test `python` of package colonav-python, which stages
+# the package, makes the venv of scripts/python-venv.sh and runs pytest.
+# Extra arguments go to pytest (e.g. -k trajectory).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-target="${CARGO_TARGET_DIR:-$PWD/target}"
-venv=$(bash scripts/python-venv.sh)
-cargo build --locked -p colonav-actors --bin colonav
-start=$(date +%s)
-VIRTUAL_ENV="$venv" PATH="$venv/bin:$PATH" maturin develop --locked --quiet -m python/Cargo.toml
-echo "test-python: extension built in $(( $(date +%s) - start )) s" >&2
-COLONAV_CLI="$target/debug/colonav" RAYON_NUM_THREADS="${RAYON_NUM_THREADS:-2}" \
-    "$venv/bin/python" -m pytest python/tests -q -p no:cacheprovider "$@"
+bash scripts/setup.sh
+cargo test --workspace --locked --no-run
+PYTEST_ADDOPTS="${*:-}" cargo test --workspace --locked --test python -- --nocapture

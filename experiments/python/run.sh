@@ -15,8 +15,9 @@ target="${CARGO_TARGET_DIR:-$PWD/target}"
 runs="$target/python-exp"
 venv=$(bash scripts/python-venv.sh)
 py="$venv/bin/python"
-cargo build --release --locked -p colonav-actors
-VIRTUAL_ENV="$venv" PATH="$venv/bin:$PATH" maturin develop --release --locked --quiet -m python/Cargo.toml
+# The CLI and the extension module in one release build; the package staged for PYTHONPATH.
+cargo build --release --locked -p colonav-actors -p colonav-python
+export PYTHONPATH="$(bash scripts/python-stage.sh "$target/release")"
 cli="$target/release/colonav"
 seeds="${SEEDS:-1 2 3}"
 mkdir -p "$runs" "$here/results"

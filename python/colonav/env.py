@@ -90,14 +90,16 @@ class ColonavEnv(gym.Env):
         """Starts an episode; ``seed`` as the class docs say. ``options={"task_seed": k}``
         sets the task seed itself, e.g. ``derive_seed(s, "eval", i)``: episode ``i``
         of ``colonav eval --seed s``."""
-        super().reset(seed=seed)
+        if seed is not None:
+            seed = check_seed(seed)
         options = dict(options or {})
         forced = options.pop("task_seed", None)
         check_reset_options(options)
+        super().reset(seed=seed)
         if forced is not None:
             task_seed = check_seed(forced, "task_seed")
         elif seed is not None:
-            task_seed = _colonav.derive_seed(check_seed(seed), "env", 0)
+            task_seed = _colonav.derive_seed(seed, "env", 0)
         elif not self._seeded:
             # Unseeded first reset: a random stream (gymnasium's convention).
             task_seed = _colonav.derive_seed(int(self.np_random.integers(2**63)), "env", 0)

@@ -134,7 +134,7 @@ class ColonavVectorEnv(gym.vector.VectorEnv):
             for i in np.flatnonzero(done):
                 final_obs[i] = {k: v[i].copy() for k, v in final.items()} if isinstance(final, dict) else final[i].copy()
             episode = {name: b.episode[:, j].copy() for j, name in enumerate(EPISODE)}
-            episode["length"] = episode["length"].astype(np.int64)
+            episode["length"] = np.nan_to_num(episode["length"]).astype(np.int64)  # NaN in rows without an end
             episode["success"] = episode["success"] > 0.5
             episode["r"], episode["l"] = episode["return"], episode["length"]
             infos["final_obs"], infos["_final_obs"] = final_obs, done

@@ -104,10 +104,10 @@ pub struct Outputs<'a> {
     pub frames: Option<FrameOutputs<'a>>,
     /// `r_t` (the reward total) `[n]`.
     pub reward: &'a mut [f64],
-    /// The episode ended in a terminal state (reached the end, too many collisions) `[n]`.
-    pub terminated: &'a mut [bool],
-    /// The episode was cut at the horizon `[n]`.
-    pub truncated: &'a mut [bool],
+    /// The episode ended in a terminal state (reached the end, too many collisions) `[n]`, 0/1.
+    pub terminated: &'a mut [u8],
+    /// The episode was cut at the horizon `[n]`, 0/1.
+    pub truncated: &'a mut [u8],
     /// [`STEP_F32`] columns `[n, 10]`.
     pub step_f32: &'a mut [f32],
     /// [`STEP_I32`] columns `[n, 5]`.
@@ -369,8 +369,9 @@ fn write_row(i: usize, task: &NavTask, o: &EnvOut, out: &mut Outputs<'_>) {
     out.obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&task.observation());
     out.final_obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&o.step.final_obs);
     out.reward[i] = r.total as f64;
-    out.truncated[i] = o.step.termination.is_some_and(Termination::is_truncation);
-    out.terminated[i] = o.step.termination.is_some() && !out.truncated[i];
+    let truncated = o.step.termination.is_some_and(Termination::is_truncation);
+    out.truncated[i] = truncated as u8;
+    out.terminated[i] = (o.step.termination.is_some() && !truncated) as u8;
     let length = task.env().model().length();
     let f = [r.dis, r.dir, r.succ, r.step, r.penalty, r.action_rate, o.s_mm / length, o.s_mm, o.target[0], o.target[1]];
     out.step_f32[i * STEP_F32.len()..(i + 1) * STEP_F32.len()].copy_from_slice(&f);
@@ -406,8 +407,8 @@ pub struct OwnedOutputs {
     frames: Option<[Vec<u8>; 2]>,
     depths: Option<[Vec<f32>; 2]>,
     reward: Vec<f64>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
+    terminated: Vec<u8>,
+    truncated: Vec<u8>,
     step_f32: Vec<f32>,
     step_i32: Vec<i32>,
     episode: Vec<f64>,
@@ -422,8 +423,8 @@ impl OwnedOutputs {
             frames: frames.then(|| [vec![0; n * w * h * 3], vec![0; n * w * h * 3]]),
             depths: frames.then(|| [vec![0.0; n * w * h], vec![0.0; n * w * h]]),
             reward: vec![0.0; n],
-            terminated: vec![false; n],
-            truncated: vec![false; n],
+            terminated: vec![0; n],
+            truncated: vec![0; n],
             step_f32: vec![0.0; n * STEP_F32.len()],
             step_i32: vec![0; n * STEP_I32.len()],
             episode: vec![0.0; n * EPISODE.len()],

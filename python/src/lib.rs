@@ -4,6 +4,7 @@
 //! Stable-Baselines3 adapter are Python (`python/colonav/`) on top of
 //! [`batch::Batch`].
 
+mod arrays;
 mod batch;
 mod config;
 mod core;

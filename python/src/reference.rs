@@ -15,10 +15,10 @@ use colonav::nav::{DepthSource, OBS_DIM};
 use colonav::sim::colon::ColonModel;
 use colonav::sim::world::wall_shape;
 use colonav::task::NavTask;
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray2, PyReadonlyArray3, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+use crate::arrays::{read_f32, to_numpy};
 use crate::core::{Core, OwnedOutputs, one_line, termination_code};
 use crate::errors::{action_error, config_error, core_error};
 
@@ -31,15 +31,16 @@ use crate::errors::{action_error, config_error, core_error};
 /// `termination` (code) `[T]`, `tip_contact`, `body_contacts` `[T]`; per
 /// finished episode `episode_return`, `episode_length`. Ground-truth depth only.
 #[pyfunction]
-pub fn reference_rollout<'py>(py: Python<'py>, config_toml: &str, seed: u64, actions: PyReadonlyArray2<'_, f32>) -> PyResult<Bound<'py, PyDict>> {
+pub fn reference_rollout<'py>(py: Python<'py>, config_toml: &str, seed: u64, actions: &Bound<'_, PyAny>) -> PyResult<Bound<'py, PyDict>> {
     let cfg = ExperimentConfig::from_toml_str(config_toml, Path::new("config")).map_err(|e| config_error(py, e.to_string()))?;
     if cfg.nav.depth_source != DepthSource::GroundTruth {
         return Err(config_error(py, "reference_rollout: ground-truth depth only (nav.depth_source)".into()));
     }
-    if actions.shape()[1] != 3 {
-        return Err(action_error(py, format!("reference_rollout: actions must be [T, 3], got {:?}", actions.shape())));
+    let (flat, shape) = read_f32(actions)?;
+    if shape.len() != 2 || shape[1] != 3 {
+        return Err(action_error(py, format!("reference_rollout: actions must be [T, 3], got {shape:?}")));
     }
-    let acts: Vec<[f32; 3]> = actions.as_array().rows().into_iter().map(|r| [r[0], r[1], r[2]]).collect();
+    let acts: Vec<[f32; 3]> = flat.chunks_exact(3).map(|r| [r[0], r[1], r[2]]).collect();
     let t = acts.len();
     let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new("")).map_err(|e| config_error(py, one_line(&e)))?);
     let wall = wall_shape(&model).map_err(|e| config_error(py, one_line(&e)))?;
@@ -68,19 +69,18 @@ pub fn reference_rollout<'py>(py: Python<'py>, config_toml: &str, seed: u64, act
         }
     }
     let d = PyDict::new(py);
-    let rows = |v: Vec<f32>, k: usize| PyArray1::from_vec(py, v).reshape([t, k]).expect("t rows");
-    d.set_item("obs0", PyArray1::from_vec(py, obs0))?;
-    d.set_item("obs", rows(obs, OBS_DIM))?;
-    d.set_item("final_obs", rows(final_obs, OBS_DIM))?;
-    d.set_item("terms", rows(terms, 7))?;
-    d.set_item("reward", PyArray1::from_vec(py, reward))?;
-    d.set_item("terminated", PyArray1::from_vec(py, terminated))?;
-    d.set_item("truncated", PyArray1::from_vec(py, truncated))?;
-    d.set_item("termination", PyArray1::from_vec(py, code))?;
-    d.set_item("tip_contact", PyArray1::from_vec(py, tip))?;
-    d.set_item("body_contacts", PyArray1::from_vec(py, body))?;
-    d.set_item("episode_return", PyArray1::from_vec(py, ep_ret))?;
-    d.set_item("episode_length", PyArray1::from_vec(py, ep_len))?;
+    d.set_item("obs0", to_numpy(py, &obs0, "float32", &[OBS_DIM])?)?;
+    d.set_item("obs", to_numpy(py, &obs, "float32", &[t, OBS_DIM])?)?;
+    d.set_item("final_obs", to_numpy(py, &final_obs, "float32", &[t, OBS_DIM])?)?;
+    d.set_item("terms", to_numpy(py, &terms, "float32", &[t, 7])?)?;
+    d.set_item("reward", to_numpy(py, &reward, "float64", &[t])?)?;
+    d.set_item("terminated", to_numpy(py, &terminated, "bool", &[t])?)?;
+    d.set_item("truncated", to_numpy(py, &truncated, "bool", &[t])?)?;
+    d.set_item("termination", to_numpy(py, &code, "int32", &[t])?)?;
+    d.set_item("tip_contact", to_numpy(py, &tip, "bool", &[t])?)?;
+    d.set_item("body_contacts", to_numpy(py, &body, "int32", &[t])?)?;
+    d.set_item("episode_return", to_numpy(py, &ep_ret, "float64", &[ep_ret.len()])?)?;
+    d.set_item("episode_length", to_numpy(py, &ep_len, "int64", &[ep_len.len()])?)?;
     Ok(d)
 }
 
@@ -91,13 +91,12 @@ pub fn reference_rollout<'py>(py: Python<'py>, config_toml: &str, seed: u64, act
 /// observations). The GIL is released while it runs.
 #[pyfunction]
 #[pyo3(signature = (config_toml, actions, threads, frames=false))]
-pub fn bench_rust_loop(py: Python<'_>, config_toml: &str, actions: PyReadonlyArray3<'_, f32>, threads: usize, frames: bool) -> PyResult<f64> {
+pub fn bench_rust_loop(py: Python<'_>, config_toml: &str, actions: &Bound<'_, PyAny>, threads: usize, frames: bool) -> PyResult<f64> {
     let cfg = ExperimentConfig::from_toml_str(config_toml, Path::new("config")).map_err(|e| config_error(py, e.to_string()))?;
-    let [t, n, k] = [actions.shape()[0], actions.shape()[1], actions.shape()[2]];
-    if k != 3 {
-        return Err(action_error(py, format!("bench_rust_loop: actions must be [T, n, 3], got {:?}", actions.shape())));
-    }
-    let flat: Vec<f32> = actions.as_array().iter().copied().collect();
+    let (flat, shape) = read_f32(actions)?;
+    let &[t, n, 3] = &shape[..] else {
+        return Err(action_error(py, format!("bench_rust_loop: actions must be [T, n, 3], got {shape:?}")));
+    };
     let (w, h) = (cfg.camera.width as usize, cfg.camera.height as usize);
     let run = move || -> Result<f64, crate::core::CoreError> {
         let mut core = Core::new(cfg, n, threads)?;

@@ -20,6 +20,7 @@ def test_builtin_colons_pass_both_checkers(env_id):
     env = gym.make(env_id, render_mode="rgb_array")
     gym_check_env(env.unwrapped)  # also re-makes the env in every declared render mode
     sb3_check_env(env.unwrapped, warn=True, skip_render_check=True)
+    env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (64, 64, 3) and frame.dtype == np.uint8
     env.close()
