@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# experiments/python: SB3 PPO on colonav.sb3.VecEnv against `colonav train`
+# experiments/python: SB3 PPO on colonav.sb3.VecEnv against `colonav train --deterministic`
+# (the synchronous trainer: one process stepping and learning in turn, as SB3 does)
 # on the same config (config.toml: C0, ground-truth depth, 204,800 env
 # steps), seeds 1 2 3, each evaluated by the paper's metrics on the same 20
 # episode starts of C0 and C1 (`colonav eval --seed 1000`); then the raw
@@ -29,7 +30,7 @@ for s in $seeds; do
     echo "seed $s: $(uptime)" >> "$here/results/load.txt"
     d="$runs/colonav-$s"; rm -rf "$d"
     t0=$(now)
-    "$cli" train "$here/config.toml" --seed "$s" --out "$d" --quiet > "$d.log" 2>&1
+    "$cli" train "$here/config.toml" --deterministic --seed "$s" --out "$d" --quiet > "$d.log" 2>&1
     t1=$(now)
     echo "{\"method\": \"colonav_train\", \"seed\": $s, \"process_wall_s\": $(awk "BEGIN{print $t1 - $t0}")}" > "$d/wall.json"
     for m in c0 c1; do "$cli" eval "$d" --model "$m" --episodes 20 --seed 1000 --out "$d/eval_$m.jsonl" > "$d/eval_$m.txt"; done
