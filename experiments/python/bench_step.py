@@ -61,9 +61,9 @@ def main() -> None:
         py_env = colonav.make_vec(config=a.config, num_envs=n, threads=threads)
         sb3_env = None
         if a.sb3:
-            import colonav.sb3
+            from colonav import sb3
 
-            sb3_env = colonav.sb3.VecEnv(config=a.config, num_envs=n, threads=threads)
+            sb3_env = sb3.VecEnv(config=a.config, num_envs=n, threads=threads)
         toml = py_env.config_toml
         # Warm-up (page faults, thread start) on both sides.
         time_python(py_env, acts[:20], False)
