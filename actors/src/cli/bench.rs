@@ -59,6 +59,9 @@ pub struct BenchArgs {
     /// `nav.depth_precision` of the learned-depth rows.
     #[arg(long, default_value = "bf16")]
     depth_precision: String,
+    /// `nav.depth_head_size` of the learned-depth rows (default: the model's input side).
+    #[arg(long)]
+    depth_head_size: Option<usize>,
 }
 
 /// The soak run: trains until the time is up, then reports memory at the start and end.
@@ -154,7 +157,10 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             "bf16" => colonav::depth::engine::Precision::Bf16,
             other => anyhow::bail!("--depth-precision: {other:?} is neither f32 nor bf16"),
         };
-        bases.push((format!(" + DepthColNet ({})", a.depth_precision), cfg));
+        cfg.nav.depth_head_size = a.depth_head_size;
+        cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("--depth-*: field `{f}`: {msg}"))?;
+        let head = a.depth_head_size.map_or(String::new(), |h| format!(", head {h}"));
+        bases.push((format!(" + DepthColNet ({}{head})", a.depth_precision), cfg));
     }
     for (suffix, base) in &bases {
         variant_rows(&a, base, suffix, m, ice_rtt, xb_rtt, &mut rows)?;
