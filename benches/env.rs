@@ -2,6 +2,11 @@
 //! alone, and with the tip camera at 64×64 (the per-step cost of the rollout
 //! loop before depth inference and the policy).
 //!
+//! Before the timed groups, the split of an env step by stage is printed
+//! (FTL kinematics + contacts — rapier shape casts, rapier point queries,
+//! the analytic bound — tip tracking, and the camera's cull / transform /
+//! raster / shade), from the env's own stage timers over 3,000 steps.
+//!
 //! `cargo bench -p colonav --bench env`
 
 use std::hint::black_box;
@@ -26,7 +31,51 @@ fn action(k: u64) -> [f32; 3] {
     [(t * 0.11).sin() * 0.6, (t * 0.07).cos() * 0.6, 0.0]
 }
 
+/// Prints where an env step's time goes (µs per step, wall time) and how many
+/// contact queries reach rapier.
+fn print_stage_split() {
+    println!("env step split, µs per step (3,000 steps, the bench's steering pattern, 64×64 camera):");
+    println!("| model | robot | of which rapier casts | rapier point queries | analytic bound | locate | render | cull | transform | raster | shade | casts/step | skipped sweeps/step | point queries/step | skipped tests/step |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for name in [ColonModelName::C0, ColonModelName::C1] {
+        let mut e = env(name);
+        let (w, h) = (e.camera().width as usize, e.camera().height as usize);
+        let (mut rgb, mut depth) = (vec![0u8; 3 * w * h], vec![0f32; w * h]);
+        let before = e.stage_times();
+        let n = 3000u64;
+        for k in 1..=n {
+            if k % 300 == 0 {
+                e.reset();
+            }
+            e.step(action(k), true);
+            e.render(&mut rgb, &mut depth).unwrap();
+        }
+        let t = e.stage_times();
+        let us = |a: std::time::Duration, b: std::time::Duration| (a - b).as_secs_f64() * 1e6 / n as f64;
+        let per = |a: u64, b: u64| (a - b) as f64 / n as f64;
+        let (c, c0, r, r0) = (t.contacts, before.contacts, t.render_stages, before.render_stages);
+        println!(
+            "| {name} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.2} | {:.2} | {:.2} | {:.2} |",
+            us(t.robot, before.robot),
+            us(c.sweep_time, c0.sweep_time),
+            us(c.touch_time, c0.touch_time),
+            us(c.bound_time, c0.bound_time),
+            us(t.locate, before.locate),
+            us(t.render, before.render),
+            us(r.cull, r0.cull),
+            us(r.transform, r0.transform),
+            us(r.raster, r0.raster),
+            us(r.shade, r0.shade),
+            per(c.sweeps_exact, c0.sweeps_exact),
+            per(c.sweeps_skipped, c0.sweeps_skipped),
+            per(c.touches_exact, c0.touches_exact),
+            per(c.touches_skipped, c0.touches_skipped),
+        );
+    }
+}
+
 fn bench(c: &mut Criterion) {
+    print_stage_split();
     let mut g = c.benchmark_group("env_step");
     g.sample_size(20).measurement_time(std::time::Duration::from_secs(3)).throughput(Throughput::Elements(1));
     for name in [ColonModelName::C0, ColonModelName::C1] {

@@ -18,12 +18,12 @@ use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::SharedShape;
 
 use crate::config::{CameraConfig, EnvConfig, ExperimentConfig, RobotConfig};
-use crate::sim::camera::{CameraPose, RenderError, Renderer};
+use crate::sim::camera::{CameraPose, RenderError, RenderTimes, Renderer};
 use crate::sim::centerline::Projection;
 use crate::sim::colon::ColonModel;
 use crate::sim::robot::{FtlRobot, RobotState, RobotStep};
 use crate::ppo::RngState;
-use crate::sim::world::ContactWorld;
+use crate::sim::world::{ContactStats, ContactWorld};
 
 /// Wall-clock time spent in each stage since the env was built (diagnostics
 /// for `colonav bench`; never used in the simulation itself).
@@ -35,6 +35,10 @@ pub struct StageTimes {
     pub locate: Duration,
     /// Tip-camera rendering.
     pub render: Duration,
+    /// The renderer's split of `render` by stage.
+    pub render_stages: RenderTimes,
+    /// The contact queries inside `robot` (counts, rapier and bound time).
+    pub contacts: ContactStats,
 }
 
 /// What one step of the env produced.
@@ -65,13 +69,23 @@ pub struct ColonEnv {
     model: Arc<ColonModel>,
     world: ContactWorld,
     robot: FtlRobot,
-    renderer: Renderer,
+    /// This env's share of the thread's renderer time, by stage.
+    render_stages: RenderTimes,
     robot_cfg: RobotConfig,
     camera: CameraConfig,
     env_cfg: EnvConfig,
     rng: ChaCha8Rng,
     tip: Projection,
     times: StageTimes,
+}
+
+thread_local! {
+    /// One renderer per thread, shared by the thread's envs: its scratch
+    /// buffers (camera-space vertices, z-buffer, about 0.7 MB for a built-in
+    /// colon) stay in cache when an env actor steps its envs one after the
+    /// other, instead of one set per env. Rendering is history-free (a
+    /// camera test checks it), so sharing changes no pixel.
+    static THREAD_RENDERER: std::cell::RefCell<Renderer> = std::cell::RefCell::new(Renderer::new());
 }
 
 /// Window of the tip's centerline tracking, mm: the tip moves a few mm a step.
@@ -90,7 +104,7 @@ impl ColonEnv {
             model,
             world,
             robot,
-            renderer: Renderer::new(),
+            render_stages: RenderTimes::default(),
             robot_cfg: cfg.robot.clone(),
             camera: cfg.camera.clone(),
             env_cfg: cfg.env.clone(),
@@ -152,7 +166,12 @@ impl ColonEnv {
     pub fn render(&mut self, rgb: &mut [u8], depth: &mut [f32]) -> Result<(), RenderError> {
         let t = Instant::now();
         let pose = self.camera_pose();
-        let r = self.renderer.render(&self.model, &pose, &self.camera, rgb, depth);
+        let r = THREAD_RENDERER.with_borrow_mut(|renderer| {
+            let before = renderer.stage_times();
+            let r = renderer.render(&self.model, &pose, &self.camera, rgb, depth);
+            self.render_stages.add_since(&renderer.stage_times(), &before);
+            r
+        });
         self.times.render += t.elapsed();
         r
     }
@@ -203,7 +222,7 @@ impl ColonEnv {
 
     /// Time spent per stage so far.
     pub fn stage_times(&self) -> StageTimes {
-        self.times
+        StageTimes { render_stages: self.render_stages, contacts: self.world.stats(), ..self.times }
     }
 }
 

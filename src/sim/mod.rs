@@ -11,11 +11,11 @@ pub mod robot;
 pub mod texture;
 pub mod world;
 
-pub use camera::{CameraPose, Intrinsics, RenderError, Renderer};
+pub use camera::{CameraPose, Intrinsics, RenderError, RenderTimes, Renderer, SimdLevel};
 pub use centerline::{Centerline, Frame, Projection};
 pub use colon::{ColonModel, RadiusProfile};
 pub use env::{ColonEnv, EnvState, EnvStep, StageTimes};
 pub use mesh::TubeMesh;
 pub use robot::{FtlRobot, RobotState, RobotStep};
 pub use texture::{MucosaPreset, MucosaTexture};
-pub use world::{ContactWorld, Sweep, WorldError};
+pub use world::{ContactStats, ContactWorld, Sweep, WorldError};

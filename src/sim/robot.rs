@@ -202,7 +202,7 @@ impl FtlRobot {
         out.tip_contact |= world.touches(self.tip_position(), r + CONTACT_MARGIN_MM);
         self.place_body();
         let br = self.cfg.body_radius_mm + CONTACT_MARGIN_MM;
-        out.body_contacts = self.body.iter().filter(|&&p| world.touches(p, br)).count() as u32;
+        out.body_contacts = world.count_touching(&self.body, br);
         out
     }
 

@@ -132,6 +132,50 @@ impl MucosaTexture {
     }
 }
 
+impl MucosaTexture {
+    /// [`Self::sample`] of `N` points `(s[l], u[l])` at once: the same
+    /// operations per lane in the same order (bitwise equal results), written
+    /// as branch-free loops over the lanes so that they vectorize (the texel
+    /// fetches become gathers where the target has them). Channel `c` of
+    /// lane `l` goes to `out[c][l]`.
+    #[inline(always)]
+    pub fn sample_lanes<const N: usize>(&self, s: &[f32; N], u: &[f32; N], out: &mut [[f32; N]; 3]) {
+        let (w, h) = (self.width, self.height);
+        debug_assert_eq!(self.data.len(), w * h);
+        let y_max = (h - 1) as f32 - 1e-3;
+        let (mut fx, mut fy) = ([0f32; N], [0f32; N]);
+        let mut at = [[0u32; N]; 4];
+        for l in 0..N {
+            let y = s[l] / self.texel_s;
+            let y = if y < 0.0 { 0.0 } else { y };
+            let y = if y > y_max { y_max } else { y };
+            let x = (u[l] - floor(u[l])) * w as f32;
+            let (x0, y0) = (floor(x), floor(y));
+            (fx[l], fy[l]) = (x - x0, y - y0);
+            let x0 = (x0 as u32 as usize).min(w);
+            let x0 = if x0 == w { 0 } else { x0 };
+            let y0 = (y0 as u32 as usize).min(h - 1);
+            let x1 = if x0 + 1 == w { 0 } else { x0 + 1 };
+            let y1 = (y0 + 1).min(h - 1);
+            at[0][l] = (y0 * w + x0) as u32;
+            at[1][l] = (y0 * w + x1) as u32;
+            at[2][l] = (y1 * w + x0) as u32;
+            at[3][l] = (y1 * w + x1) as u32;
+        }
+        for l in 0..N {
+            // SAFETY: x0, x1 < w and y0, y1 < h above, and `data` holds w·h texels.
+            let t = |k: usize| unsafe { *self.data.get_unchecked(at[k][l] as usize) };
+            let (t00, t10, t01, t11) = (t(0), t(1), t(2), t(3));
+            for c in 0..3 {
+                let (a, b, cc, d) = (t00[c] as f32, t10[c] as f32, t01[c] as f32, t11[c] as f32);
+                let top = a + (b - a) * fx[l];
+                let bottom = cc + (d - cc) * fx[l];
+                out[c][l] = (top + (bottom - top) * fy[l]) * (1.0 / 255.0);
+            }
+        }
+    }
+}
+
 /// A texel's channels as floats in `[0, 255]` (SSE2 unpack on x86-64; the
 /// conversion is exact, so both paths give identical values).
 #[inline(always)]
@@ -224,6 +268,32 @@ mod tests {
     fn texel_unpacking_is_exact() {
         for d in [[0u8, 0, 0, 0], [1, 2, 3, 255], [255, 128, 7, 9]] {
             assert_eq!(texel(d), Vec4::new(d[0] as f32, d[1] as f32, d[2] as f32, d[3] as f32));
+        }
+    }
+
+    #[test]
+    fn lane_sampling_equals_sample_bitwise() {
+        let t = MucosaTexture::bake(MucosaPreset::Pale, 120.0, 3);
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for _ in 0..200 {
+            // Inside, at and beyond both ends of the wall, around the seam.
+            let s: [f32; 16] = std::array::from_fn(|_| next() * 140.0 - 10.0);
+            let mut u: [f32; 16] = std::array::from_fn(|_| next() * 3.0 - 1.0);
+            u[0] = 1.0;
+            u[1] = -0.0;
+            u[2] = 0.999_999_9;
+            let mut out = [[0f32; 16]; 3];
+            t.sample_lanes(&s, &u, &mut out);
+            for l in 0..16 {
+                let v = t.sample(s[l], u[l]);
+                assert_eq!([out[0][l], out[1][l], out[2][l]].map(f32::to_bits), [v.x, v.y, v.z].map(f32::to_bits), "s {} u {}", s[l], u[l]);
+            }
         }
     }
 

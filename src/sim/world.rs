@@ -10,6 +10,7 @@
 
 use std::cell::Cell;
 use std::sync::Arc;
+use std::time::Instant;
 
 use glam::Vec3;
 use rapier3d::parry::query::ShapeCastOptions;
@@ -48,6 +49,26 @@ pub struct Sweep {
     pub normal: Option<Vec3>,
 }
 
+/// What the contact queries cost so far (diagnostics for the benches; never
+/// read by the simulation).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct ContactStats {
+    /// Sphere sweeps that went to rapier's shape casts.
+    pub sweeps_exact: u64,
+    /// Sweeps the analytic bound proved free (no rapier query).
+    pub sweeps_skipped: u64,
+    /// Time in rapier's shape casts.
+    pub sweep_time: std::time::Duration,
+    /// Sphere–wall contact tests that went to rapier's point query.
+    pub touches_exact: u64,
+    /// Contact tests the analytic bound decided (no rapier query).
+    pub touches_skipped: u64,
+    /// Time in rapier's point queries.
+    pub touch_time: std::time::Duration,
+    /// Time in the analytic bound (centerline projections).
+    pub bound_time: std::time::Duration,
+}
+
 /// A rapier collision world holding the colon wall.
 pub struct ContactWorld {
     bodies: RigidBodySet,
@@ -58,6 +79,7 @@ pub struct ContactWorld {
     restitution: f32,
     bound: Option<AnalyticBound>,
     last_s: Cell<f32>,
+    stats: Cell<ContactStats>,
 }
 
 /// The analytic clearance bound of [`ContactWorld::with_analytic_bound`].
@@ -101,6 +123,7 @@ impl ContactWorld {
             restitution,
             bound: None,
             last_s: Cell::new(0.0),
+            stats: Cell::new(ContactStats::default()),
         };
         // One collision-pipeline step indexes the wall in the broad phase.
         let mut islands = IslandManager::new();
@@ -168,7 +191,55 @@ impl ContactWorld {
     ///    into the wall, add back `e·|v_n|` along the normal (restitution),
     ///    and shorten the tangential part by `μ·|v_n|` (Coulomb friction);
     /// 4. repeat with the tangential remainder, at most a few times.
+    ///
+    /// With the analytic bound ([`Self::with_analytic_bound`]) a sweep whose
+    /// whole swept volume is clear of the wall by more than the skin and
+    /// [`ANALYTIC_BOUND_TOLERANCE_MM`] skips rapier: the shape cast could not
+    /// hit, so the sphere ends at `start + delta` exactly as after a missed
+    /// cast (only speed changes; a test checks this against rapier).
     pub fn sweep_sphere(&self, start: Vec3, delta: Vec3, radius: f32) -> Sweep {
+        if delta.length_squared() < 1e-12 {
+            return Sweep { end: start, hit: false, normal: None };
+        }
+        if self.clear_of_wall(start, radius + delta.length() + SKIN_MM, &self.last_s) {
+            self.count(|c| c.sweeps_skipped += 1);
+            return Sweep { end: start + delta, hit: false, normal: None };
+        }
+        let t = Instant::now();
+        let out = self.sweep_sphere_exact(start, delta, radius);
+        let dt = t.elapsed();
+        self.count(|c| {
+            c.sweeps_exact += 1;
+            c.sweep_time += dt;
+        });
+        out
+    }
+
+    /// The query statistics so far.
+    pub fn stats(&self) -> ContactStats {
+        self.stats.get()
+    }
+
+    fn count(&self, f: impl FnOnce(&mut ContactStats)) {
+        let mut c = self.stats.get();
+        f(&mut c);
+        self.stats.set(c);
+    }
+
+    /// [`Self::touches_exact`], counted and timed.
+    fn touches_counted(&self, centre: Vec3, radius: f32) -> bool {
+        let t = Instant::now();
+        let out = self.touches_exact(centre, radius);
+        let dt = t.elapsed();
+        self.count(|c| {
+            c.touches_exact += 1;
+            c.touch_time += dt;
+        });
+        out
+    }
+
+    /// [`Self::sweep_sphere`] by rapier's shape casts alone.
+    pub fn sweep_sphere_exact(&self, start: Vec3, delta: Vec3, radius: f32) -> Sweep {
         let q = self.queries();
         let ball = Ball::new(radius);
         let mut pos = start;
@@ -221,20 +292,47 @@ impl ContactWorld {
     /// an unbounded query (or a ball–trimesh intersection test) cannot do
     /// inside a tube, where much of the wall is at a similar distance.
     pub fn touches(&self, centre: Vec3, radius: f32) -> bool {
-        if let Some(b) = &self.bound {
-            // The hint only affects speed: a projection outside the window
-            // overestimates the distance, so underestimates the clearance.
-            let pr = b.model.centerline.project_near(centre, self.last_s.get(), BOUND_WINDOW_MM);
-            self.last_s.set(pr.s);
-            let half = b.arc_factor * radius + 2.0;
-            let lo = ((pr.s - half) / b.ds).floor().max(0.0) as usize;
-            let hi = (((pr.s + half) / b.ds).ceil() as usize).min(b.station_min_r.len() - 1);
-            let min_r = b.station_min_r[lo..=hi].iter().copied().fold(f32::INFINITY, f32::min);
-            if min_r - pr.distance > radius + ANALYTIC_BOUND_TOLERANCE_MM {
-                return false;
-            }
+        self.touches_hinted(centre, radius, &self.last_s)
+    }
+
+    /// [`Self::touches`] with the projection starting from `hint`.
+    fn touches_hinted(&self, centre: Vec3, radius: f32, hint: &Cell<f32>) -> bool {
+        if self.clear_of_wall(centre, radius, hint) {
+            self.count(|c| c.touches_skipped += 1);
+            return false;
         }
-        self.touches_exact(centre, radius)
+        self.touches_counted(centre, radius)
+    }
+
+    /// How many of the spheres of `radius` at `centres` touch the wall
+    /// ([`Self::touches`] of each). The centres should lie along a path (the
+    /// body on the tip's trail, tip end first): each one's centerline
+    /// projection starts from the previous one's, so the analytic bound's
+    /// tracking window follows the chain (the tip's own hint is left alone).
+    pub fn count_touching(&self, centres: &[Vec3], radius: f32) -> u32 {
+        let hint = Cell::new(self.last_s.get());
+        centres.iter().filter(|&&c| self.touches_hinted(c, radius, &hint)).count() as u32
+    }
+
+    /// True if the analytic bound proves a sphere of `radius` at `centre`
+    /// clear of the wall mesh (its analytic clearance exceeds `radius` by more
+    /// than [`ANALYTIC_BOUND_TOLERANCE_MM`]); false when undecided or without
+    /// a bound. `hint` is the arc length the projection starts from (updated).
+    fn clear_of_wall(&self, centre: Vec3, radius: f32, hint: &Cell<f32>) -> bool {
+        let Some(b) = &self.bound else { return false };
+        let t = Instant::now();
+        // The hint only affects speed: a projection outside the window
+        // overestimates the distance, so underestimates the clearance.
+        let pr = b.model.centerline.project_near(centre, hint.get(), BOUND_WINDOW_MM);
+        hint.set(pr.s);
+        let half = b.arc_factor * radius + 2.0;
+        let lo = ((pr.s - half) / b.ds).floor().max(0.0) as usize;
+        let hi = (((pr.s + half) / b.ds).ceil() as usize).min(b.station_min_r.len() - 1);
+        let min_r = b.station_min_r[lo..=hi].iter().copied().fold(f32::INFINITY, f32::min);
+        let clear = min_r - pr.distance > radius + ANALYTIC_BOUND_TOLERANCE_MM;
+        let dt = t.elapsed();
+        self.count(|c| c.bound_time += dt);
+        clear
     }
 
     /// [`Self::touches`] by rapier's query alone.
@@ -309,6 +407,35 @@ mod tests {
             touching += t as u32;
         }
         assert!(touching > 100, "the sample should include contacts ({touching})");
+    }
+
+    #[test]
+    fn analytic_bound_never_changes_a_sweep_or_a_body_count() {
+        use crate::config::ColonModelName;
+        use rand::{Rng, SeedableRng};
+        let m = Arc::new(ColonModel::builtin(ColonModelName::C1));
+        let exact = ContactWorld::for_model(&m, 0.3, 0.05).unwrap();
+        let fast = ContactWorld::for_model(&m, 0.3, 0.05).unwrap().with_analytic_bound(Arc::clone(&m));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut hits, mut skipped) = (0, 0);
+        for _ in 0..3000 {
+            let s = rng.random_range(0.0..m.length());
+            let theta = rng.random_range(0.0..std::f32::consts::TAU);
+            let rho = m.radius.radius(s, theta) * rng.random_range(0.0f32..0.8);
+            let p = m.frame_at(s).point_at(rho, theta);
+            let r = 5.0;
+            let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)) * rng.random_range(0.0f32..3.0);
+            let a = exact.sweep_sphere_exact(p, d, r);
+            let b = fast.sweep_sphere(p, d, r);
+            assert_eq!(a, b, "s {s} θ {theta} ρ {rho} Δ {d}");
+            hits += a.hit as u32;
+            skipped += fast.clear_of_wall(p, r + d.length() + SKIN_MM, &Cell::new(s)) as u32;
+            // A body along the centerline behind the point.
+            let body: Vec<Vec3> = (1..=12).map(|k| m.frame_at((s - 8.0 * k as f32).max(0.0)).point_at(rho, theta)).collect();
+            let want = body.iter().filter(|&&c| exact.touches_exact(c, r + 0.25)).count() as u32;
+            assert_eq!(fast.count_touching(&body, r + 0.25), want);
+        }
+        assert!(hits > 100 && skipped > 300, "the sample should include hits ({hits}) and skipped sweeps ({skipped})");
     }
 
     #[test]

@@ -15,6 +15,7 @@ use colonav::checkpoint::CheckpointDir;
 use colonav::config::{ExperimentConfig, Isolation, TransportKind};
 use colonav::nav::OBS_DIM;
 use colonav::ppo::PpoLearner;
+use colonav::sim::StageTimes;
 use colonav::sim::colon::ColonModel;
 use colonav::sim::world::wall_shape;
 use colonav::task::NavTask;
@@ -123,6 +124,10 @@ struct Row {
     reply_transport_p99_us: u32,
     transport_share: f64,
     frame_bytes_copied_per_frame: f64,
+    fragment_bytes_copied_per_step: f64,
+    env_busy_share: f64,
+    perceive_us_per_frame: f64,
+    policy_us_per_step: f64,
     batch_occupancy: f64,
     learner_share: f64,
 }
@@ -140,9 +145,11 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
 
     // Transport latency first: the pipeline rows use it for the transport share.
     let (lat_text, ice_rtt, xb_rtt) = latency_table(&base, m)?;
+    let mut split_text = String::new();
     if want("bare") {
-        let steps = bare_loop(&base, m, (a.updates as usize * horizon).max(200))?;
+        let (steps, split) = bare_loop(&base, m, (a.updates as usize * horizon).max(200))?;
         rows.push(Row { variant: "bare simulator loop, 1 thread".into(), env_actors: 0, envs: m, steps_per_s: steps, ..empty_row() });
+        split_text = split;
     }
     let mut bases = vec![(String::new(), base.clone())];
     if let Some(w) = &a.depth_weights {
@@ -161,6 +168,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     }
 
     let mut text = markdown(&rows, &base, a.updates);
+    text.push_str(&split_text);
     text.push_str(&lat_text);
     println!("{text}");
     if let Some(p) = &a.json {
@@ -232,6 +240,10 @@ fn empty_row() -> Row {
         reply_transport_p99_us: 0,
         transport_share: 0.0,
         frame_bytes_copied_per_frame: 0.0,
+        fragment_bytes_copied_per_step: 0.0,
+        env_busy_share: 0.0,
+        perceive_us_per_frame: 0.0,
+        policy_us_per_step: 0.0,
         batch_occupancy: 0.0,
         learner_share: 0.0,
     }
@@ -245,14 +257,17 @@ fn fix_minibatch(cfg: &mut ExperimentConfig) {
     }
 }
 
-/// Steps/s of `m` tasks stepped with random actions, render + target + physics, one thread.
-fn bare_loop(cfg: &ExperimentConfig, m: usize, steps_per_env: usize) -> anyhow::Result<f64> {
+/// Steps/s of `m` tasks stepped with random actions, render + target + physics,
+/// one thread; and a markdown table of where a step's time goes (the envs'
+/// stage timers; the navigation target timed separately on the final frames).
+fn bare_loop(cfg: &ExperimentConfig, m: usize, steps_per_env: usize) -> anyhow::Result<(f64, String)> {
     let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new(""))?);
     let wall = wall_shape(&model)?;
     let mut tasks = (0..m)
         .map(|i| NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(cfg.seed, "env", i as u64), true))
         .collect::<Result<Vec<_>, _>>()?;
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
+    let before: Vec<StageTimes> = tasks.iter().map(|t| t.env().stage_times()).collect();
     let t0 = Instant::now();
     for _ in 0..steps_per_env {
         for t in &mut tasks {
@@ -260,7 +275,84 @@ fn bare_loop(cfg: &ExperimentConfig, m: usize, steps_per_env: usize) -> anyhow::
             t.step(a)?;
         }
     }
-    Ok((m * steps_per_env) as f64 / t0.elapsed().as_secs_f64())
+    let wall_s = t0.elapsed().as_secs_f64();
+    let steps = (m * steps_per_env) as f64;
+    // The target of the final frames, timed alone (the loop computes it once or twice per step).
+    let (w, h) = (cfg.camera.width as usize, cfg.camera.height as usize);
+    let mut scratch = colonav::nav::NavScratch::new();
+    let reps = 200;
+    let t1 = Instant::now();
+    for _ in 0..reps {
+        for t in &tasks {
+            let (rgb, depth) = t.frame();
+            std::hint::black_box(NavTask::target_of(&cfg.nav, w, h, rgb, depth, &mut scratch)?);
+        }
+    }
+    let target_us = t1.elapsed().as_secs_f64() * 1e6 / (reps * m) as f64;
+    let mut sum = StageSum::default();
+    for (t, b) in tasks.iter().zip(&before) {
+        sum.add(&t.env().stage_times(), b);
+    }
+    let us = |d: std::time::Duration| d.as_secs_f64() * 1e6 / steps;
+    let per = |n: u64| n as f64 / steps;
+    let total_us = wall_s * 1e6 / steps;
+    let known = us(sum.robot) + us(sum.locate) + us(sum.render);
+    let mut s = format!(
+        "\nWhere a bare-loop env step goes (µs per step, wall time, {} steps; renderer SIMD level {:?}):\n\n",
+        steps as u64,
+        colonav::sim::SimdLevel::detect()
+    );
+    s.push_str("| step | robot + contacts | rapier shape casts | rapier point queries | analytic bound | tip tracking | camera | cull | transform | raster | shade | target (one frame) | target, reward, bookkeeping (rest) |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str(&format!(
+        "| {total_us:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {target_us:.1} | {:.1} |\n",
+        us(sum.robot),
+        us(sum.contacts.sweep_time),
+        us(sum.contacts.touch_time),
+        us(sum.contacts.bound_time),
+        us(sum.locate),
+        us(sum.render),
+        us(sum.render_stages.cull),
+        us(sum.render_stages.transform),
+        us(sum.render_stages.raster),
+        us(sum.render_stages.shade),
+        total_us - known,
+    ));
+    s.push_str(&format!(
+        "\nContact queries per step: {:.2} shape casts ({:.2} skipped by the analytic bound), {:.2} point queries ({:.2} skipped); frames per step: {:.2}.\n",
+        per(sum.contacts.sweeps_exact),
+        per(sum.contacts.sweeps_skipped),
+        per(sum.contacts.touches_exact),
+        per(sum.contacts.touches_skipped),
+        sum.render_stages.frames as f64 / steps,
+    ));
+    Ok((steps / wall_s, s))
+}
+
+/// Stage times summed over envs (differences from a start).
+#[derive(Default)]
+struct StageSum {
+    robot: std::time::Duration,
+    locate: std::time::Duration,
+    render: std::time::Duration,
+    render_stages: colonav::sim::RenderTimes,
+    contacts: colonav::sim::ContactStats,
+}
+
+impl StageSum {
+    fn add(&mut self, t: &StageTimes, b: &StageTimes) {
+        self.robot += t.robot - b.robot;
+        self.locate += t.locate - b.locate;
+        self.render += t.render - b.render;
+        self.render_stages.add_since(&t.render_stages, &b.render_stages);
+        let (c, cb) = (&t.contacts, &b.contacts);
+        self.contacts.sweeps_exact += c.sweeps_exact - cb.sweeps_exact;
+        self.contacts.sweeps_skipped += c.sweeps_skipped - cb.sweeps_skipped;
+        self.contacts.touches_exact += c.touches_exact - cb.touches_exact;
+        self.contacts.touches_skipped += c.touches_skipped - cb.touches_skipped;
+        self.contacts.sweep_time += c.sweep_time - cb.sweep_time;
+        self.contacts.touch_time += c.touch_time - cb.touch_time;
+        self.contacts.bound_time += c.bound_time - cb.bound_time;
+    }
 }
 
 fn actors_run(cfg: &ExperimentConfig, updates: u64) -> anyhow::Result<RunSummary> {
@@ -302,7 +394,11 @@ fn row_of(name: &str, cfg: &ExperimentConfig, s: &RunSummary, rtt_us: u32) -> Ro
         reply_transport_p50_us: percentile(&l.reply_transport_us, 0.5),
         reply_transport_p99_us: percentile(&l.reply_transport_us, 0.99),
         transport_share: per_round_trip_us / period_us,
-        frame_bytes_copied_per_frame: l.frame_bytes_copied as f64 * cfg.runtime.env_actors as f64 / frames,
+        frame_bytes_copied_per_frame: l.frame_bytes_copied as f64 / frames,
+        fragment_bytes_copied_per_step: l.fragment_bytes_copied as f64 / frames,
+        env_busy_share: l.env_busy_s / (l.env_busy_s + l.env_wait_s).max(1e-9),
+        perceive_us_per_frame: l.inference_perceive_s * 1e6 / frames,
+        policy_us_per_step: l.inference_policy_s * 1e6 / frames,
         batch_occupancy: if l.inference_batches > 0 { l.inference_rows as f64 / l.inference_batches as f64 / max_rows } else { 0.0 },
         learner_share: l.learner_share,
     }
@@ -323,15 +419,18 @@ fn markdown(rows: &[Row], cfg: &ExperimentConfig, updates: u64) -> String {
     s.push_str("Round trip: env actor's frame batch sent → its reply received (includes the other half's stepping: double buffering). \
 Frames / reply: send → taken off the queue (includes waiting for a busy receiver). \
 Transport share: ping-pong round trip of a frame batch (table below) over the env actor's time per half batch. \
-Batch occupancy: rows per policy forward pass over all envs (one half of every actor is in flight at a time, so 50 % is full).\n\n");
-    s.push_str("| variant | envs | steps/s | round trip p50/p99 µs | frames p50/p99 µs | reply p50/p99 µs | transport share | frame bytes copied/frame | batch occupancy | learner share |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|\n");
+Batch occupancy: rows per policy forward pass over all envs (one half of every actor is in flight at a time, so 50 % is full). \
+Bytes copied: frame payload (RGB + depth) copied between buffers from the renderer to the inference actor, per frame; \
+fragment payload copied from the env actors' rollout stores into the learner's batch (encode, copy into the loan, decode, batch assembly), per env step. \
+Env busy: the env actors' share of time stepping (not waiting for replies). Perceive / policy: the inference actor's time per step.\n\n");
+    s.push_str("| variant | envs | steps/s | round trip p50/p99 µs | frames p50/p99 µs | reply p50/p99 µs | transport share | frame bytes copied/frame | fragment bytes copied/step | env busy | perceive µs/step | policy µs/step | batch occupancy | learner share |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         if r.env_actors == 0 {
-            s.push_str(&format!("| {} | {} | {:.0} | – | – | – | – | – | – | – |\n", r.variant, r.envs, r.steps_per_s));
+            s.push_str(&format!("| {} | {} | {:.0} | – | – | – | – | – | – | – | – | – | – | – |\n", r.variant, r.envs, r.steps_per_s));
         } else {
             s.push_str(&format!(
-                "| {} | {} | {:.0} | {}/{} | {}/{} | {}/{} | {:.2} % | {:.0} | {:.0} % | {:.1} % |\n",
+                "| {} | {} | {:.0} | {}/{} | {}/{} | {}/{} | {:.2} % | {:.0} | {:.0} | {:.0} % | {:.1} | {:.1} | {:.0} % | {:.1} % |\n",
                 r.variant,
                 r.envs,
                 r.steps_per_s,
@@ -343,6 +442,10 @@ Batch occupancy: rows per policy forward pass over all envs (one half of every a
                 r.reply_transport_p99_us,
                 100.0 * r.transport_share,
                 r.frame_bytes_copied_per_frame,
+                r.fragment_bytes_copied_per_step,
+                100.0 * r.env_busy_share,
+                r.perceive_us_per_frame,
+                r.policy_us_per_step,
                 100.0 * r.batch_occupancy,
                 100.0 * r.learner_share
             ));

@@ -200,7 +200,9 @@ pub fn run(plan: &RunPlan, spec: EnvActorSpec, ep: &dyn Endpoint, on_ready: &mut
     let sample_publ =
         if k == 0 && cfg.runtime.log_frame_every > 0 { Some(ep.publisher(Topic::Samples, 8 * (w * h) as usize + 4096)?) } else { None };
     let mut samples = Sampler { publ: sample_publ, every: cfg.runtime.log_frame_every, batches: 0 };
-    let ctx = Ctx { plan, actor: k, first };
+    let ctx = Ctx { plan, actor: k, first, frame_copies: std::cell::Cell::new(0) };
+    // Copies of frame and fragment payload, reported per rollout (deltas).
+    let (mut frames_copied_reported, mut fragment_copies, mut fragments_copied_reported) = (0u64, 0u64, 0u64);
     let mut heartbeat_pub = ep.publisher(Topic::Heartbeat, 64)?;
     let mut control = ep.subscriber(Topic::Control, 16)?;
     let mut waiter = ep.waiter()?;
@@ -280,13 +282,20 @@ pub fn run(plan: &RunPlan, spec: EnvActorSpec, ep: &dyn Endpoint, on_ready: &mut
                     store.frag.states = Some(serde_json::to_vec(&snaps)?);
                     states_budget = states_budget.saturating_sub(1);
                 }
-                fragments_pub.send_bytes(&store.frag.to_bytes())?;
+                // Encoding copies the rollout into a buffer, send_bytes copies that into the loan.
+                let encoded = store.frag.to_bytes();
+                fragment_copies += encoded.len() as u64;
+                fragments_pub.send_bytes(&encoded)?;
+                let frames_copied = frames_pub.bytes_copied() + ctx.frame_copies.get();
+                let fragments_copied = fragment_copies + fragments_pub.bytes_copied();
                 let stats = serde_json::json!({
                     "kind": "env_timing", "actor": k, "rollout": rollout,
                     "busy_s": timing.busy_s, "wait_s": timing.wait_s,
                     "round_trip_us": timing.round_trip_us, "reply_transport_us": timing.reply_transport_us,
-                    "frames_bytes_copied": frames_pub.bytes_copied(),
+                    "frames_bytes_copied": frames_copied - frames_copied_reported,
+                    "fragment_bytes_copied": fragments_copied - fragments_copied_reported,
                 });
+                (frames_copied_reported, fragments_copied_reported) = (frames_copied, fragments_copied);
                 stats_pub.send_bytes(stats.to_string().as_bytes())?;
                 timing = Timing::default();
                 rollout += 1;
@@ -450,6 +459,9 @@ struct Ctx<'a> {
     plan: &'a RunPlan,
     actor: u32,
     first: usize,
+    /// Frame payload bytes copied outside the transport (depth slots that
+    /// are not `f32`-aligned go through a scratch buffer; never with iceoryx2).
+    frame_copies: std::cell::Cell<u64>,
 }
 
 /// Every `log_frame_every`-th frame batch of the first half, env 0's frame
@@ -506,8 +518,9 @@ fn send_frames(
         let mut i = 0;
         for e in half.envs.clone() {
             let (rgb_r, depth_r) = layout.ranges(i);
-            if let Err(err) = render_slot(&mut envs[e].task, buf, rgb_r.clone(), depth_r.clone(), &mut scratch) {
-                result = Err(err);
+            match render_slot(&mut envs[e].task, buf, rgb_r.clone(), depth_r.clone(), &mut scratch) {
+                Ok(copied) => ctx.frame_copies.set(ctx.frame_copies.get() + copied),
+                Err(err) => result = Err(err),
             }
             if sample_now && e == 0 {
                 sample = Some(sample_message(&envs[0].task, ctx.first, samples.batches, &buf[rgb_r], &buf[depth_r]));
@@ -519,8 +532,9 @@ fn send_frames(
                     Ok(ending) => {
                         let truncated = ending.termination().is_truncation();
                         let (rgb_r, depth_r) = layout.ranges(i);
-                        if let Err(err) = render_slot(&mut slot.task, buf, rgb_r, depth_r, &mut scratch) {
-                            result = Err(err);
+                        match render_slot(&mut slot.task, buf, rgb_r, depth_r, &mut scratch) {
+                            Ok(copied) => ctx.frame_copies.set(ctx.frame_copies.get() + copied),
+                            Err(err) => result = Err(err),
                         }
                         i += 1;
                         Pending::Ending(ending, truncated)
@@ -543,26 +557,30 @@ fn send_frames(
 
 /// Renders a task's current frame into a slot of a loaned batch: RGB in
 /// place; depth in place when the slot is `f32`-aligned (always with
-/// iceoryx2's 64-byte payload alignment), else through `scratch`.
+/// iceoryx2's 64-byte payload alignment), else through `scratch`. Returns
+/// the bytes copied (the depth slot when it went through `scratch`).
 fn render_slot(
     task: &mut NavTask,
     buf: &mut [u8],
     rgb_r: std::ops::Range<usize>,
     depth_r: std::ops::Range<usize>,
     scratch: &mut Vec<f32>,
-) -> anyhow::Result<()> {
+) -> anyhow::Result<u64> {
     let (head, tail) = buf.split_at_mut(depth_r.start);
     let rgb = &mut head[rgb_r];
     let depth_bytes = &mut tail[..depth_r.len()];
     match bytemuck::try_cast_slice_mut::<u8, f32>(depth_bytes) {
-        Ok(depth) => task.render_into(rgb, depth)?,
+        Ok(depth) => {
+            task.render_into(rgb, depth)?;
+            Ok(0)
+        }
         Err(_) => {
             scratch.resize(depth_bytes.len() / 4, 0.0);
             task.render_into(rgb, scratch)?;
             write_f32s(depth_bytes, scratch);
+            Ok(depth_bytes.len() as u64)
         }
     }
-    Ok(())
 }
 
 fn write_f32s(dst: &mut [u8], src: &[f32]) {

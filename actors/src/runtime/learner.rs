@@ -102,6 +102,8 @@ pub fn run(
     let mut steady: Option<(Instant, u64)> = None;
     let mut rollout_started = Instant::now();
     let mut learner_s = 0.0;
+    // Fragment payload bytes copied by the learner (decode + batch assembly) since the last update message.
+    let mut copied_bytes = 0u64;
 
     loop {
         while let Some(msg) = control_sub.recv_bytes()? {
@@ -115,6 +117,8 @@ pub fn run(
         let mut err = None;
         while fragments_sub.recv_with(&mut |buf| match Fragment::from_bytes(buf) {
             Ok(f) => {
+                // Decoding copies the message out of the transport.
+                copied_bytes += buf.len() as u64;
                 let k = f.actor as usize;
                 if k < n_actors && f.n_envs as usize == m && f.horizon as usize == horizon && f.first_env as usize == k * m {
                     progress.received[k].fetch_max(f.rollout + 1, Ordering::SeqCst);
@@ -163,6 +167,8 @@ pub fn run(
                 }
             }
             buffer.last_values[k * m..(k + 1) * m].copy_from_slice(&f.last_values);
+            // The batch assembly above copied every per-step field and the last values.
+            copied_bytes += (horizon * m * ((OBS_DIM + 3 * ACT + 4) * 4 + 2) + m * 4) as u64;
             for e in &f.episodes {
                 recent.push(e.episode_return, e.length as usize, e.success, e.progress);
                 episodes += 1;
@@ -202,7 +208,9 @@ pub fn run(
         let msg = serde_json::json!({
             "kind": "update", "it": it, "sps": sps,
             "learner_share": learner_s / wall, "max_policy_lag": max_lag, "total_updates": plan.total_updates,
+            "fragment_bytes_copied": copied_bytes,
         });
+        copied_bytes = 0;
         stats_pub.send_bytes(msg.to_string().as_bytes())?;
 
         let updates = learner.updates();

@@ -36,8 +36,12 @@ pub struct LoggerSummary {
     pub env_busy_s: f64,
     /// Env actors' time waiting for replies, s.
     pub env_wait_s: f64,
-    /// Frame bytes the env actors' transport copied.
+    /// Frame payload bytes copied on the way from the renderer to the
+    /// inference actor (all env actors).
     pub frame_bytes_copied: u64,
+    /// Fragment payload bytes copied on the way from the env actors' rollout
+    /// stores into the learner's batch (encode, loan, decode, assembly).
+    pub fragment_bytes_copied: u64,
     /// Inference forward passes and rows (batch occupancy).
     pub inference_batches: u64,
     /// Rows over all forward passes.
@@ -89,6 +93,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
                     csv.write(&it, sps)?;
                     sum.sps = sps;
                     sum.learner_share = v["learner_share"].as_f64().unwrap_or(0.0);
+                    sum.fragment_bytes_copied += v["fragment_bytes_copied"].as_u64().unwrap_or(0);
                     sum.max_policy_lag = sum.max_policy_lag.max(v["max_policy_lag"].as_u64().unwrap_or(0));
                     bar.set_position(it.updates);
                     let w = it.window;
@@ -117,7 +122,8 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
                 Some("env_timing") => {
                     sum.env_busy_s += v["busy_s"].as_f64().unwrap_or(0.0);
                     sum.env_wait_s += v["wait_s"].as_f64().unwrap_or(0.0);
-                    sum.frame_bytes_copied = sum.frame_bytes_copied.max(v["frames_bytes_copied"].as_u64().unwrap_or(0));
+                    sum.frame_bytes_copied += v["frames_bytes_copied"].as_u64().unwrap_or(0);
+                    sum.fragment_bytes_copied += v["fragment_bytes_copied"].as_u64().unwrap_or(0);
                     extend_u32(&mut sum.round_trip_us, &v["round_trip_us"]);
                     extend_u32(&mut sum.reply_transport_us, &v["reply_transport_us"]);
                     let mut r = v.clone();

@@ -159,7 +159,7 @@ impl Endpoint for IceEndpoint {
                 .map_err(|e| TransportError::new("create notifier", format!("wake/{receiver}"), format!("{e:?}")))?;
             bells.push(notifier);
         }
-        Ok(Box::new(IcePublisher { port, bells, topic }))
+        Ok(Box::new(IcePublisher { port, bells, topic, copied: 0 }))
     }
 
     fn subscriber(&self, topic: Topic, queue: usize) -> Result<Box<dyn Subscriber>, TransportError> {
@@ -187,6 +187,7 @@ struct IcePublisher {
     port: IcePub<ipc::Service, [u8], ()>,
     bells: Vec<Notifier<ipc::Service>>,
     topic: Topic,
+    copied: u64,
 }
 
 impl Publisher for IcePublisher {
@@ -211,8 +212,13 @@ impl Publisher for IcePublisher {
         Ok(())
     }
 
+    fn send_bytes(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
+        self.copied += bytes.len() as u64;
+        self.send_with(bytes.len(), &mut |buf| buf.copy_from_slice(bytes))
+    }
+
     fn bytes_copied(&self) -> u64 {
-        0
+        self.copied
     }
 }
 

@@ -88,7 +88,6 @@ impl Publisher for LocalPublisher {
     fn send_with(&mut self, len: usize, fill: &mut dyn FnMut(&mut [u8])) -> Result<(), TransportError> {
         let mut buf = vec![0u8; len];
         fill(&mut buf);
-        self.copied += len as u64;
         let msg = Arc::new(buf);
         let subscribers: Vec<(Sender<Arc<Vec<u8>>>, Receiver<Arc<Vec<u8>>>)> = {
             let mut topics = self.hub.topics.lock().expect("hub lock");
@@ -131,6 +130,11 @@ impl Publisher for LocalPublisher {
             let _ = b.try_send(());
         }
         Ok(())
+    }
+
+    fn send_bytes(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
+        self.copied += bytes.len() as u64;
+        self.send_with(bytes.len(), &mut |buf| buf.copy_from_slice(bytes))
     }
 
     fn bytes_copied(&self) -> u64 {

@@ -134,12 +134,15 @@ pub trait Publisher {
     /// rings the receivers' waiters. Blocks while a receiver's queue is full.
     fn send_with(&mut self, len: usize, fill: &mut dyn FnMut(&mut [u8])) -> Result<(), TransportError>;
 
-    /// Sends a prepared message (copies it into the loan).
-    fn send_bytes(&mut self, bytes: &[u8]) -> Result<(), TransportError> {
-        self.send_with(bytes.len(), &mut |buf| buf.copy_from_slice(bytes))
-    }
+    /// Sends a prepared message: copies it into the loan (counted in
+    /// [`Publisher::bytes_copied`]).
+    fn send_bytes(&mut self, bytes: &[u8]) -> Result<(), TransportError>;
 
-    /// Payload bytes this publisher copied (0 for zero-copy transports), for `colonav bench`.
+    /// Payload bytes this publisher copied so far, for `colonav bench`: the
+    /// prepared messages of [`Publisher::send_bytes`]. A message written in
+    /// place by [`Publisher::send_with`] copies nothing on either transport
+    /// (iceoryx2: the loan is the subscriber's shared memory; crossbeam: the
+    /// buffer `fill` wrote is handed to the subscribers by reference count).
     fn bytes_copied(&self) -> u64;
 }
 

@@ -121,13 +121,14 @@ fn control_reaches_every_actor_and_runs_do_not_collide() {
 }
 
 #[test]
-fn zero_copy_transport_copies_nothing_and_local_counts_its_copies() {
+fn messages_written_in_place_copy_nothing_and_prepared_ones_are_counted() {
     for (name, t) in transports("copies") {
         let ep = t.endpoint(ActorId::Env(0)).unwrap();
         let _sub = t.endpoint(ActorId::Inference).unwrap().subscriber(Topic::Frames, 4).unwrap();
         let mut publ = ep.publisher(Topic::Frames, 4096).unwrap();
         publ.send_with(4096, &mut |b| b.fill(7)).unwrap();
-        let expect = if name == "local" { 4096 } else { 0 };
-        assert_eq!(publ.bytes_copied(), expect, "{name}");
+        assert_eq!(publ.bytes_copied(), 0, "{name}: send_with writes in place");
+        publ.send_bytes(&[1u8; 100]).unwrap();
+        assert_eq!(publ.bytes_copied(), 100, "{name}: send_bytes copies its message");
     }
 }
