@@ -92,9 +92,10 @@ pub(super) fn transform(
 }
 
 /// Transforms and projects vertices `[lo, hi)` and records their pixel spans
-/// on `level`: the scalar [`transform_vertex`] one by one, SSE2 four at a
-/// time ([`sse2::transform_block`]), or AVX2 / AVX-512 as loops over blocks
-/// of 16 vertices ([`transform_lanes`]). Every path performs the very same
+/// on `level`: the scalar [`transform_vertex`] one by one, SSE2 (and AVX2,
+/// where the 8-lane loop measured more instructions per frame under
+/// callgrind) four at a time ([`sse2::transform_block`]), or AVX-512 as loops
+/// over blocks of 16 vertices ([`transform_lanes`]). Every path performs the very same
 /// IEEE operations in the same order as [`transform_vertex`] (no FMA), so all
 /// give bitwise equal results.
 pub(super) fn transform_range(soa: &VertexSoa, (lo, hi): (u32, u32), view: &View, verts: &mut [CamVertex], spans: &mut [PixelSpan], level: SimdLevel) {
@@ -104,9 +105,6 @@ pub(super) fn transform_range(soa: &VertexSoa, (lo, hi): (u32, u32), view: &View
         #[cfg(target_arch = "x86_64")]
         // SAFETY: a renderer only holds levels `SimdLevel::available` reported.
         SimdLevel::Avx512 => unsafe { transform_avx512(soa, lo, hi, view, verts, spans) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above.
-        SimdLevel::Avx2 => unsafe { transform_avx2(soa, lo, hi, view, verts, spans) },
         #[cfg(target_arch = "x86_64")]
         _ => lo + sse2::transform_block(soa, lo, hi, view, verts, spans),
         #[cfg(not(target_arch = "x86_64"))]
@@ -124,13 +122,6 @@ const TRANSFORM_BLOCK: usize = 16;
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2")]
 unsafe fn transform_avx512(soa: &VertexSoa, lo: usize, hi: usize, view: &View, verts: &mut [CamVertex], spans: &mut [PixelSpan]) -> usize {
-    transform_lanes(soa, lo, hi, view, verts, spans)
-}
-
-/// [`transform_lanes`] with AVX2 enabled.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn transform_avx2(soa: &VertexSoa, lo: usize, hi: usize, view: &View, verts: &mut [CamVertex], spans: &mut [PixelSpan]) -> usize {
     transform_lanes(soa, lo, hi, view, verts, spans)
 }
 
