@@ -143,16 +143,18 @@ pub(super) struct Candidate {
     pub(super) bounds: [u32; 4],
 }
 
-/// Draws a chunk's candidates in order: the scalar level one by one
-/// ([`draw_triangle`]), the others in blocks ([`flush_lanes`]), which give
-/// the same z-buffer bit for bit. `marker` replaces the raster weights
+/// Draws a chunk's candidates in order: the scalar and SSE2 levels one by
+/// one ([`draw_triangle`]), AVX2 / AVX-512 in blocks ([`flush_lanes`]), which
+/// give the same z-buffer bit for bit. `marker` replaces the raster weights
 /// (coarse chunks, see [`coarse_weights`]).
 #[inline(always)]
 fn flush(geo: &Geometry, cands: &[Candidate], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
     match geo.level {
-        SimdLevel::Scalar => {
+        // Under SSE2 the 16-lane loop (no gathers) measured more instructions
+        // than one triangle at a time (callgrind), so SSE2 keeps that path.
+        SimdLevel::Scalar | SimdLevel::Sse2 => {
             for c in cands {
-                draw_triangle(c.tri, c.id, c.bounds.map(|b| b as usize), marker, geo.verts, view, false, zb);
+                draw_triangle(c.tri, c.id, c.bounds.map(|b| b as usize), marker, geo.verts, view, geo.simd, zb);
             }
         }
         #[cfg(target_arch = "x86_64")]
@@ -161,6 +163,7 @@ fn flush(geo: &Geometry, cands: &[Candidate], marker: Option<[f32; 2]>, view: &V
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above.
         SimdLevel::Avx2 => unsafe { flush_avx2(cands, geo.verts, marker, view, zb) },
+        #[cfg(not(target_arch = "x86_64"))]
         _ => flush_lanes(cands, geo.verts, marker, view, zb),
     }
 }
