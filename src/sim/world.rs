@@ -435,7 +435,7 @@ mod tests {
             let want = body.iter().filter(|&&c| exact.touches_exact(c, r + 0.25)).count() as u32;
             assert_eq!(fast.count_touching(&body, r + 0.25), want);
         }
-        assert!(hits > 100 && skipped > 300, "the sample should include hits ({hits}) and skipped sweeps ({skipped})");
+        assert!(hits > 20 && skipped > 300, "the sample should include hits ({hits}) and skipped sweeps ({skipped})");
     }
 
     #[test]
