@@ -48,29 +48,42 @@ mod tests {
     use crate::train::evaluate_controller;
 
     #[test]
-    fn diag_dark_lumen_follower() {
-        for m in [ColonModelName::C0, ColonModelName::C1, ColonModelName::C2] {
-            for target in [TargetMethod::DarkLumen, TargetMethod::DepthQuantile] {
+    fn the_command_turns_toward_the_target_and_saturates() {
+        let f = TargetFollower { gain: 2.0, axial: 0.25 };
+        // Target right of and below the centre: positive yaw and pitch.
+        assert_eq!(f.command(0.25, 0.1), [0.2, 0.5, 0.25]);
+        assert_eq!(f.command(-0.9, 0.8), [1.0, -1.0, 0.25]);
+    }
+
+    /// Issue 14: no method may be held back by the simulator. A scripted
+    /// follower of the dark-lumen target (the L-PPO / C-PPO / HI-PPO target)
+    /// and of the depth-quantile target (ours) reaches the end of C0, C1 and
+    /// C2 without running into the collision limit, in the baselines' camera
+    /// and episode setting. Before the end cap was drawn as an opening, the
+    /// dark-lumen follower stalled at ~0.93 of `L_c` on C0 and C2 (the lit cap
+    /// pushed the darkest region to the walls and closed the gate).
+    #[test]
+    fn a_scripted_target_follower_reaches_the_end_of_c0_c1_and_c2() {
+        for target in [TargetMethod::DarkLumen, TargetMethod::DepthQuantile] {
+            for m in [ColonModelName::C0, ColonModelName::C1, ColonModelName::C2] {
                 let mut cfg = ExperimentConfig::default();
                 cfg.colon.set_builtin(m);
-                cfg.camera.width = 64;
-                cfg.camera.height = 64;
-                cfg.camera.fov_deg = 100.0;
+                (cfg.camera.width, cfg.camera.height, cfg.camera.fov_deg) = (64, 64, 100.0);
                 cfg.nav.target = target;
-                cfg.reward.horizon_steps = 1500;
-                cfg.reward.max_collisions = 50;
-                let mut f = TargetFollower { gain: 0.5, axial: 0.0 };
-                let run = evaluate_controller(&cfg, &mut f, 2, 1000, 2).unwrap();
-                let rec = &run.records[0];
-                let last = rec.steps.last().unwrap();
-                eprintln!("{m:?} {target:?}: success {:.2} progress {:.4} coll {:.1} steps {} L {} last s {} term {:?}",
-                    run.summary.success_rate.mean, run.summary.progress.mean, run.summary.collision_steps.mean, rec.steps.len(), rec.colon_length_mm, last.s_mm, rec.termination);
-                // where does it stall: print every 50th step of the last 300
-                let n = rec.steps.len();
-                for (i, s) in rec.steps.iter().enumerate().skip(n.saturating_sub(300)).step_by(25) {
-                    eprintln!("   {i}: s {:.1} target ({:.1},{:.1}) d {:.2} true_d {:.2} r {:.1} contacts {}/{}", s.s_mm, s.target_px[0], s.target_px[1], s.d_px / s.d_max_px, s.true_d_px / s.d_max_px, s.radius_mm, s.tip_contacts, s.body_contacts);
-                }
+                (cfg.reward.horizon_steps, cfg.reward.max_collisions) = (1500, 50);
+                let mut f = TargetFollower { gain: 1.0, axial: 0.0 };
+                let run = evaluate_controller(&cfg, &mut f, 1, 1000, 1).unwrap();
+                let (rec, s) = (&run.records[0], &run.summary);
+                assert!(
+                    rec.success,
+                    "{target:?} on {m:?}: {:?} after {} steps at progress {:.3}, {} collision steps",
+                    rec.termination,
+                    rec.steps.len(),
+                    s.progress.mean,
+                    s.collision_steps.mean
+                );
             }
         }
     }
 }
+

@@ -26,7 +26,7 @@ use clap::Args;
 use colonav::checkpoint::write_atomic;
 use plotters::prelude::*;
 
-use super::sweep::EvalFile;
+use super::sweep::{EvalFile, SUITE_MODEL};
 
 /// Arguments of `colonav report`.
 #[derive(Debug, Args)]
@@ -141,9 +141,15 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
         S_nav = 1 − (0.6·N_col/N_step + 0.4·D_p/L_c) as printed, J, and the success rate. \
         The columns after them are ours: D_geo (true) on the depth-quantile target of the \
         ground-truth depth (the alignment actually reached), S_nav with the path-excess term \
-        (DESIGN.md), collision steps and centerline progress.\n\n");
+        (DESIGN.md), collision steps and centerline progress.\n\n\
+        Episode protocol of the paper's S_nav, per episode: N_col = steps with a wall contact, \
+        N_step = steps of the episode, D_p = path length of the tip over the episode, L_c = the \
+        centerline length of the colon. An episode that traverses the colon has D_p ≈ L_c and so \
+        S_nav ≈ 0.6 at best; an episode that stops early (too many collisions, or standing still \
+        to the time-out) has a short D_p and scores higher on the path term. Read it beside success.\n\n");
     for m in &models {
-        md.push_str(&format!("## Evaluation on {}\n\n", m.to_uppercase()));
+        let what = if m == SUITE_MODEL { " (procedural colons never trained or tuned on; every colon's episodes pooled)" } else { "" };
+        md.push_str(&format!("## Evaluation on {}{what}\n\n", m.to_uppercase()));
         md.push_str("| Method | seeds | env steps | D_geo (↓) | S_nav (↑) | J (↓, mm/s³) | success | ours: D_geo true (↓) | ours: S_nav excess (↑) | collision steps | progress |\n");
         md.push_str("|---|---|---|---|---|---|---|---|---|---|---|\n");
         for (v, label) in &vars {

@@ -775,14 +775,20 @@ mod tests {
             &dir,
             "s.toml",
             "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\ntotal_steps = 64\n\
-             [eval]\nmodels = [\"c1\"]\nepisodes = 1\n\
+             [eval]\nmodels = [\"c1\"]\nepisodes = 1\nsuite = 2\nsuite_seed = 5\n\
              [[variant]]\nname = \"a\"\nreward_stage = 2\n[[variant]]\nname = \"e\"\nmethod = \"expert\"\n",
         );
         let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false };
         run(args()).unwrap();
         let results = dir.join("o/results.csv");
         let first = std::fs::read_to_string(&results).unwrap();
-        assert_eq!(first.lines().count(), 3, "{first}");
+        // Two runs × (C1 + the suite), the header.
+        assert_eq!(first.lines().count(), 5, "{first}");
+        let suite: EvalFile = serde_json::from_str(&std::fs::read_to_string(dir.join("o/runs/a/seed-1/eval-suite.json")).unwrap()).unwrap();
+        let names: Vec<&str> = suite.colons.iter().map(|c| c.0.as_str()).collect();
+        assert_eq!(names, ["suite-5-0", "suite-5-1"], "one summary per suite colon");
+        assert_eq!((suite.episodes.len(), suite.trajectories.len()), (2, 1), "episodes pooled; trajectories of the last colon");
+        assert!(dir.join("o/centerlines/suite.csv").exists());
         // Everything done: nothing is rerun, the file is the same.
         run(args()).unwrap();
         assert_eq!(std::fs::read_to_string(&results).unwrap(), first);
@@ -811,8 +817,8 @@ mod tests {
         // The report of the sweep: tables and every plot, the 3-D trajectories included.
         super::super::report::run(super::super::report::ReportArgs { dir: dir.join("o"), font: None }).unwrap();
         let md = std::fs::read_to_string(dir.join("o/report.md")).unwrap();
-        assert!(md.contains("## Evaluation on C1") && md.contains("| a |"), "{md}");
-        for plot in ["bars_c1", "trajectories_c1", "trajectories3d_c1", "learning_success"] {
+        assert!(md.contains("## Evaluation on C1") && md.contains("## Evaluation on SUITE") && md.contains("| a |"), "{md}");
+        for plot in ["bars_c1", "trajectories_c1", "trajectories3d_c1", "bars_suite", "learning_success"] {
             let len = std::fs::metadata(dir.join(format!("o/plots/{plot}.png"))).map(|m| m.len()).unwrap_or(0);
             assert!(len > 1000, "{plot}.png: {len} bytes");
         }

@@ -44,6 +44,17 @@
 //!    vignetting, Reinhard tone mapping (on the brightest channel) and the sRGB
 //!    transfer curve.
 //!
+//!    **The end cap is an opening, not a wall**: a model is a segment of a
+//!    colon that goes on beyond `L_c`, closed by a flat cap only so that the
+//!    contacts have a wall there. Pixels of the cap keep its depth (the
+//!    ground-truth depth map is the geometry) but are drawn black: no light
+//!    comes back from the lumen that continues past the segment. Lit head-on,
+//!    the flat cap was the brightest surface in view within ~60 mm of the end,
+//!    so the darkest region (the dark-lumen target) jumped to the walls around
+//!    it, the gate closed and dark-lumen methods stalled at ~0.93 of `L_c`
+//!    (issue 14; `baselines::follower` tests that a dark-lumen follower now
+//!    reaches the end of C0, C1 and C2).
+//!
 //! Camera convention (shared with the robot): [`CameraPose::rotation`] maps
 //! camera axes to world axes; the camera looks along its local +Z, local +X is
 //! image-right and local +Y is image-down. The output is deterministic: the

@@ -141,6 +141,11 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
     let d = Vec3::new(dx, dy, 1.0);
     let z = (1.0 / g.inv_z[px]).clamp(view.near, view.far);
     depth[px] = z;
+    if id as usize >= f.mesh.cap_start {
+        // The end cap is drawn as an opening (see `mod.rs`): no light returns.
+        out.fill(0);
+        return;
+    }
     let (normal, albedo) = surface_sample(f.mesh, f.texture, f.verts, id, g.weights[px], d, z);
     let radiance = surface_radiance(normal, albedo, d, len, z, view, f.sh) * vignette;
     f.sh.encode(radiance, out);
@@ -158,7 +163,8 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 ///    ray cast of [`surface_sample`];
 /// 3. interpolated normal and surface coordinates (gathers), the albedo
 ///    ([`MucosaTexture::sample_lanes`]), the lighting and tone mapping;
-/// 4. the bytes of covered lanes, black elsewhere.
+/// 4. the bytes of covered wall lanes, black elsewhere (the end cap is an
+///    opening, see `mod.rs`).
 ///
 /// The pixels after the last whole block take [`shade_pixel`].
 #[inline(always)]
@@ -271,11 +277,12 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         idx[2][l] = t(kb);
     }
 
-    // 4. Bytes.
+    // 4. Bytes (wall lanes lit; the end cap and lanes without a triangle black).
     let out = &mut rgb[3 * p0..3 * (p0 + N)];
     for l in 0..N {
+        let lit = covered[l] && !cap[l];
         for c in 0..3 {
-            out[3 * l + c] = if covered[l] { sh.srgb[idx[c][l] as usize] } else { 0 };
+            out[3 * l + c] = if lit { sh.srgb[idx[c][l] as usize] } else { 0 };
         }
     }
 }

@@ -69,6 +69,27 @@ fn straight_tube_forward_sees_the_end_cap_at_its_analytic_depth() {
     assert!(depth.iter().all(|&z| z > 0.5 && z <= 250.0 + 0.01), "a pixel escapes the tube");
 }
 
+/// The end cap is drawn as an opening: at 25 mm from it, the pixels that
+/// see it keep its depth but are black on every SIMD level, while the wall
+/// around it is lit (before, the head-on cap was the brightest thing in view).
+#[test]
+fn the_end_cap_keeps_its_depth_but_returns_no_light() {
+    let model = ColonModel::straight_tube(300.0, 20.0);
+    let cam = CameraConfig { fov_deg: 100.0, ..config(64, 64) };
+    let pose = CameraPose::new(Vec3::new(0.0, 0.0, 275.0), Quat::IDENTITY);
+    for level in SimdLevel::available() {
+        let mut r = Renderer::new();
+        assert!(r.set_simd(level));
+        let (rgb, depth) = render(&mut r, &model, &pose, &cam);
+        let on_cap: Vec<usize> = (0..64 * 64).filter(|&p| r.ids[p] != NO_TRIANGLE && r.ids[p] as usize >= model.mesh.cap_start).collect();
+        assert!(on_cap.len() > 200, "{level:?}: {} cap pixels", on_cap.len());
+        assert!(on_cap.iter().all(|&p| (depth[p] - 25.0).abs() < 0.05), "{level:?}: the cap's depth");
+        assert!(on_cap.iter().all(|&p| rgb[3 * p..3 * p + 3] == [0, 0, 0]), "{level:?}: a cap pixel is lit");
+        let wall_lit = (0..64 * 64).filter(|&p| (r.ids[p] as usize) < model.mesh.cap_start && rgb[3 * p] > 20).count();
+        assert!(wall_lit > 500, "{level:?}: {wall_lit} lit wall pixels");
+    }
+}
+
 #[test]
 fn straight_tube_sideways_sees_the_polygonal_wall_everywhere() {
     let model = ColonModel::straight_tube(300.0, 20.0);
