@@ -163,6 +163,17 @@ pub struct RewardConfig {
     /// Episode ends (success) once centerline progress `s ≥ L_c − end_margin_mm`,
     /// mm, in [0, 10000].
     pub end_margin_mm: f32,
+    /// Whether reaching the end is a truncation for the value targets (PPO
+    /// then bootstraps `V(s_final)`, as at the horizon) instead of a terminal
+    /// state. A built-in or procedural model is a segment of a colon that goes
+    /// on past `L_c`, and the observation carries no sign of where the segment
+    /// stops, so with a per-step `r_succ` a terminal end reads to the critic
+    /// as an unforeseeable loss of `≈ r_succ/(1 − γ)` right after the best
+    /// behaviour (see `ReachedEnd`). `false` (default): terminal. The episode
+    /// ends and counts as a success either way. Left out of the resolved
+    /// config while `false`.
+    #[serde(skip_serializing_if = "is_false")]
+    pub end_bootstrap: bool,
     /// Episode ends (failure) once this many steps had a wall contact, in [1, 10⁷].
     pub max_collisions: usize,
     /// Episode ends (truncated) after this many steps, in [1, 10⁸].
@@ -193,6 +204,7 @@ impl Default for RewardConfig {
             w_action_rate: 0.0,
             target: RewardTarget::Perceived,
             end_margin_mm: 20.0,
+            end_bootstrap: false,
             max_collisions: 50,
             horizon_steps: 5000,
         }
@@ -309,6 +321,10 @@ impl RewardTarget {
 
 /// `x == 0` (serde: the action-rate weight is left out of the resolved
 /// config while off, so default configs hash as before).
+fn is_false(x: &bool) -> bool {
+    !*x
+}
+
 fn is_zero(x: &f32) -> bool {
     *x == 0.0
 }
@@ -459,12 +475,22 @@ impl RewardState {
     }
 }
 
+impl RewardConfig {
+    /// Whether an episode that ended with `t` is bootstrapped by PPO (a
+    /// truncation): the horizon always, reaching the end with
+    /// `end_bootstrap`, too many collisions never.
+    pub fn bootstraps(&self, t: Termination) -> bool {
+        t.is_truncation() || (self.end_bootstrap && t == Termination::ReachedEnd)
+    }
+}
+
 /// Why an episode ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Termination {
     /// The tip reached the end of the colon: centerline progress
-    /// `s ≥ L_c − end_margin_mm`. A success; terminal (no bootstrapping).
+    /// `s ≥ L_c − end_margin_mm`. A success; terminal (no bootstrapping)
+    /// unless `reward.end_bootstrap` ([`RewardConfig::bootstraps`]).
     ReachedEnd,
     /// The number of steps with a tip or body wall contact reached
     /// `max_collisions`. A failure; terminal.
@@ -745,6 +771,11 @@ mod tests {
         assert_eq!(termination(&cfg, 979.9, 1000.0, 2, 100), Some(Termination::Horizon));
         assert!(Termination::ReachedEnd.is_success() && Termination::Horizon.is_truncation());
         assert!(!Termination::TooManyCollisions.is_success() && !Termination::TooManyCollisions.is_truncation());
+        let (terminal, boot) = (RewardConfig::default(), RewardConfig { end_bootstrap: true, ..Default::default() });
+        assert!(!terminal.bootstraps(Termination::ReachedEnd) && boot.bootstraps(Termination::ReachedEnd));
+        for c in [&terminal, &boot] {
+            assert!(c.bootstraps(Termination::Horizon) && !c.bootstraps(Termination::TooManyCollisions));
+        }
     }
 
     #[test]

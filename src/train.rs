@@ -363,7 +363,7 @@ impl SyncTrainer {
                     let step = task.last_env_step().expect("the task just stepped");
                     rewards[e] += b.on_step(e, step, out.episode.is_some());
                 }
-                truncated[e] = out.termination.is_some_and(|t| t.is_truncation());
+                truncated[e] = out.termination.is_some_and(|t| task.bootstraps(t));
                 terminated[e] = out.termination.is_some() && !truncated[e];
                 if truncated[e] {
                     final_obs.extend_from_slice(&out.final_obs);

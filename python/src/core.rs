@@ -369,7 +369,7 @@ fn write_row(i: usize, task: &NavTask, o: &EnvOut, out: &mut Outputs<'_>) {
     out.obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&task.observation());
     out.final_obs[i * OBS_DIM..(i + 1) * OBS_DIM].copy_from_slice(&o.step.final_obs);
     out.reward[i] = r.total as f64;
-    let truncated = o.step.termination.is_some_and(Termination::is_truncation);
+    let truncated = o.step.termination.is_some_and(|t| task.bootstraps(t));
     out.truncated[i] = truncated as u8;
     out.terminated[i] = (o.step.termination.is_some() && !truncated) as u8;
     let length = task.env().model().length();

@@ -56,7 +56,7 @@ pub fn reference_rollout<'py>(py: Python<'py>, config_toml: &str, seed: u64, act
         let r = s.reward;
         terms.extend_from_slice(&[r.dis, r.dir, r.succ, r.step, r.penalty, r.action_rate, r.total]);
         reward.push(r.total as f64);
-        let trunc = s.termination.is_some_and(|x| x.is_truncation());
+        let trunc = s.termination.is_some_and(|x| task.bootstraps(x));
         truncated.push(trunc);
         terminated.push(s.termination.is_some() && !trunc);
         code.push(termination_code(s.termination));

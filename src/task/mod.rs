@@ -119,6 +119,12 @@ pub struct NavTask {
 }
 
 impl NavTask {
+    /// Whether PPO bootstraps an episode that ended with `t`
+    /// ([`RewardConfig::bootstraps`] of this task's reward config).
+    pub fn bootstraps(&self, t: crate::reward::Termination) -> bool {
+        self.reward_cfg.bootstraps(t)
+    }
+
     /// A task on `model` (wall collider `wall`), resets drawn from `seed`.
     /// `record_episodes` keeps a [`StepRecord`] per step for the metrics.
     /// The first frame is perceived with ground-truth depth; with

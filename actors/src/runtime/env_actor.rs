@@ -444,7 +444,7 @@ fn step_half(
         f.max_lag = f.max_lag.max(rollout.saturating_sub(slot.version));
         let adv = slot.task.advance(a);
         f.rewards[row] = adv.reward.total;
-        let truncated = adv.termination.is_some_and(|t| t.is_truncation());
+        let truncated = adv.termination.is_some_and(|t| slot.task.bootstraps(t));
         f.truncated[row] = truncated;
         f.terminated[row] = adv.termination.is_some() && !truncated;
         slot.pending = Pending::Step(adv);
@@ -530,7 +530,7 @@ fn send_frames(
             if let Pending::Step(adv) = std::mem::replace(&mut slot.pending, Pending::None) {
                 slot.pending = match slot.task.end_episode(adv) {
                     Ok(ending) => {
-                        let truncated = ending.termination().is_truncation();
+                        let truncated = slot.task.bootstraps(ending.termination());
                         let (rgb_r, depth_r) = layout.ranges(i);
                         match render_slot(&mut slot.task, buf, rgb_r, depth_r, &mut scratch) {
                             Ok(copied) => ctx.frame_copies.set(ctx.frame_copies.get() + copied),
