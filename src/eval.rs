@@ -6,23 +6,23 @@
 //! Units: positions, lengths and radii in mm, times in s, jerk in mm/s³;
 //! `D_geo`, `S_nav`, rates and progress are dimensionless.
 //!
-//! # `S_nav`: the literal formula and the default variant
+//! # `S_nav`: the literal formula (the headline) and our variant
 //!
-//! Literal: `S_nav = 1 − (0.6·N_col/N_step + 0.4·D_p/L_c)`, `D_p` the robot's
-//! path length, `L_c` the centerline length. Any run that traverses the colon
-//! has `D_p ≥ L_c`, so the literal score is **≤ 0.6** for every successful
-//! run, which contradicts the paper's reported 0.94 ± 0.03. The path term can
-//! only reach such values as a measure of *excess* path, which is how the text
-//! reads ("trajectory optimality"). Variant [`SnavPath::Excess`] (default):
-//! `S_nav = 1 − (0.6·N_col/N_step + 0.4·e)`,
+//! Literal, the paper's printed formula and the headline of every table:
+//! `S_nav = 1 − (0.6·N_col/N_step + 0.4·D_p/L_c)`, `D_p` the robot's path
+//! length, `L_c` the centerline length ([`EpisodeMetrics::s_nav_literal`]).
+//! It assumes episodes that cover a part of the colon: a run that traverses
+//! it has `D_p ≈ L_c` and scores at most ≈ 0.6, one that stops early scores
+//! higher on the path term (`configs/paper.toml` states the episode protocol
+//! the paper's values imply). Ours, labelled as such where shown: the excess
+//! path [`SnavPath::Excess`], `S_nav = 1 − (0.6·N_col/N_step + 0.4·e)`,
 //! `e = clamp((D_p − ΔS)/ΔS, 0, 1)`, where `ΔS = max_i s_i − s_1` is the
-//! centerline distance actually covered (so a run that stops early is judged
-//! on the part it drove, and a run without progress, `ΔS ≤ 1e-6 mm`, gets the
-//! worst `e = 1`). For a complete traversal (`ΔS = L_c`), `e = (D_p − L_c)/L_c`
-//! and literal = variant − 0.4 exactly: both rank such runs identically.
-//! Both values are always reported ([`EpisodeMetrics::s_nav_literal`],
-//! [`EpisodeMetrics::s_nav_excess`]); [`EvalConfig::s_nav_path`] picks the
-//! headline [`EpisodeMetrics::s_nav`].
+//! centerline distance actually covered (a run without progress,
+//! `ΔS ≤ 1e-6 mm`, gets the worst `e = 1`). For a complete traversal
+//! (`ΔS = L_c`), `e = (D_p − L_c)/L_c` and literal = variant − 0.4 exactly:
+//! both rank such runs identically. Both values are always reported
+//! ([`EpisodeMetrics::s_nav_excess`]); [`EvalConfig::s_nav_path`] picks
+//! what [`EpisodeMetrics::s_nav`] holds.
 //!
 //! # `N_col`
 //!
@@ -396,7 +396,7 @@ impl std::fmt::Display for EvalSummary {
         writeln!(f, "episodes            {}", self.episodes)?;
         writeln!(f, "success rate        {}", self.success_rate)?;
         writeln!(f, "D_geo (↓)           {}   (of the ground-truth-depth target: {})", self.d_geo, self.d_geo_true)?;
-        writeln!(f, "S_nav (↑)           {}   (literal paper formula: {})", self.s_nav, self.s_nav_literal)?;
+        writeln!(f, "S_nav (↑)           {}   (paper's formula; ours, excess path: {})", self.s_nav_literal, self.s_nav_excess)?;
         writeln!(f, "J (↓, mm/s³)        {}", self.jerk_mm_s3)?;
         writeln!(f, "collision steps     {}", self.collision_steps)?;
         writeln!(f, "path length (mm)    {}", self.path_length_mm)?;

@@ -371,13 +371,18 @@ mod tests {
     fn the_papers_gate_suppresses_every_translation() {
         let m = ColonModel::straight_tube(300.0, 20.0);
         let w = ContactWorld::for_model(&m, 0.3, 0.0).unwrap();
-        let c = RobotConfig { retract_while_gated: false, forward_speed_mm_s: 1.0, axial_speed_mm_s: 0.0, ..cfg() };
+        // An axial speed that would retract while gated if the flag were ignored.
+        let c = RobotConfig { retract_while_gated: false, forward_speed_mm_s: 1.0, axial_speed_mm_s: 5.0, ..cfg() };
         let mut r = FtlRobot::on_centerline(&c, &m, 100.0, Vec3::ZERO, Quat::IDENTITY);
         let z0 = r.tip_position().z;
         for a in [1.0, -1.0, 0.0] {
             let st = r.step([0.0, 0.0, a], false, &w);
             assert_eq!((r.tip_position().z, st.advanced_mm), (z0, 0.0), "a_z = {a}");
         }
+        // The same robot with retraction allowed does retract while gated.
+        let mut back = FtlRobot::on_centerline(&RobotConfig { retract_while_gated: true, ..c.clone() }, &m, 100.0, Vec3::ZERO, Quat::IDENTITY);
+        let st = back.step([0.0, 0.0, -1.0], false, &w);
+        assert!(st.advanced_mm < 0.0 && back.tip_position().z < z0 - 0.1, "retracted {}", st.advanced_mm);
         r.step([0.0, 0.0, -1.0], true, &w);
         assert!((r.tip_position().z - (z0 + 0.1)).abs() < 1e-4, "1 mm/s for 0.1 s: {}", r.tip_position().z - z0);
     }

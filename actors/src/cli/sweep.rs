@@ -359,6 +359,23 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         for r in &runs {
             println!("  {:<24} seed {:<6} {}", r.variant.name, r.seed, if is_done(r) { "done" } else { "to do" });
         }
+        // The evaluation colons: length, tightest bend, range of the mean radius.
+        let describe = |name: &str, m: &ColonModel| {
+            let l = m.length();
+            let (lo, hi) = (0..=200).map(|i| m.local_radius(l * i as f32 / 200.0)).fold((f32::INFINITY, 0.0f32), |(a, b), r| (a.min(r), b.max(r)));
+            println!("  {name:<14} L_c {l:>5.0} mm  tightest bend {:>5.0} mm  mean radius {lo:.1}-{hi:.1} mm  {:?}", m.centerline.min_curvature_radius(), m.texture.preset());
+        };
+        println!("training colon c0, then the evaluation colons ({} episodes each from seed {}):", sweep.eval.episodes, sweep.eval.seed);
+        for name in std::iter::once("c0").chain(sweep.eval.models.iter().map(String::as_str)) {
+            let n: ColonModelName = name.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+            describe(name, &ColonModel::builtin(n));
+        }
+        if sweep.eval.suite > 0 {
+            println!("evaluation suite (seed {}, {} episodes per colon):", sweep.eval.suite_seed, sweep.eval.episodes_per_suite_colon());
+            for spec in suite(sweep.eval.suite_seed, sweep.eval.suite) {
+                describe(&spec.name, &ColonModel::procedural(&spec)?);
+            }
+        }
         return Ok(());
     }
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
