@@ -52,6 +52,9 @@ pub struct InferenceStats {
     pub policy_s: f64,
     /// Frame-batch transport latency (send → receive), µs samples.
     pub frames_transport_us: Vec<u32>,
+    /// Bytes perception copied out of the frame transport (staged RGB for
+    /// DepthColNet, decoded unaligned depth), cumulative.
+    pub frames_bytes_copied: u64,
 }
 
 /// Runs the inference actor until `Stop`.
@@ -195,6 +198,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
             continue;
         }
         if last_report.elapsed() >= Duration::from_secs(1) && stats.batches > 0 {
+            stats.frames_bytes_copied = perception.bytes_copied;
             let mut msg = serde_json::to_value(&stats)?;
             msg["kind"] = "inference".into();
             stats_pub.send_bytes(msg.to_string().as_bytes())?;

@@ -37,7 +37,9 @@ pub struct LoggerSummary {
     /// Env actors' time waiting for replies, s.
     pub env_wait_s: f64,
     /// Frame payload bytes copied on the way from the renderer to the
-    /// inference actor (all env actors).
+    /// inference actor (all env actors) and out of the transport by its
+    /// perception (staged RGB, decoded unaligned depth; as of the inference
+    /// actor's last once-a-second report).
     pub frame_bytes_copied: u64,
     /// Fragment payload bytes copied on the way from the env actors' rollout
     /// stores into the learner's batch (encode, loan, decode, assembly).
@@ -75,6 +77,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
     bar.set_position(plan.start_updates);
     let mut sum = LoggerSummary::default();
     let mut inference_last = (0u64, 0u64, 0.0f64, 0.0f64);
+    let mut inference_bytes_copied = 0u64;
 
     let mut stop = false;
     loop {
@@ -142,6 +145,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
                         v["perceive_s"].as_f64().unwrap_or(0.0),
                         v["policy_s"].as_f64().unwrap_or(0.0),
                     );
+                    inference_bytes_copied = v["frames_bytes_copied"].as_u64().unwrap_or(0);
                     extend_u32(&mut sum.frames_transport_us, &v["frames_transport_us"]);
                     let mut r = v.clone();
                     r["timestamp"] = stamp(ns);
@@ -175,6 +179,9 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
         }
     }
     (sum.inference_batches, sum.inference_rows, sum.inference_perceive_s, sum.inference_policy_s) = inference_last;
+    // Env actors report their frame copies as deltas; the inference actor's
+    // (perception reading frames out of the transport) are cumulative.
+    sum.frame_bytes_copied += inference_bytes_copied;
     bar.finish_and_clear();
     log.finish()?;
     let _ = cfg;
