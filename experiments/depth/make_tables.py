@@ -12,9 +12,9 @@ ROWS = [
     ("base_zero_shot", "Base (foundation, zero-shot)", "configs/depth_foundation.toml", "full (on the source set)"),
     ("c0_full", "Full fine-tune on C0", "configs/depth_c0_full.toml", "full"),
     ("c0_head_only", "Decoder only on C0", "configs/depth_c0_head_only.toml", "head_only"),
-    ("c0_adapter_only", "w/ Adapter only", "configs/depth_c0_adapter_only.toml", "adapt"),
-    ("c0_cdeb_only", "w/ CDEB only", "configs/depth_c0_cdeb_only.toml", "adapt"),
-    ("c0_depthcolnet", "DepthColNet (Adapter + CDEB)", "configs/depth_c0_depthcolnet.toml", "adapt"),
+    ("c0_adapter_only", "w/ Adapter only", "configs/depth_c0_adapter_only.toml", "extensions_decoder"),
+    ("c0_cdeb_only", "w/ CDEB only", "configs/depth_c0_cdeb_only.toml", "extensions_decoder"),
+    ("c0_depthcolnet", "DepthColNet (Adapter + CDEB)", "configs/depth_c0_depthcolnet.toml", "extensions_decoder"),
     ("base_zero_shot_slim", "Base, slim DPT (speed candidate)", "configs/depth_foundation_slim.toml", "full (on the source set)"),
 ]
 

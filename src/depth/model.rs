@@ -150,19 +150,22 @@ mod tests {
     }
 
     #[test]
-    fn adapt_mode_trains_only_extensions_and_decoder() {
+    fn extension_modes_train_adapters_cdeb_and_what_they_name_of_the_decoder() {
         let device = Device::flex();
         let cfg = DepthModelConfig::tiny();
         let m = DepthAnything::init(&cfg, 1, &device).unwrap();
         let full = m.param_count(TrainMode::Full);
-        let adapt = m.param_count(TrainMode::Adapt);
+        let adapt = m.param_count(TrainMode::ExtensionsDecoder);
+        let paper = m.param_count(TrainMode::Extensions);
         let head = m.param_count(TrainMode::HeadOnly);
         assert_eq!(full.trainable, full.total);
         assert!(head.trainable < adapt.trainable && adapt.trainable < full.total);
+        // The paper's set: adapters + CDEB + the output 1×1 conv (head_hidden → 1, with bias).
         // adapters: 2 per block × (d·k + k + k·d + d); CDEB: 4 × (9d + d + d² + d + d·h + h + h·d + d).
         let (d, k, h) = (cfg.embed_dim, cfg.adapter_bottleneck, cfg.cdeb_hidden());
         let adapters = cfg.depth * 2 * (d * k + k + k * d + d);
         let cdeb = 4 * (9 * d + d + d * d + d + d * h + h + h * d + d);
         assert_eq!(adapt.trainable - head.trainable, adapters + cdeb);
+        assert_eq!(paper.trainable, adapters + cdeb + cfg.head_hidden + 1);
     }
 }

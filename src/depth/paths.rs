@@ -134,22 +134,62 @@ pub fn hf_source(key: &str) -> Option<HfSource> {
 }
 
 /// Which parameters train.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+///
+/// The paper's DepthColNet (its Eq. for the bottleneck adapter: "only
+/// W_up and W_down are updated … all pretrained parameters remain frozen")
+/// is [`TrainMode::Extensions`]: the adapters and CDEB (new modules, so they
+/// train too) and nothing else of the foundation, except the head's last
+/// 1 × 1 convolution ([`is_output_conv`]), 33 parameters that map the frozen
+/// decoder's features to the target domain's depth scale (the foundation is
+/// trained on other colons with another depth range; SILog with λ < 1 is not
+/// scale invariant).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TrainMode {
     /// Everything (full fine-tuning, or pretraining the foundation).
     Full,
-    /// DepthColNet: the backbone is frozen; adapters, CDEB and the decoder train.
-    Adapt,
-    /// Only the decoder (the zero-shot base with a re-fitted head).
+    /// DepthColNet as the paper: the foundation frozen; the adapters, CDEB
+    /// and the output 1 × 1 conv train.
+    Extensions,
+    /// Ours, not the paper's: adapters, CDEB and the whole DPT decoder train
+    /// (the pre-issue-13 `adapt` mode).
+    ExtensionsDecoder,
+    /// Only the decoder (the zero-shot base with a re-fitted DPT head).
     HeadOnly,
+}
+
+impl TrainMode {
+    /// The config names, in declaration order.
+    pub const NAMES: [&'static str; 4] = ["full", "extensions", "extensions_decoder", "head_only"];
+}
+
+impl<'de> Deserialize<'de> for TrainMode {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let s = String::deserialize(d)?;
+        match s.as_str() {
+            "full" => Ok(Self::Full),
+            "extensions" => Ok(Self::Extensions),
+            "extensions_decoder" => Ok(Self::ExtensionsDecoder),
+            "head_only" => Ok(Self::HeadOnly),
+            "adapt" => Err(serde::de::Error::custom(
+                "`adapt` was split: \"extensions\" trains only the adapters and CDEB (the paper's DepthColNet), \"extensions_decoder\" also the DPT decoder (the old `adapt`)",
+            )),
+            other => Err(serde::de::Error::custom(format!("unknown mode `{other}`, expected one of {}", Self::NAMES.join(", ")))),
+        }
+    }
+}
+
+/// Whether `key` is the DPT head's last 1 × 1 convolution (to one channel).
+pub fn is_output_conv(key: &str) -> bool {
+    key.starts_with("depth_head.scratch.output_conv2.2.")
 }
 
 /// Whether the parameter with official key `key` trains in `mode`.
 pub fn is_trainable(key: &str, mode: TrainMode) -> bool {
     match mode {
         TrainMode::Full => true,
-        TrainMode::Adapt => is_extension(key) || key.starts_with("depth_head."),
+        TrainMode::Extensions => is_extension(key) || is_output_conv(key),
+        TrainMode::ExtensionsDecoder => is_extension(key) || key.starts_with("depth_head."),
         TrainMode::HeadOnly => key.starts_with("depth_head."),
     }
 }
@@ -187,11 +227,33 @@ mod tests {
     }
 
     #[test]
-    fn adapt_mode_freezes_the_backbone_only() {
-        assert!(!is_trainable("pretrained.blocks.0.attn.qkv.weight", TrainMode::Adapt));
-        assert!(is_trainable("pretrained.blocks.0.adapter_attn.up.weight", TrainMode::Adapt));
-        assert!(is_trainable("cdeb.2.pw.weight", TrainMode::Adapt));
-        assert!(is_trainable("depth_head.projects.0.weight", TrainMode::Adapt));
+    fn extension_modes_freeze_the_foundation() {
+        for m in [TrainMode::Extensions, TrainMode::ExtensionsDecoder] {
+            assert!(!is_trainable("pretrained.blocks.0.attn.qkv.weight", m));
+            assert!(is_trainable("pretrained.blocks.0.adapter_attn.up.weight", m));
+            assert!(is_trainable("cdeb.2.pw.weight", m));
+            assert!(is_trainable("depth_head.scratch.output_conv2.2.weight", m));
+        }
+        assert!(!is_trainable("depth_head.projects.0.weight", TrainMode::Extensions));
+        assert!(!is_trainable("depth_head.scratch.output_conv2.0.weight", TrainMode::Extensions));
+        assert!(is_trainable("depth_head.projects.0.weight", TrainMode::ExtensionsDecoder));
         assert!(!is_trainable("cdeb.2.pw.weight", TrainMode::HeadOnly));
+    }
+
+    #[test]
+    fn the_old_adapt_mode_is_refused_with_its_new_names() {
+        #[derive(Deserialize)]
+        struct T {
+            #[allow(dead_code)]
+            mode: TrainMode,
+        }
+        let e = toml::from_str::<T>("mode = \"adapt\"").err().unwrap().to_string();
+        assert!(e.contains("extensions_decoder") && e.contains("paper"), "{e}");
+        let e = toml::from_str::<T>("mode = \"bogus\"").err().unwrap().to_string();
+        assert!(e.contains("unknown mode `bogus`"), "{e}");
+        for (i, n) in TrainMode::NAMES.iter().enumerate() {
+            let t: T = toml::from_str(&format!("mode = \"{n}\"")).unwrap();
+            assert_eq!(serde_json::to_value(t.mode).unwrap(), *n, "{i}");
+        }
     }
 }

@@ -490,7 +490,7 @@ mod tests {
     fn loss_falls_and_frozen_backbone_stays_put() {
         let dir = tmp("fall");
         synthetic_set(&dir.join("set"), 8, 1);
-        let mut tr = DepthTrainer::new(cfg(&dir, TrainMode::Adapt, 6)).unwrap();
+        let mut tr = DepthTrainer::new(cfg(&dir, TrainMode::Extensions, 6)).unwrap();
         let before = weights::export_tensors(&tr.model().valid());
         let mut losses = Vec::new();
         while let Some(s) = tr.step().unwrap() {
@@ -503,10 +503,13 @@ mod tests {
         let after = weights::export_tensors(&tr.model().valid());
         for (k, (_, v)) in &before {
             let moved = after[k].1 != *v;
-            let trains = crate::depth::paths::is_trainable(k, TrainMode::Adapt);
+            let trains = crate::depth::paths::is_trainable(k, TrainMode::Extensions);
             assert!(!moved || trains, "{k} is frozen but moved");
-            if k.contains("adapter_attn.up.weight") || k == "depth_head.projects.0.weight" {
+            if k.contains("adapter_attn.up.weight") || k == "depth_head.scratch.output_conv2.2.weight" {
                 assert!(moved, "{k} trains but did not move");
+            }
+            if k == "depth_head.projects.0.weight" {
+                assert!(!moved, "the paper's DepthColNet freezes the decoder: {k} moved");
             }
         }
     }

@@ -23,7 +23,9 @@ pub struct DataConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TrainSection {
-    /// Which parameters train (`full`, `adapt` = DepthColNet, `head_only`).
+    /// Which parameters train (`full`; `extensions` = DepthColNet as the paper:
+    /// adapters + CDEB + the output 1×1 conv; `extensions_decoder` = also the DPT
+    /// decoder; `head_only` = the decoder alone).
     pub mode: TrainMode,
     /// Weights to start from (ours, official or a Hugging Face directory); random if absent.
     #[serde(default)]
@@ -139,7 +141,7 @@ model_preset = "tiny"
 [data]
 train = ["a"]
 [train]
-mode = "adapt"
+mode = "extensions"
 epochs = 1
 batch_size = 2
 lr = 3e-5
