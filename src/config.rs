@@ -224,6 +224,10 @@ pub struct ProceduralColon {
     pub fold_jitter_mm: f32,
     /// Mucosa texture preset: `pink` or `pale`.
     pub texture: crate::sim::texture::MucosaPreset,
+    /// A palette replacing the preset's colours and scales (optional,
+    /// `[colon.procedural.palette]`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub palette: Option<crate::sim::texture::MucosaPalette>,
     /// Seed of the texture.
     pub seed: u64,
 }
@@ -240,13 +244,15 @@ impl Default for ProceduralColon {
             lobe_amplitude: 0.05,
             fold_jitter_mm: 3.0,
             texture: crate::sim::texture::MucosaPreset::Pink,
+            palette: None,
             seed: 0,
         }
     }
 }
 
 impl ProceduralColon {
-    fn validate(&self) -> Result<(), (String, String)> {
+    /// The first invalid field of the spec, as (field, message).
+    pub(crate) fn validate(&self) -> Result<(), (String, String)> {
         let f = |name: &str| format!("colon.procedural.{name}");
         let cp = &self.control_points;
         if cp.len() < 2 || cp.len() > 10_000 {
@@ -281,6 +287,9 @@ impl ProceduralColon {
         check_range(&f("fold_sharpness"), self.fold_sharpness, 1.0, 50.0, true)?;
         check_range(&f("lobe_amplitude"), self.lobe_amplitude, 0.0, 0.2, true)?;
         check_range(&f("fold_jitter_mm"), self.fold_jitter_mm, 0.0, 50.0, true)?;
+        if let Some(p) = &self.palette {
+            p.check(&f("palette"))?;
+        }
         if self.name.trim().is_empty() {
             return Err((f("name"), "must not be empty".into()));
         }

@@ -314,7 +314,12 @@ impl ColonModel {
                 ),
             });
         }
-        Ok(Self::new(&p.name, &points, radius, p.texture, p.seed))
+        let texture = match &p.palette {
+            Some(pal) => MucosaTexture::bake_palette(pal, p.texture, centerline.length(), p.seed),
+            None => MucosaTexture::bake(p.texture, centerline.length(), p.seed),
+        };
+        let mesh = TubeMesh::build(&centerline, &radius, RING_DS, RING_VERTICES);
+        Ok(Self { name: p.name.clone(), centerline, radius, mesh, texture })
     }
 
     /// A model from a centerline and a wall radius that are already known
@@ -547,6 +552,23 @@ mod tests {
         };
         let e = ColonModel::procedural(&tight).unwrap_err().to_string();
         assert!(e.starts_with("[colon.procedural] model `procedural`") && e.contains("fold over itself"), "{e}");
+    }
+
+    #[test]
+    fn a_palette_replaces_the_presets_colours_and_the_preset_palette_changes_nothing() {
+        let base = ProceduralColon { texture: MucosaPreset::Pale, seed: 3, ..ProceduralColon::default() };
+        let plain = ColonModel::procedural(&base).unwrap();
+        let same = ColonModel::procedural(&ProceduralColon { palette: Some(MucosaPreset::Pale.palette()), ..base.clone() }).unwrap();
+        assert_eq!(plain.texture, same.texture);
+        assert_eq!(plain.mesh.vertices, same.mesh.vertices);
+        let blue = crate::sim::texture::MucosaPalette { base: [0.3, 0.4, 0.8], mottle: [0.25, 0.35, 0.75], ..MucosaPreset::Pale.palette() };
+        let other = ColonModel::procedural(&ProceduralColon { palette: Some(blue), ..base.clone() }).unwrap();
+        let (a, b) = (plain.texture.sample(100.0, 0.3), other.texture.sample(100.0, 0.3));
+        assert!(b.z > b.x && a.x > a.z, "pale {a:?} vs blue {b:?}");
+        // Out-of-range palette fields are named.
+        let bad = ProceduralColon { palette: Some(crate::sim::texture::MucosaPalette { vessel_width: 0.0, ..blue }), ..base };
+        let e = bad.validate().unwrap_err();
+        assert_eq!(e.0, "colon.procedural.palette.vessel_width", "{e:?}");
     }
 
     #[test]

@@ -22,32 +22,65 @@ pub enum MucosaPreset {
     Pale,
 }
 
-struct Palette {
-    base: Vec3,
-    mottle: Vec3,
-    vessel: Vec3,
-    vessel_scale_mm: f32,
-    vessel_width: f32,
-    vessel_strength: f32,
-    mottle_scale_mm: f32,
+/// A mucosa look: the colours (linear RGB in [0, 1]) and scales of the
+/// pattern [`MucosaTexture::bake_palette`] draws. The presets are two of
+/// these; `[colon.procedural.palette]` gives any other (a foundation set's
+/// texture families draw them at random).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MucosaPalette {
+    /// Base colour.
+    pub base: [f32; 3],
+    /// Colour of the low-frequency mottling.
+    pub mottle: [f32; 3],
+    /// Colour of the vessels.
+    pub vessel: [f32; 3],
+    /// Scale of the vessel network, mm, in [1, 100] (smaller: denser).
+    pub vessel_scale_mm: f32,
+    /// Width of a vessel ridge, in (0, 0.5].
+    pub vessel_width: f32,
+    /// How strongly vessels darken the wall, in [0, 1].
+    pub vessel_strength: f32,
+    /// Scale of the mottling, mm, in [1, 200].
+    pub mottle_scale_mm: f32,
+}
+
+impl MucosaPalette {
+    /// The first field out of its range, as (field, message), under `prefix`.
+    pub fn check(&self, prefix: &str) -> Result<(), (String, String)> {
+        for (name, c) in [("base", self.base), ("mottle", self.mottle), ("vessel", self.vessel)] {
+            if !c.iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)) {
+                return Err((format!("{prefix}.{name}"), format!("= {c:?}: each channel must be in [0, 1] (linear RGB)")));
+            }
+        }
+        let range = |name: &str, v: f32, lo: f32, hi: f32, lo_incl: bool| {
+            let ok = v.is_finite() && (if lo_incl { v >= lo } else { v > lo }) && v <= hi;
+            if ok { Ok(()) } else { Err((format!("{prefix}.{name}"), format!("= {v} is outside {}{lo}, {hi}]", if lo_incl { '[' } else { '(' }))) }
+        };
+        range("vessel_scale_mm", self.vessel_scale_mm, 1.0, 100.0, true)?;
+        range("vessel_width", self.vessel_width, 0.0, 0.5, false)?;
+        range("vessel_strength", self.vessel_strength, 0.0, 1.0, true)?;
+        range("mottle_scale_mm", self.mottle_scale_mm, 1.0, 200.0, true)
+    }
 }
 
 impl MucosaPreset {
-    fn palette(self) -> Palette {
+    /// The preset's palette.
+    pub fn palette(self) -> MucosaPalette {
         match self {
-            MucosaPreset::Pink => Palette {
-                base: Vec3::new(0.80, 0.42, 0.36),
-                mottle: Vec3::new(0.90, 0.55, 0.45),
-                vessel: Vec3::new(0.55, 0.12, 0.12),
+            MucosaPreset::Pink => MucosaPalette {
+                base: [0.80, 0.42, 0.36],
+                mottle: [0.90, 0.55, 0.45],
+                vessel: [0.55, 0.12, 0.12],
                 vessel_scale_mm: 14.0,
                 vessel_width: 0.05,
                 vessel_strength: 0.55,
                 mottle_scale_mm: 25.0,
             },
-            MucosaPreset::Pale => Palette {
-                base: Vec3::new(0.88, 0.76, 0.56),
-                mottle: Vec3::new(0.80, 0.66, 0.44),
-                vessel: Vec3::new(0.42, 0.08, 0.14),
+            MucosaPreset::Pale => MucosaPalette {
+                base: [0.88, 0.76, 0.56],
+                mottle: [0.80, 0.66, 0.44],
+                vessel: [0.42, 0.08, 0.14],
                 vessel_scale_mm: 7.0,
                 vessel_width: 0.09,
                 vessel_strength: 0.8,
@@ -79,7 +112,15 @@ const TEXEL_MM: f32 = 0.5;
 impl MucosaTexture {
     /// Bakes the preset over a wall of `length` mm; `seed` shifts the pattern.
     pub fn bake(preset: MucosaPreset, length: f32, seed: u64) -> Self {
-        let p = preset.palette();
+        Self::bake_palette(&preset.palette(), preset, length, seed)
+    }
+
+    /// Bakes `palette` over a wall of `length` mm; `preset` is the texture's
+    /// family label (it salts the noise with `seed`, as [`Self::bake`]).
+    pub fn bake_palette(palette: &MucosaPalette, preset: MucosaPreset, length: f32, seed: u64) -> Self {
+        let v3 = |c: [f32; 3]| Vec3::from_array(c);
+        let p = palette;
+        let (base, mottle, vessel_c) = (v3(p.base), v3(p.mottle), v3(p.vessel));
         let width = (CIRCUMFERENCE_MM / TEXEL_MM).round() as usize;
         let height = (length / TEXEL_MM).ceil() as usize + 2;
         let salt = (seed as u32).wrapping_mul(0x9E37_79B9) ^ preset as u32;
@@ -95,9 +136,9 @@ impl MucosaTexture {
                 let v1 = ridge(fbm(x, s, p.vessel_scale_mm, width as f32 * TEXEL_MM, salt ^ 0xabc, 2), p.vessel_width);
                 let v2 = ridge(fbm(x, s, p.vessel_scale_mm * 0.45, width as f32 * TEXEL_MM, salt ^ 0x777, 2), p.vessel_width * 0.6);
                 let vessel = (v1 + 0.6 * v2).min(1.0) * p.vessel_strength;
-                let mut c = p.base.lerp(p.mottle, m);
+                let mut c = base.lerp(mottle, m);
                 c *= 0.92 + 0.16 * grain;
-                c = c.lerp(p.vessel, vessel);
+                c = c.lerp(vessel_c, vessel);
                 let c = c.clamp(Vec3::ZERO, Vec3::ONE) * 255.0;
                 data.push([c.x.round() as u8, c.y.round() as u8, c.z.round() as u8, 255]);
             }
