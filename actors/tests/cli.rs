@@ -113,6 +113,37 @@ fn datagen_is_deterministic_and_resumes_after_interruption() {
 }
 
 #[test]
+fn family_datagen_writes_one_set_per_colon_and_opens_as_one() {
+    let d = scratch("family");
+    let out = d.join("f");
+    let run = |colons: &str| {
+        colonav(&[
+            "datagen", "--family", "foundation", "--colons", colons, "--count", "5", "--seed", "3", "--width", "24", "--height", "24", "--jobs",
+            "2", "--out", out.to_str().unwrap(),
+        ])
+    };
+    let o = run("2");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let fam: serde_json::Value = serde_json::from_slice(&fs::read(out.join("family.json")).unwrap()).unwrap();
+    assert_eq!(fam["specs"].as_array().unwrap().len(), 2);
+    assert_eq!(fam["specs"][0]["name"], "foundation-3-0");
+    let set = colonav::depth::dataset::DepthSet::open(&out).unwrap();
+    assert_eq!(set.len(), 5, "3 + 2 samples");
+    assert_eq!(colonav::depth::dataset::DepthSet::open(&out.join("colon-001")).unwrap().len(), 2);
+    let s = set.load(4).unwrap();
+    assert_eq!(s.rgb.len(), 24 * 24 * 3);
+    // The same command resumes (nothing to do); another family into it is refused.
+    let before = files(&out.join("colon-000"));
+    assert!(run("2").status.success());
+    assert_eq!(before, files(&out.join("colon-000")));
+    let o = run("3");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("family.json: another family set"), "{}", stderr(&o));
+    let o = colonav(&["datagen", "--family", "bogus", "--out", out.to_str().unwrap()]);
+    assert!(stderr(&o).contains("unknown colon family `bogus`"), "{}", stderr(&o));
+}
+
+#[test]
 fn render_writes_rgb_and_depth_side_by_side() {
     let d = scratch("render");
     let out = d.join("frame.png");

@@ -28,8 +28,15 @@ pub struct Sample {
 }
 
 impl DepthSet {
-    /// Opens `dir`; it must hold at least one sample.
+    /// Opens `dir`; it must hold at least one sample. A family directory
+    /// (`colonav datagen --family`: `family.json` and one set per colon in
+    /// `colon-KKK/`) opens as one set: every colon's samples in colon order,
+    /// their files relative to `dir`, the header the first colon's with the
+    /// summed count (all colons share the camera and depth scale; checked).
     pub fn open(dir: &Path) -> Result<Self, DepthError> {
+        if !dir.join("manifest.jsonl").exists() && dir.join("family.json").exists() {
+            return Self::open_family(dir);
+        }
         let header = read_header(dir)?;
         let mut samples = read_manifest(dir)?;
         samples.sort_by_key(|s| s.index);
@@ -37,6 +44,41 @@ impl DepthSet {
             return Err(DepthError::format(dir.join("manifest.jsonl"), "no samples"));
         }
         Ok(Self { dir: dir.to_path_buf(), header, samples })
+    }
+
+    fn open_family(dir: &Path) -> Result<Self, DepthError> {
+        let mut subdirs: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| DepthError::format(dir, format!("cannot list: {e}")))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_dir() && p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("colon-")))
+            .collect();
+        subdirs.sort();
+        let mut merged: Option<Self> = None;
+        for sub in &subdirs {
+            let set = Self::open(sub)?;
+            let name = sub.file_name().and_then(|n| n.to_str()).unwrap_or_default().to_string();
+            let samples = set.samples.into_iter().map(|mut r| {
+                r.rgb = format!("{name}/{}", r.rgb);
+                r.depth = format!("{name}/{}", r.depth);
+                r
+            });
+            match &mut merged {
+                None => {
+                    let mut header = set.header;
+                    header.model = dir.file_name().and_then(|n| n.to_str()).unwrap_or("family").to_string();
+                    merged = Some(Self { dir: dir.to_path_buf(), header, samples: samples.collect() });
+                }
+                Some(m) => {
+                    let h = &set.header;
+                    if (h.width, h.height, h.depth_scale_mm) != (m.header.width, m.header.height, m.header.depth_scale_mm) {
+                        return Err(DepthError::format(sub.join("dataset.json"), "image size or depth scale differs from the family's first colon"));
+                    }
+                    m.header.count += h.count;
+                    m.samples.extend(samples);
+                }
+            }
+        }
+        merged.ok_or_else(|| DepthError::format(dir, "family.json but no colon-* data sets"))
     }
 
     /// Number of samples.

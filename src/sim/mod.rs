@@ -4,6 +4,7 @@ pub mod camera;
 pub mod centerline;
 pub mod colon;
 pub mod env;
+pub mod family;
 pub mod import;
 pub mod preview;
 pub mod mesh;

@@ -39,6 +39,15 @@ pub struct DatagenArgs {
     /// Worker threads (default: all cores).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
     jobs: Option<u64>,
+    /// Instead of one colon: `--colons` procedural colons of this family
+    /// (`foundation`: broad pretraining set; `foreign`: another texture
+    /// family, for evaluation), `--count` samples in all, one data set per
+    /// colon in `OUT/colon-KKK` and the specs in `OUT/family.json`.
+    #[arg(long, conflicts_with = "model")]
+    family: Option<colonav::sim::family::ColonFamily>,
+    /// Colons of `--family`.
+    #[arg(long, default_value_t = 40, requires = "family", value_parser = clap::value_parser!(u64).range(1..=10_000))]
+    colons: u64,
 }
 
 /// Renders the pending samples on `jobs` threads; the main thread appends the
@@ -49,14 +58,55 @@ pub fn run(a: DatagenArgs) -> anyhow::Result<()> {
     if let Some(m) = a.model {
         cfg.colon.set_builtin(m);
     }
+    let seed = a.seed.unwrap_or(cfg.seed);
+    let jobs = a.jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+    let Some(family) = a.family else {
+        return generate(&cfg, a.count as usize, seed, &a.out, jobs);
+    };
+    // A family: colon k gets count/colons samples (the first count % colons one
+    // more) and its own view seed; the specs go to family.json first, so an
+    // interrupted run resumes with the same colons.
+    let n = a.colons as usize;
+    let total = a.count as usize;
+    if total < n {
+        anyhow::bail!("datagen: --count {total} is below --colons {n} (every colon needs a sample)");
+    }
+    let specs: Vec<_> = (0..n).map(|k| colonav::sim::family::family_colon(family, seed, k)).collect();
+    std::fs::create_dir_all(&a.out).with_context(|| format!("cannot create {}", a.out.display()))?;
+    let manifest = serde_json::json!({
+        "family": family, "seed": seed, "colons": n, "count": total,
+        "camera": cfg.camera, "datagen": cfg.datagen, "specs": specs,
+    });
+    let path = a.out.join("family.json");
+    let bytes = serde_json::to_vec_pretty(&manifest)?;
+    // Compared as bytes: the serialisation is deterministic, while parsing the
+    // f32 fields back would not always give the same bits.
+    if let Ok(old) = std::fs::read(&path) {
+        if old != bytes {
+            anyhow::bail!("{}: another family set (family, seed, colons, count, camera or ranges differ); use another --out", path.display());
+        }
+    } else {
+        let tmp = a.out.join("family.json.tmp");
+        std::fs::write(&tmp, &bytes).with_context(|| format!("cannot write {}", tmp.display()))?;
+        std::fs::rename(&tmp, &path).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    for (k, spec) in specs.into_iter().enumerate() {
+        let count = total / n + usize::from(k < total % n);
+        (cfg.colon.model, cfg.colon.mesh, cfg.colon.procedural) = (None, None, Some(spec));
+        generate(&cfg, count, colonav::train::derive_seed(seed, "family-views", k as u64), &a.out.join(format!("colon-{k:03}")), jobs)?;
+    }
+    Ok(())
+}
+
+/// One data set of `count` samples of `cfg`'s colon in `out`.
+fn generate(cfg: &colonav::config::ExperimentConfig, count: usize, seed: u64, out: &Path, jobs: usize) -> anyhow::Result<()> {
     let model_name = cfg.colon.label();
     // Mesh paths were made absolute by `load_config`.
     let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
-    let seed = a.seed.unwrap_or(cfg.seed);
     let header = DatasetHeader {
         format: DATASET_FORMAT,
         model: model_name.clone(),
-        count: a.count as usize,
+        count,
         seed,
         width: cfg.camera.width,
         height: cfg.camera.height,
@@ -64,9 +114,8 @@ pub fn run(a: DatagenArgs) -> anyhow::Result<()> {
         camera: cfg.camera.clone(),
         datagen: cfg.datagen.clone(),
     };
-    let mut writer = DatasetWriter::open(&a.out, header.clone())?;
+    let mut writer = DatasetWriter::open(out, header.clone())?;
     let pending = writer.pending();
-    let jobs = a.jobs.map(|j| j as usize).unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
 
     let bar = ProgressBar::new(header.count as u64);
     bar.set_style(
@@ -78,7 +127,7 @@ pub fn run(a: DatagenArgs) -> anyhow::Result<()> {
     let failed = AtomicBool::new(false);
     let (tx, rx) = crossbeam_channel::bounded(64);
     let chunks: Vec<Vec<usize>> = (0..jobs).map(|w| pending.iter().copied().skip(w).step_by(jobs).collect()).collect();
-    let dir = a.out.clone();
+    let dir = out.to_path_buf();
     std::thread::scope(|scope| -> anyhow::Result<()> {
         for chunk in chunks {
             let tx = tx.clone();
@@ -120,7 +169,7 @@ pub fn run(a: DatagenArgs) -> anyhow::Result<()> {
         header.width,
         header.height,
         seed,
-        a.out.display()
+        out.display()
     );
     Ok(())
 }
