@@ -1,0 +1,52 @@
+#!/usr/bin/env bash
+# The paper's Table IV comparison in a regime where it can show (issue 13):
+# the broad foundation (configs/depth_foundation_broad.toml: 12 blocks, 20,000
+# views of 40 foundation-family colons), then six rows adapted on C0 at two
+# data sizes (1,000 and 200 views) with 3 training seeds each, evaluated on
+# held-out C0, C1, C2 and a foreign texture family (`datagen --family foreign`),
+# default and wall-facing views: Abs.Rel, delta1, target error, gate agreement.
+# Skips what exists; every training resumes.  --jobs J trainings at a time.
+#   bash experiments/depth_paper/run.sh [--jobs 2]
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+cd "$ROOT"
+JOBS=1
+[ "${1:-}" = "--jobs" ] && JOBS="$2"
+cargo build --release -p colonav-actors --locked --quiet
+BIN=target/release/colonav
+gen() { # name args...
+  local name=$1; shift
+  [ -f "data/depth/$name/manifest.jsonl" ] && [ "$(wc -l < "data/depth/$name/manifest.jsonl")" -gt 0 ] && return
+  "$BIN" datagen "$@" --out "data/depth/$name" --jobs 2
+}
+gen c0_train --model c0 --count 1000 --seed 21
+gen c0_train_small --model c0 --count 200 --seed 21   # the first 200 views of c0_train's stream
+gen c0_val --model c0 --count 200 --seed 22
+gen c0_val_wide --config configs/datagen_c0_wide.toml --model c0 --count 200 --seed 24
+gen c1_val --model c1 --count 200 --seed 32
+gen c1_val_wide --config configs/datagen_c0_wide.toml --model c1 --count 200 --seed 34
+gen c2_val --model c2 --count 200 --seed 42
+[ -f data/depth/foundation_broad/family.json ] && [ -d data/depth/foundation_broad/colon-039 ] || \
+  "$BIN" datagen --config configs/datagen_foundation.toml --family foundation --colons 40 --count 20000 --seed 101 --jobs 2 --out data/depth/foundation_broad
+[ -d data/depth/foreign_val/colon-009 ] || \
+  "$BIN" datagen --family foreign --colons 10 --count 200 --seed 202 --jobs 2 --out data/depth/foreign_val
+
+OUT=experiments/depth_paper/results
+mkdir -p "$OUT"
+{ time "$BIN" depth-train --config configs/depth_foundation_broad.toml --quiet; } 2> "$OUT/foundation_time.txt"
+cp runs/depth/depth_foundation_broad/log.csv "$OUT/foundation_log.csv"
+SETS=(--data data/depth/c0_val --data data/depth/c0_val_wide --data data/depth/c1_val --data data/depth/c1_val_wide --data data/depth/c2_val --data data/depth/foreign_val)
+[ -f "$OUT/base_zero_shot.json" ] || "$BIN" depth-eval --weights runs/depth/depth_foundation_broad/last.safetensors "${SETS[@]}" --json "$OUT/base_zero_shot.json" > /dev/null
+
+CFG=runs/depth_paper/configs
+python3 experiments/depth_paper/make_configs.py "$CFG" "$ROOT" > /dev/null
+one() { # config
+  local name; name=$(basename "$1" .toml)
+  [ -f "$OUT/$name.json" ] && return 0
+  "$BIN" depth-train --config "$1" --quiet > "$OUT/$name.train.txt"
+  "$BIN" depth-eval --weights "runs/depth_paper/$name/last.safetensors" "${SETS[@]}" --json "$OUT/$name.json" > /dev/null
+}
+export -f one; export BIN OUT SETS_STR="${SETS[*]}"
+ls "$CFG"/*.toml | xargs -P "$JOBS" -I{} bash -c 'SETS=($SETS_STR); one "$@"' _ {}
+python3 experiments/depth_paper/make_table.py "$OUT" > "$OUT/table.md"
+cat "$OUT/table.md"
