@@ -286,6 +286,9 @@ pub fn hf_config(path: &Path) -> Result<DepthModelConfig, DepthError> {
     let heads = uint(b, "num_attention_heads", Some(12))?;
     let mlp_ratio = b.get("mlp_ratio").and_then(Value::as_f64).unwrap_or(4.0);
     let patch = uint(b, "patch_size", Some(14))?;
+    if patch == 0 {
+        return Err(bad("backbone_config.patch_size", "must be > 0"));
+    }
     let image = uint(b, "image_size", Some(518))?;
     let eps = b.get("layer_norm_eps").and_then(Value::as_f64).unwrap_or(1e-6);
     if b.get("use_swiglu_ffn").and_then(Value::as_bool).unwrap_or(false) {
@@ -340,7 +343,8 @@ pub fn hf_config(path: &Path) -> Result<DepthModelConfig, DepthError> {
         input_size: (image / patch) * patch,
         output: OutputKind::Disparity,
     };
-    cfg.validate()?;
+    // Name the file: the checks are the model config's, the fields this file's.
+    cfg.validate().map_err(|e| DepthError::format(path, e.to_string()))?;
     Ok(cfg)
 }
 
@@ -396,6 +400,26 @@ pub fn encode_model(model: &DepthAnything, extra: Tensors, mut metadata: HashMap
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn hostile_hugging_face_configs_are_errors_naming_the_file() {
+        let fixture = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("experiments/depth/parity/fixture/config.json");
+        let good: serde_json::Value = serde_json::from_slice(&std::fs::read(&fixture).unwrap()).unwrap();
+        assert!(hf_config(&fixture).is_ok());
+        let dir = std::env::temp_dir().join(format!("colonav-hfcfg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("config.json");
+        // A zero patch size used to divide by zero; a zero depth passed the
+        // parser and failed the model check without naming the file.
+        for (key, value) in [("patch_size", 0), ("num_hidden_layers", 0)] {
+            let mut v = good.clone();
+            v["backbone_config"][key] = value.into();
+            std::fs::write(&path, serde_json::to_vec(&v).unwrap()).unwrap();
+            let e = hf_config(&path).unwrap_err().to_string();
+            assert!(e.contains("config.json"), "{key}: {e}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
     use burn::tensor::{Tensor, TensorData};
 
     fn tmp(name: &str) -> PathBuf {
