@@ -232,16 +232,19 @@ impl Checkpoint {
         let rng = decode_rng(r)?;
         let updates = r.u64("updates")?;
         let n_rngs = r.u64("rng count")?;
-        if n_rngs > 1 << 16 {
-            return Err(DecodeError(format!("{n_rngs} rng streams")));
+        // Every stream takes ≥ 8 bytes (its name's length): a count the rest of
+        // the file cannot hold is refused before anything is allocated for it.
+        if n_rngs > 1 << 16 || n_rngs.saturating_mul(8) > r.remaining() as u64 {
+            return Err(DecodeError(format!("{n_rngs} rng streams in {} bytes", r.remaining())));
         }
         let mut rngs = Vec::with_capacity(n_rngs as usize);
         for _ in 0..n_rngs {
             rngs.push((r.string("rng name")?, decode_rng(r)?));
         }
         let n_blobs = r.u64("blob count")?;
-        if n_blobs > 1 << 16 {
-            return Err(DecodeError(format!("{n_blobs} state blobs")));
+        // Every blob takes ≥ 16 bytes (name and payload lengths).
+        if n_blobs > 1 << 16 || n_blobs.saturating_mul(16) > r.remaining() as u64 {
+            return Err(DecodeError(format!("{n_blobs} state blobs in {} bytes", r.remaining())));
         }
         let mut blobs = Vec::with_capacity(n_blobs as usize);
         for _ in 0..n_blobs {
