@@ -35,7 +35,8 @@ pub fn read_f32(path: &Path) -> Result<(Vec<usize>, Vec<f32>), DepthError> {
     }
     let (hlen, start) = match bytes[6] {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
+        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
+        2 | 3 => return Err(bad("short header")),
         _ => return Err(bad("unknown version")),
     };
     let header = std::str::from_utf8(bytes.get(start..start + hlen).ok_or_else(|| bad("short header"))?)
@@ -51,16 +52,18 @@ pub fn read_f32(path: &Path) -> Result<(Vec<usize>, Vec<f32>), DepthError> {
         return Err(bad("dtype must be <f4 or <f8"));
     };
     let s = header.split("'shape':").nth(1).ok_or_else(|| bad("no shape"))?;
-    let s = &s[s.find('(').ok_or_else(|| bad("no shape"))? + 1..s.find(')').ok_or_else(|| bad("no shape"))?];
+    let open = s.find('(').ok_or_else(|| bad("no shape"))? + 1;
+    let close = open + s[open..].find(')').ok_or_else(|| bad("no shape"))?;
+    let s = &s[open..close];
     let shape: Vec<usize> = s
         .split(',')
         .map(str::trim)
         .filter(|t| !t.is_empty())
         .map(|t| t.parse::<usize>().map_err(|_| bad("bad shape")))
         .collect::<Result<_, _>>()?;
-    let n: usize = shape.iter().product();
+    let n = shape.iter().try_fold(1usize, |a, &d| a.checked_mul(d)).ok_or_else(|| bad("shape too large"))?;
     let body = &bytes[start + hlen..];
-    if body.len() != n * elem {
+    if Some(body.len()) != n.checked_mul(elem) {
         return Err(bad(&format!("{} data bytes for shape {shape:?}", body.len())));
     }
     let data = if elem == 4 {
@@ -87,5 +90,23 @@ mod tests {
         assert_eq!(read_f32(&p).unwrap(), (vec![2, 3, 4], data));
         std::fs::write(&p, b"junk").unwrap();
         assert!(read_f32(&p).unwrap_err().to_string().contains("a.npy"));
+        // Hostile headers are errors, not panics: a ')' before the '(', a
+        // shape whose size overflows, a version-2 file cut inside its length.
+        let header = |h: &str| {
+            let mut b = b"\x93NUMPY\x01\x00".to_vec();
+            b.extend_from_slice(&(h.len() as u16).to_le_bytes());
+            b.extend_from_slice(h.as_bytes());
+            b
+        };
+        for (bytes, want) in [
+            (header("{'descr': '<f4', 'shape': ) (3, 8), }"), "data bytes"),
+            (header("{'descr': '<f4', 'shape': ) 3, 8, }"), "no shape"),
+            (header("{'descr': '<f4', 'shape': (4294967296, 4294967296, 16), }"), "shape too large"),
+            (b"\x93NUMPY\x02\x00\x10\x00".to_vec(), "short header"),
+        ] {
+            std::fs::write(&p, bytes).unwrap();
+            let e = read_f32(&p).unwrap_err().to_string();
+            assert!(e.contains(want) && e.contains("a.npy"), "{e}");
+        }
     }
 }
