@@ -47,6 +47,10 @@ one() { # config
   "$BIN" depth-eval --weights "runs/depth_paper/$name/last.safetensors" "${SETS[@]}" --json "$OUT/$name.json" > /dev/null
 }
 export -f one; export BIN OUT SETS_STR="${SETS[*]}"
-ls "$CFG"/*.toml | xargs -P "$JOBS" -I{} bash -c 'SETS=($SETS_STR); one "$@"' _ {}
+# The paper's comparison first (DepthColNet against full fine-tuning), so an
+# interrupted run has the rows that matter most; then the other rows.
+for row in depthcolnet full decoder_only adapter_only cdeb_only ours_extensions_decoder; do
+  for seed in 0 1 2; do for size in full small; do echo "$CFG/${row}_${size}_s$seed.toml"; done; done
+done | xargs -P "$JOBS" -I{} bash -c 'SETS=($SETS_STR); one "$@"' _ {}
 python3 experiments/depth_paper/make_table.py "$OUT" > "$OUT/table.md"
 cat "$OUT/table.md"
