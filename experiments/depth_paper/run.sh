@@ -7,13 +7,20 @@
 # default and wall-facing views: Abs.Rel, delta1, target error, gate agreement.
 # Skips what exists; every training resumes.  --jobs J trainings at a time.
 #   bash experiments/depth_paper/run.sh [--jobs 2]
+#   COLONAV_BIN=/path/to/colonav bash experiments/depth_paper/run.sh --jobs 2
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 JOBS=1
 [ "${1:-}" = "--jobs" ] && JOBS="$2"
-cargo build --release -p colonav-actors --locked --quiet
-BIN=target/release/colonav
+# COLONAV_BIN=path: run every step with that binary (one build for the
+# whole table, whatever is rebuilt meanwhile); else build and use the release binary.
+if [ -n "${COLONAV_BIN:-}" ]; then
+  BIN="$COLONAV_BIN"
+else
+  cargo build --release -p colonav-actors --locked --quiet
+  BIN=target/release/colonav
+fi
 gen() { # name args...
   local name=$1; shift
   [ -f "data/depth/$name/manifest.jsonl" ] && [ "$(wc -l < "data/depth/$name/manifest.jsonl")" -gt 0 ] && return
