@@ -476,12 +476,13 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), CheckpointError> {
         let p = p.to_path_buf();
         move |source| CheckpointError::Io { path: p, op, source }
     };
+    // Errors name the file being written; the temporary one is an implementation detail.
     let result = (|| {
-        let mut f = fs::File::create(&tmp).map_err(io(&tmp, "create temporary checkpoint file"))?;
-        f.write_all(bytes).map_err(io(&tmp, "write temporary checkpoint file"))?;
-        f.sync_all().map_err(io(&tmp, "fsync temporary checkpoint file"))?;
+        let mut f = fs::File::create(&tmp).map_err(io(path, "create (temporary file)"))?;
+        f.write_all(bytes).map_err(io(path, "write (temporary file)"))?;
+        f.sync_all().map_err(io(path, "fsync (temporary file)"))?;
         drop(f);
-        fs::rename(&tmp, path).map_err(io(path, "rename temporary file onto checkpoint"))
+        fs::rename(&tmp, path).map_err(io(path, "rename the temporary file onto"))
     })();
     if result.is_err() {
         let _ = fs::remove_file(&tmp);

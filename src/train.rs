@@ -155,7 +155,7 @@ pub struct IterationStats {
     pub window: EpisodeWindow,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 struct EpisodeStat {
     ret: f64,
     len: usize,
@@ -164,11 +164,38 @@ struct EpisodeStat {
 }
 
 /// The last [`WINDOW`] finished episodes, summarised as an [`EpisodeWindow`]
-/// (the synchronous trainer's and the actor learner's progress statistics).
-#[derive(Debug, Clone, Default)]
+/// (the synchronous trainer's and the actor learner's progress statistics:
+/// `success_rate`, `mean_return` of `metrics.csv` and the progress line).
+/// It is part of every checkpoint (blob [`RecentEpisodes::BLOB`]), so a
+/// resumed run reports the same window as an uninterrupted one.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct RecentEpisodes(VecDeque<EpisodeStat>);
 
 impl RecentEpisodes {
+    /// Name of the window's blob in a checkpoint.
+    pub const BLOB: &'static str = "recent_episodes";
+
+    /// The window as a checkpoint blob (JSON; floats round-trip exactly).
+    pub fn to_blob(&self) -> Vec<u8> {
+        serde_json::to_vec(&self.0).expect("episode stats serialise")
+    }
+
+    /// The window of a checkpoint: its blob, or an empty window for a
+    /// checkpoint written before the window was saved.
+    pub fn from_checkpoint(ckpt: &Checkpoint) -> Result<Self, TrainError> {
+        match ckpt.blob(Self::BLOB) {
+            None => Ok(Self::default()),
+            Some(b) => {
+                let v: VecDeque<EpisodeStat> = serde_json::from_slice(b)
+                    .map_err(|e| TrainError::Incompatible(format!("recent-episode window does not decode: {e}")))?;
+                if v.len() > WINDOW {
+                    return Err(TrainError::Incompatible(format!("recent-episode window holds {} episodes, at most {WINDOW}", v.len())));
+                }
+                Ok(Self(v))
+            }
+        }
+    }
+
     /// Records a finished episode: its undiscounted return, length, whether it
     /// reached the end, and its final centerline progress (fraction of `L_c`).
     pub fn push(&mut self, episode_return: f64, length: usize, success: bool, progress: f64) {
@@ -211,7 +238,27 @@ pub struct SyncTrainer {
     obs: Vec<f32>,
     counters: Counters,
     recent: RecentEpisodes,
+    /// Episodes finished in the last rollout, for the logs.
+    last_episodes: Vec<EpisodeLog>,
     baseline: Option<BaselineTraining>,
+}
+
+/// A finished episode of a rollout as the logs report it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeLog {
+    /// Env steps of the run when it ended (`env_steps` before the rollout +
+    /// `(k + 1) · envs` for step `k` of the rollout): its TensorBoard step.
+    pub env_steps: u64,
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// Length, steps.
+    pub length: usize,
+    /// Whether it reached the end of the colon.
+    pub success: bool,
+    /// Final centerline progress, fraction of `L_c`.
+    pub progress: f64,
+    /// The paper's metrics of the episode.
+    pub metrics: EpisodeMetrics,
 }
 
 /// Length of the recent-episode window.
@@ -258,6 +305,7 @@ impl SyncTrainer {
             obs: vec![0.0; n * OBS_DIM],
             counters: Counters::default(),
             recent: RecentEpisodes::default(),
+            last_episodes: Vec::new(),
             baseline,
         })
     }
@@ -286,6 +334,7 @@ impl SyncTrainer {
         t.learner = PpoLearner::from_state(&cfg.ppo, cfg.train.envs, ckpt.learner.clone())?;
         t.policy = t.learner.policy();
         t.counters = ckpt.counters;
+        t.recent = RecentEpisodes::from_checkpoint(&ckpt)?;
         let actions = ckpt.rng(ACTIONS_RNG).ok_or_else(|| TrainError::Incompatible("no `actions` RNG stream".into()))?;
         t.act_rng = actions.restore();
         let blob = ckpt.blob(TASKS_BLOB).ok_or_else(|| TrainError::Incompatible("no env states".into()))?;
@@ -312,7 +361,10 @@ impl SyncTrainer {
     /// The complete state at this update boundary.
     pub fn checkpoint(&self) -> Checkpoint {
         let states: Vec<TaskState> = self.tasks.iter().map(NavTask::state).collect();
-        let mut blobs = vec![(TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise"))];
+        let mut blobs = vec![
+            (TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise")),
+            (RecentEpisodes::BLOB.to_string(), self.recent.to_blob()),
+        ];
         if let Some(b) = &self.baseline {
             blobs.push((BASELINE_BLOB.to_string(), serde_json::to_vec(b.state()).expect("baseline state serialises")));
         }
@@ -343,10 +395,11 @@ impl SyncTrainer {
         let mut reward_sum = 0.0f64;
         let mut episodes = 0u64;
         let mut finished = Vec::new();
+        self.last_episodes.clear();
         if let Some(b) = &mut self.baseline {
             b.begin_rollout();
         }
-        for _ in 0..self.cfg.ppo.horizon {
+        for k in 0..self.cfg.ppo.horizon {
             for (e, task) in self.tasks.iter().enumerate() {
                 self.obs[e * OBS_DIM..(e + 1) * OBS_DIM].copy_from_slice(&task.observation());
             }
@@ -370,11 +423,20 @@ impl SyncTrainer {
                 }
                 if let Some(ep) = out.episode {
                     episodes += 1;
-                    finished.push(EpisodeStat {
+                    let stat = EpisodeStat {
                         ret: ep.episode_return,
                         len: ep.length,
                         success: ep.termination.is_success(),
                         progress: ep.final_progress(),
+                    };
+                    finished.push(stat);
+                    self.last_episodes.push(EpisodeLog {
+                        env_steps: self.counters.env_steps + ((k + 1) * n) as u64,
+                        episode_return: stat.ret,
+                        length: stat.len,
+                        success: stat.success,
+                        progress: stat.progress,
+                        metrics: episode_metrics(&ep.record, &self.cfg.eval),
                     });
                 }
             }
@@ -435,6 +497,16 @@ impl SyncTrainer {
     /// The recent-episode window.
     pub fn window(&self) -> EpisodeWindow {
         self.recent.window()
+    }
+
+    /// The envs' tasks (env 0's frame goes to the logs).
+    pub fn tasks(&self) -> &[NavTask] {
+        &self.tasks
+    }
+
+    /// The episodes that ended in the last rollout, in the order they ended.
+    pub fn last_episodes(&self) -> &[EpisodeLog] {
+        &self.last_episodes
     }
 
     /// Env steps, episodes so far.

@@ -4,6 +4,8 @@
 //! without losing learner state, Ctrl-C leaves a resumable checkpoint and a
 //! valid MCAP file that the Python `mcap` reader understands.
 
+mod common;
+
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
@@ -150,25 +152,6 @@ fn bad_runtime_settings_name_the_field() {
     assert!(stderr(&o).contains("env actor 7 does not exist"), "{}", stderr(&o));
 }
 
-/// A Python with the `mcap` reader from PyPI, in a venv under `target/`, or why not.
-fn python_with_mcap() -> Result<PathBuf, String> {
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/py-mcap");
-    let py = venv.join("bin/python");
-    let has = |py: &Path| Command::new(py).args(["-c", "import mcap.reader"]).output().is_ok_and(|o| o.status.success());
-    if has(&py) {
-        return Ok(py);
-    }
-    let o = Command::new("python3").args(["-m", "venv", venv.to_str().unwrap()]).output().map_err(|e| format!("no python3: {e}"))?;
-    if !o.status.success() {
-        return Err(format!("python3 -m venv failed: {}", String::from_utf8_lossy(&o.stderr)));
-    }
-    let o = Command::new(&py).args(["-m", "pip", "install", "--quiet", "mcap==1.*"]).output().map_err(|e| e.to_string())?;
-    if !o.status.success() || !has(&py) {
-        return Err(format!("pip install mcap failed: {}", String::from_utf8_lossy(&o.stderr)));
-    }
-    Ok(py)
-}
-
 #[test]
 fn ctrl_c_leaves_a_resumable_checkpoint_and_a_valid_mcap_file() {
     let d = scratch("sigint");
@@ -200,26 +183,25 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_a_valid_mcap_file() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("resumed"), "{}", stderr(&o));
 
-    let py = match python_with_mcap() {
+    let py = match common::python_tools() {
         Ok(p) => p,
         Err(why) => {
             eprintln!("SKIPPED the Python mcap reader check: {why}");
             return;
         }
     };
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/read_mcap.py");
-    // The interrupted start's log, and the resumed start's in its own file.
+    // The interrupted start's log, and the resumed start's in its own file,
+    // both finished (indexed).
     assert!(out.join("run.2.mcap").is_file());
     for log in ["run.mcap", "run.2.mcap"] {
-    let o = Command::new(&py).arg(&script).arg(out.join(log)).output().unwrap();
-    assert!(o.status.success(), "read_mcap.py {log}: {}{}", String::from_utf8_lossy(&o.stdout), stderr(&o));
-    let report = String::from_utf8_lossy(&o.stdout);
+    let report = common::run_py(&py, "read_mcap.py", &[out.join(log).to_str().unwrap(), "--require-index"]);
     for (topic, schema) in [
         ("/camera/rgb", "foxglove.RawImage"),
         ("/camera/depth", "foxglove.RawImage"),
         ("/camera/target", "foxglove.ImageAnnotations"),
         ("/robot/tip", "foxglove.PoseInFrame"),
         ("/robot/body", "foxglove.PosesInFrame"),
+        ("/colon/scene", "foxglove.SceneUpdate"),
         ("/metrics/update", "colonav.UpdateMetrics"),
         ("/metrics/episode", "colonav.Episode"),
         ("/metrics/runtime", "colonav.RuntimeStats"),

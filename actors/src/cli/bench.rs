@@ -46,49 +46,19 @@ pub struct BenchArgs {
     #[arg(long)]
     only: Option<String>,
     /// Instead: a soak run of this many minutes (2 env actor processes),
-    /// logging memory every 10 s to memory.csv in --soak-dir.
+    /// with faults, logging memory every 10 s to memory.csv in --soak-dir
+    /// (see `colonav::cli::soak`).
     #[arg(long)]
     soak_minutes: Option<f64>,
     /// Run directory of the soak run.
     #[arg(long, default_value = "runs/soak")]
     soak_dir: PathBuf,
-}
-
-/// The soak run: trains until the time is up, then reports memory at the start and end.
-fn soak(base: &ExperimentConfig, minutes: f64, dir: &std::path::Path, m: usize) -> anyhow::Result<()> {
-    let mut cfg = base.clone();
-    cfg.runtime.env_actors = 2;
-    cfg.runtime.isolation = Isolation::Process;
-    cfg.train.envs = 2 * m;
-    fix_minibatch(&mut cfg);
-    let _ = std::fs::remove_dir_all(dir);
-    std::fs::create_dir_all(dir)?;
-    colonav::checkpoint::write_atomic(&dir.join("config.toml"), cfg.to_toml_string().as_bytes())?;
-    let ckpts = CheckpointDir::new(dir.join("checkpoints"), 2)?;
-    let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, cfg.train.envs, derive_seed(cfg.seed, "learner", 0))?;
-    let plan = RunPlan::new(cfg, dir.to_path_buf(), 0, u64::MAX / 2);
-    let mem = dir.join("memory.csv");
-    std::fs::write(&mem, "seconds,supervisor_rss_mib,env_actors_rss_mib\n")?;
-    let opts = SupervisorOptions {
-        quiet: true,
-        stop_after: Some(std::time::Duration::from_secs_f64(minutes * 60.0)),
-        memory_log: Some(mem.clone()),
-        ..Default::default()
-    };
-    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), snapshots: None }, ckpts, opts)?;
-    let text = std::fs::read_to_string(&mem)?;
-    let rows: Vec<&str> = text.lines().skip(1).collect();
-    println!(
-        "soak: {:.1} min, {} updates, {} env steps, {:.0} steps/s; memory (supervisor, env actors MiB) first {} last {}; log {}",
-        s.wall_s / 60.0,
-        s.outcome.updates,
-        s.outcome.counters.env_steps,
-        s.log.sps,
-        rows.first().unwrap_or(&"-"),
-        rows.last().unwrap_or(&"-"),
-        mem.display()
-    );
-    Ok(())
+    /// Soak: SIGKILL one env actor process (in turn) this often, s (0: never).
+    #[arg(long, default_value_t = 300.0)]
+    soak_kill_every_s: f64,
+    /// Soak: SIGUSR1 (a checkpoint) to the run this often, s (0: never).
+    #[arg(long, default_value_t = 60.0)]
+    soak_checkpoint_every_s: f64,
 }
 
 /// Percentile `q` in [0, 1] of `xs` (µs), 0 if empty.
@@ -123,8 +93,18 @@ struct Row {
 /// Runs the benchmark; see the module docs.
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let base = ExperimentConfig::load(&a.config)?;
-    if let Some(min) = a.soak_minutes {
-        return soak(&base, min, &a.soak_dir, a.envs_per_actor);
+    if let Some(minutes) = a.soak_minutes {
+        let secs = |s: f64| (s > 0.0).then(|| std::time::Duration::from_secs_f64(s));
+        return super::soak::run(
+            &base,
+            &super::soak::SoakOptions {
+                minutes,
+                dir: a.soak_dir.clone(),
+                envs_per_actor: a.envs_per_actor,
+                kill_every: secs(a.soak_kill_every_s),
+                checkpoint_every: secs(a.soak_checkpoint_every_s),
+            },
+        );
     }
     let want = |v: &str| a.only.as_deref().is_none_or(|o| o.split(',').any(|x| x.trim() == v));
     let mut rows = Vec::new();
@@ -203,7 +183,7 @@ fn empty_row() -> Row {
 }
 
 /// Keeps `ppo.minibatch_size` a divisor of the batch when the env count changes.
-fn fix_minibatch(cfg: &mut ExperimentConfig) {
+pub(super) fn fix_minibatch(cfg: &mut ExperimentConfig) {
     let batch = cfg.train.envs * cfg.ppo.horizon;
     if batch % cfg.ppo.minibatch_size != 0 {
         cfg.ppo.minibatch_size = (1..=batch).rev().find(|d| batch % d == 0 && *d <= cfg.ppo.minibatch_size).unwrap_or(batch);
@@ -235,7 +215,7 @@ fn actors_run(cfg: &ExperimentConfig, updates: u64) -> anyhow::Result<RunSummary
     let ckpts = CheckpointDir::new(dir.join("checkpoints"), 1)?;
     let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, cfg.train.envs, derive_seed(cfg.seed, "learner", 0))?;
     let plan = RunPlan::new(cfg.clone(), dir.clone(), 0, updates);
-    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), snapshots: None }, ckpts, SupervisorOptions {
+    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None }, ckpts, SupervisorOptions {
         quiet: true,
         ..Default::default()
     })

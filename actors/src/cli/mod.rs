@@ -7,9 +7,11 @@ mod datagen;
 mod depth;
 mod eval;
 mod inspect;
+mod log_recover;
 mod model;
 mod render;
 mod report;
+mod soak;
 mod sweep;
 mod train;
 
@@ -45,6 +47,9 @@ enum Command {
     Eval(eval::EvalArgs),
     /// Show what a checkpoint holds (format, counters, hashes).
     Inspect(inspect::InspectArgs),
+    /// Rewrite the MCAP logs of a run that stopped without closing them
+    /// (crash, kill -9, full disk) into complete, indexed files.
+    LogRecover(log_recover::LogRecoverArgs),
     /// Show what a colon model is (length, radius, triangles, bounding box) and
     /// write a top-down PNG of its mesh and centerline.
     InspectModel(model::InspectModelArgs),
@@ -73,6 +78,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Train(a) => train::run(a),
         Command::Eval(a) => eval::run(a),
         Command::Inspect(a) => inspect::run(a),
+        Command::LogRecover(a) => log_recover::run(a),
         Command::InspectModel(a) => model::inspect(a),
         Command::ExportModel(a) => model::export(a),
         Command::ActorEnv(a) => actor::run(a),

@@ -204,11 +204,11 @@ fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>
         .map_err(pe)
 }
 
-fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+pub(super) fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow::anyhow!("plot: {e:?}")
 }
 
-fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
+pub(super) fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
     let candidates: Vec<PathBuf> = match path {
         Some(p) => vec![p.to_path_buf()],
         None => [
@@ -249,7 +249,7 @@ fn palette(i: usize) -> RGBColor {
 }
 
 /// Encodes an RGB8 buffer as PNG and writes it atomically.
-fn save_png(path: &Path, buf: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
+pub(super) fn save_png(path: &Path, buf: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
     let mut bytes = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut bytes, w, h);

@@ -1,9 +1,15 @@
 //! `colonav train`: a PPO training run of an experiment config.
 //!
 //! Every run directory holds the resolved config (`config.toml`), the seed and
-//! commit (`run.json`), `checkpoints/` and `metrics.csv`; the actor engine
-//! (default) also writes `run.mcap`. `--deterministic` runs the synchronous
-//! single-threaded trainer instead: bitwise reproducible given config and seed.
+//! commit (`run.json`), `checkpoints/`, `metrics.csv` and TensorBoard event
+//! files in `tb/`; the actor engine (default) also writes `run.mcap`.
+//! `--deterministic` runs the synchronous single-threaded trainer instead:
+//! bitwise reproducible given config and seed.
+//!
+//! A resumed run continues the logs where its checkpoint was: `metrics.csv`
+//! and `tb/` are cut back to the checkpoint's update (a run killed after
+//! its last checkpoint had logged further), unfinished MCAP files are
+//! rewritten into indexed ones ([`mcap_log::recover_run_dir`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -21,8 +27,9 @@ use colonav::ppo::PpoLearner;
 use colonav::train::{ACT_DIM, IterationStats, SyncTrainer, derive_seed};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::runtime::metrics_csv::MetricsCsv;
+use crate::runtime::mcap_log;
 use crate::runtime::supervisor::{self, Fault, RunStart, SupervisorOptions};
+use crate::runtime::train_log::{TrainLog, episode_scalars};
 use crate::runtime::{RunPlan, learner};
 
 /// Arguments of `colonav train`.
@@ -161,10 +168,10 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
                 bail!("cannot resume from {}: the config differs from the checkpoint's; changed: {diff}", path.display());
             }
             let plan = RunPlan::new(cfg.clone(), out.clone(), 0, 0);
-            let (learner, counters, snaps) =
+            let (learner, counters, recent, snaps) =
                 learner::restore(&plan, &ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
             eprintln!("resumed {} at update {} ({} env steps)", path.display(), learner.updates(), counters.env_steps);
-            RunStart { learner, counters, snapshots: Some(snaps) }
+            RunStart { learner, counters, recent, snapshots: Some(snaps) }
         }
         None => {
             if ckpts.latest()?.is_some() {
@@ -174,9 +181,10 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
                 );
             }
             let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
-            RunStart { learner, counters: Default::default(), snapshots: None }
+            RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None }
         }
     };
+    mcap_log::recover_run_dir(&out)?;
     write_run_files(&out, &cfg, "actors")?;
     let per_update = (n * cfg.ppo.horizon) as u64;
     let total_updates = a.max_updates.unwrap_or(cfg.train.total_steps.div_ceil(per_update));
@@ -250,7 +258,7 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_position(trainer.updates());
-    let mut csv = MetricsCsv::open(&out.join("metrics.csv"))?;
+    let mut log = TrainLog::open(&out, trainer.updates(), trainer.counters().env_steps)?;
     let started = Instant::now();
     let start_steps = trainer.counters().env_steps;
     let mut best = f64::NEG_INFINITY;
@@ -258,7 +266,20 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     while trainer.updates() < total_updates && !stop.load(Ordering::SeqCst) {
         let it = trainer.iteration()?;
         let sps = (it.env_steps - start_steps) as f64 / started.elapsed().as_secs_f64();
-        csv.write(&it, sps)?;
+        for e in trainer.last_episodes() {
+            log.episode(e.env_steps, episode_scalars(e.episode_return, e.length as f64, e.success, e.progress, &e.metrics));
+        }
+        log.update(&it, sps);
+        if log.image_due() {
+            // Env 0's current frame.
+            let task = &trainer.tasks()[0];
+            let (rgb, depth) = task.frame();
+            let cam = task.env().camera();
+            let (w, h) = (cam.width as usize, cam.height as usize);
+            let t = task.target();
+            let strip = crate::runtime::tensorboard::frame_strip(w, h, rgb, depth, (t.x, t.y));
+            log.image("frames/rgb_depth_target", 3 * w as u32, h as u32, &strip);
+        }
         bar.set_position(it.updates);
         bar.set_message(format!(
             "{:.0} steps/s | return {:.1} | success {:.0}% | progress {:.0}%",
@@ -284,6 +305,7 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         last = Some(it);
     }
     let path = ckpts.save(&trainer.checkpoint(), false)?;
+    log.finish();
     bar.finish_and_clear();
     if stop.load(Ordering::SeqCst) {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");

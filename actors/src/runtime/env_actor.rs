@@ -385,8 +385,12 @@ fn apply_reply(
                     progress,
                 });
                 let metrics = episode_metrics(&fin.record, &cfg.eval);
+                // Env steps of the whole run when the episode ended: the step of its
+                // TensorBoard scalars (the synchronous trainer counts the same way).
+                let n = cfg.train.envs as u64;
+                let env_steps = store.frag.rollout * n * cfg.ppo.horizon as u64 + t as u64 * n;
                 let msg = serde_json::json!({
-                    "kind": "episode", "env": main.env, "return": fin.episode_return, "length": fin.length,
+                    "kind": "episode", "env": main.env, "env_steps": env_steps, "return": fin.episode_return, "length": fin.length,
                     "success": fin.termination.is_success(), "termination": format!("{:?}", fin.termination),
                     "progress": progress, "metrics": metrics,
                 });

@@ -65,10 +65,12 @@ pub struct LearnerOutcome {
 }
 
 /// Runs the learner until the last update (or a drain) is checkpointed.
+#[allow(clippy::too_many_arguments)]
 pub fn run(
     plan: &RunPlan,
     mut learner: PpoLearner,
     mut counters: Counters,
+    mut recent: RecentEpisodes,
     ckpts: &CheckpointDir,
     progress: &LearnerProgress,
     ep: &dyn Endpoint,
@@ -90,7 +92,6 @@ pub fn run(
 
     publish_weights(&learner, &mut *weights_pub)?;
     let mut pending: BTreeMap<u64, Vec<Option<Fragment>>> = BTreeMap::new();
-    let mut recent = RecentEpisodes::default();
     let mut buffer = learner.new_buffer();
     let mut draining = false;
     let mut want_checkpoint = false;
@@ -210,7 +211,7 @@ pub fn run(
         let last = updates >= plan.total_updates;
         let scheduled = updates % cfg.train.checkpoint_every == 0;
         if has_states && (scheduled || last || want_checkpoint || draining) {
-            let ckpt = checkpoint(plan, &learner, counters, &frags)?;
+            let ckpt = checkpoint(plan, &learner, counters, &recent, &frags)?;
             let w = it.window;
             let is_best = w.n > 0 && w.mean_return > best;
             if is_best {
@@ -243,7 +244,7 @@ fn publish_weights(learner: &PpoLearner, publ: &mut dyn Publisher) -> anyhow::Re
 
 /// The run's state after this update: learner, counters, and every env's
 /// state at the rollout boundary (from the fragments, in global env order).
-fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, frags: &[Fragment]) -> anyhow::Result<Checkpoint> {
+fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, recent: &RecentEpisodes, frags: &[Fragment]) -> anyhow::Result<Checkpoint> {
     let mut tasks: Vec<TaskState> = Vec::with_capacity(plan.cfg.train.envs);
     let mut rngs = Vec::with_capacity(plan.cfg.train.envs);
     for f in frags {
@@ -264,6 +265,7 @@ fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, frags: &
             let mut b = vec![
                 (TASKS_BLOB.to_string(), serde_json::to_vec(&tasks)?),
                 (ENGINE_BLOB.to_string(), ENGINE_ACTORS.to_vec()),
+                (RecentEpisodes::BLOB.to_string(), recent.to_blob()),
             ];
             if let Some(d) = colonav::perception::weights_digest(&plan.cfg.nav)? {
                 b.push((colonav::perception::WEIGHTS_BLOB.to_string(), d.into_bytes()));
@@ -273,8 +275,9 @@ fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, frags: &
     })
 }
 
-/// Splits a checkpoint of the actor engine into the learner and each env's snapshot.
-pub fn restore(plan: &RunPlan, ckpt: &Checkpoint) -> anyhow::Result<(PpoLearner, Counters, Vec<EnvSnapshot>)> {
+/// Splits a checkpoint of the actor engine into the learner, the counters,
+/// the recent-episode window and each env's snapshot.
+pub fn restore(plan: &RunPlan, ckpt: &Checkpoint) -> anyhow::Result<(PpoLearner, Counters, RecentEpisodes, Vec<EnvSnapshot>)> {
     match ckpt.blob(ENGINE_BLOB) {
         Some(e) if e == ENGINE_ACTORS => {}
         _ => anyhow::bail!(
@@ -299,5 +302,6 @@ pub fn restore(plan: &RunPlan, ckpt: &Checkpoint) -> anyhow::Result<(PpoLearner,
             Ok(EnvSnapshot { task, rng })
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    Ok((learner, ckpt.counters, snaps))
+    let recent = RecentEpisodes::from_checkpoint(ckpt)?;
+    Ok((learner, ckpt.counters, recent, snaps))
 }

@@ -2,13 +2,44 @@
 //! messages with JSON-schema schemas — Foxglove's `foxglove.RawImage` for
 //! RGB and depth frames, `foxglove.PoseInFrame` / `foxglove.PosesInFrame`
 //! for the robot tip and body, `foxglove.ImageAnnotations` for the
-//! navigation target, and colonav's own schemas for scalar metrics and
-//! episodes. Chunks are zstd-compressed on the calling thread.
+//! navigation target, `foxglove.SceneUpdate` for the colon (centerline and
+//! wall rings), and colonav's own schemas for scalar metrics and episodes.
+//! Chunks are zstd-compressed on the calling thread. 3-D topics are in
+//! metres in the frame `colon` (the simulator's mm / 1000), as Foxglove's
+//! 3D panel expects.
+//!
+//! # Crash safety
+//!
+//! A `kill -9` or a power cut at any moment leaves a file the reference
+//! readers open, holding every message up to the last completed chunk:
+//!
+//! 1. A chunk is built in memory and reaches the file only when it is
+//!    complete, in one positioned write together with its message indexes
+//!    and a *provisional end* (`DataEnd` + a `Footer` without summary +
+//!    magic, [`PROVISIONAL_END`]). Between two chunks the file is therefore
+//!    a valid MCAP file without a summary section; readers then read it
+//!    linearly (Python `mcap`'s `make_reader(..).iter_messages()` does so by
+//!    itself). The next chunk overwrites the provisional end.
+//! 2. A chunk is closed once its oldest message is [`CHUNK_MAX_AGE`] old
+//!    (the logger calls [`McapLog::tick`] at least every 200 ms) or it holds
+//!    [`CHUNK_MAX_BYTES`], so a crash loses at most about a second of log.
+//! 3. A clean stop ([`McapLog::finish`], also on drop) writes the summary
+//!    and index. [`recover`] (run by `--resume` and `colonav log-recover`)
+//!    rewrites an unfinished file — provisional, or torn by a crash inside
+//!    the one write of step 1 — into a complete indexed one, keeping every
+//!    message that still decodes.
+//! 4. When a write fails (disk full, `RLIMIT_FSIZE`), the file is cut back
+//!    to its last good state and every later write fails at once: the
+//!    caller drops log data, the file stays readable.
 
 use std::collections::BTreeMap;
 use std::fs::File;
-use std::io::BufWriter;
-use std::path::Path;
+use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use base64::Engine as _;
@@ -21,19 +52,56 @@ pub const CHANNELS: &[(&str, &str)] = &[
     ("/camera/target", "foxglove.ImageAnnotations"),
     ("/robot/tip", "foxglove.PoseInFrame"),
     ("/robot/body", "foxglove.PosesInFrame"),
+    ("/colon/scene", "foxglove.SceneUpdate"),
     ("/metrics/update", "colonav.UpdateMetrics"),
     ("/metrics/episode", "colonav.Episode"),
     ("/metrics/runtime", "colonav.RuntimeStats"),
 ];
 
+/// The longest a message waits in an open chunk before the chunk is written.
+pub const CHUNK_MAX_AGE: Duration = Duration::from_secs(1);
+/// A chunk is closed early once it holds this many bytes (uncompressed).
+pub const CHUNK_MAX_BYTES: u64 = 4 << 20;
+
+/// The MCAP magic bytes that open and close every file.
+const MAGIC: [u8; 8] = [0x89, b'M', b'C', b'A', b'P', 0x30, b'\r', b'\n'];
+/// Opcodes of the records the provisional end is made of (MCAP spec).
+const OP_FOOTER: u8 = 0x02;
+const OP_DATA_END: u8 = 0x0F;
+/// Length of a `Footer` record plus the end magic: opcode, length, body (20 bytes), magic.
+const FOOTER_AND_MAGIC: usize = 1 + 8 + 20 + 8;
+
+/// The end of an unfinished file: `DataEnd` (data CRC 0 = not computed),
+/// `Footer` with `summary_start = 0` (no summary section) and the magic.
+pub const PROVISIONAL_END: [u8; 50] = {
+    let mut b = [0u8; 50];
+    b[0] = OP_DATA_END;
+    b[1] = 4; // record length 4: the u32 data section CRC
+    b[13] = OP_FOOTER;
+    b[14] = 20; // record length 20: summary_start, summary_offset_start, summary_crc
+    let mut i = 0;
+    while i < 8 {
+        b[42 + i] = MAGIC[i];
+        i += 1;
+    }
+    b
+};
+
 fn time_schema() -> Value {
     json!({"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0}, "nsec": {"type": "integer", "minimum": 0}}})
 }
 
+fn vec3_schema() -> Value {
+    json!({"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}})
+}
+
 fn pose_schema() -> Value {
-    let vec3 = json!({"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}}});
     let quat = json!({"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}, "z": {"type": "number"}, "w": {"type": "number"}}});
-    json!({"type": "object", "properties": {"position": vec3, "orientation": quat}})
+    json!({"type": "object", "properties": {"position": vec3_schema(), "orientation": quat}})
+}
+
+fn color_schema() -> Value {
+    json!({"type": "object", "properties": {"r": {"type": "number"}, "g": {"type": "number"}, "b": {"type": "number"}, "a": {"type": "number"}}})
 }
 
 /// The JSON schema of `name` (Foxglove's published field layout for the `foxglove.*` ones).
@@ -62,9 +130,31 @@ pub fn schema(name: &str) -> Value {
             "properties": {"points": {"type": "array", "items": {"type": "object", "properties": {
                 "timestamp": t, "type": {"type": "integer"},
                 "points": {"type": "array", "items": {"type": "object", "properties": {"x": {"type": "number"}, "y": {"type": "number"}}}},
-                "outline_color": {"type": "object"}, "thickness": {"type": "number"}
+                "outline_color": color_schema(), "thickness": {"type": "number"}
             }}}}
         }),
+        "foxglove.SceneUpdate" => {
+            let line = json!({"type": "object", "properties": {
+                "type": {"type": "integer"}, "pose": pose_schema(), "thickness": {"type": "number"},
+                "scale_invariant": {"type": "boolean"}, "points": {"type": "array", "items": vec3_schema()},
+                "color": color_schema(), "colors": {"type": "array", "items": color_schema()},
+                "indices": {"type": "array", "items": {"type": "integer"}}
+            }});
+            let any = json!({"type": "array", "items": {"type": "object"}});
+            json!({
+                "title": "foxglove.SceneUpdate", "type": "object",
+                "properties": {
+                    "deletions": any,
+                    "entities": {"type": "array", "items": {"type": "object", "properties": {
+                        "timestamp": t, "frame_id": {"type": "string"}, "id": {"type": "string"},
+                        "lifetime": time_schema(), "frame_locked": {"type": "boolean"},
+                        "metadata": any, "arrows": any, "cubes": any, "spheres": any, "cylinders": any,
+                        "lines": {"type": "array", "items": line},
+                        "triangles": any, "texts": any, "models": any
+                    }}}
+                }
+            })
+        }
         other => json!({"title": other, "type": "object", "additionalProperties": true}),
     }
 }
@@ -83,24 +173,132 @@ pub fn raw_image(ns: u64, frame_id: &str, width: u32, height: u32, encoding: &st
     })
 }
 
+/// The file under an [`mcap::Writer`]: collects the writer's bytes and puts
+/// them on disk only when the writer flushes (a chunk is complete), in one
+/// positioned write followed by [`PROVISIONAL_END`] — or, once `closing` is
+/// set (the writer is finishing the file), without it.
+struct ChunkCommitFile {
+    file: File,
+    /// Bytes of the writer's stream that are on disk.
+    committed: u64,
+    /// Bytes of the writer's stream not yet on disk.
+    pending: Vec<u8>,
+    closing: Arc<AtomicBool>,
+    /// Set by a failed write: the file was restored to its last good state
+    /// and nothing more is written.
+    broken: bool,
+    /// Largest file size writes may reach (a simulated `RLIMIT_FSIZE` for the tests).
+    size_limit: u64,
+}
+
+impl ChunkCommitFile {
+    fn broken_error() -> io::Error {
+        io::Error::other("an earlier write failed; the log file is closed")
+    }
+
+    /// Writes the pending bytes at `offset`, as far as `size_limit` allows.
+    fn write_at(&self, offset: u64) -> io::Result<()> {
+        let room = self.size_limit.saturating_sub(offset) as usize;
+        if room < self.pending.len() {
+            self.file.write_all_at(&self.pending[..room], offset)?;
+            return Err(io::Error::from_raw_os_error(27)); // EFBIG, as RLIMIT_FSIZE gives
+        }
+        self.file.write_all_at(&self.pending, offset)
+    }
+
+    /// Puts the pending bytes on disk (see the type's docs).
+    fn commit(&mut self) -> io::Result<()> {
+        if self.broken {
+            return Err(Self::broken_error());
+        }
+        let closing = self.closing.load(Ordering::SeqCst);
+        let data_len = self.pending.len() as u64;
+        if !closing {
+            self.pending.extend_from_slice(&PROVISIONAL_END);
+        }
+        let mut result = self.write_at(self.committed);
+        if result.is_ok() && closing {
+            result = self.file.set_len(self.committed + data_len).and_then(|()| self.file.sync_data());
+        }
+        match result {
+            Ok(()) => {
+                self.committed += data_len;
+                self.pending.clear();
+                Ok(())
+            }
+            Err(e) => {
+                // Back to the last good state: what was on disk before this write.
+                self.broken = true;
+                self.pending = Vec::new();
+                let _ = self.file.set_len(self.committed);
+                if self.committed > 0 {
+                    let _ = self.file.write_all_at(&PROVISIONAL_END, self.committed);
+                }
+                Err(e)
+            }
+        }
+    }
+}
+
+impl Write for ChunkCommitFile {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        if self.broken {
+            return Err(Self::broken_error());
+        }
+        self.pending.extend_from_slice(buf);
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        self.commit()
+    }
+}
+
+impl Seek for ChunkCommitFile {
+    /// Only reports the position: the writer runs with seeking disabled.
+    fn seek(&mut self, pos: SeekFrom) -> io::Result<u64> {
+        let here = self.committed + self.pending.len() as u64;
+        match pos {
+            SeekFrom::Current(0) | SeekFrom::End(0) => Ok(here),
+            SeekFrom::Start(p) if p == here => Ok(here),
+            _ => Err(io::Error::new(io::ErrorKind::Unsupported, "the MCAP log file is append-only")),
+        }
+    }
+}
+
 /// The run log writer.
 pub struct McapLog {
-    writer: mcap::Writer<BufWriter<File>>,
+    writer: mcap::Writer<ChunkCommitFile>,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
+    /// When the oldest message of the open chunk was written.
+    chunk_opened: Option<Instant>,
+    closing: Arc<AtomicBool>,
+    path: PathBuf,
 }
 
 impl McapLog {
-    /// Creates `path` with every channel of [`CHANNELS`] declared.
+    /// Creates `path` with every channel of [`CHANNELS`] declared; the file
+    /// is a valid (empty) MCAP file from this moment on.
     pub fn create(path: &Path) -> anyhow::Result<Self> {
-        let file = File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
+        Self::create_limited(path, u64::MAX)
+    }
+
+    /// [`McapLog::create`] with writes failing beyond `size_limit` bytes (tests).
+    fn create_limited(path: &Path, size_limit: u64) -> anyhow::Result<Self> {
+        let file = File::create(path).with_context(|| format!("{}: cannot create", path.display()))?;
+        let closing = Arc::new(AtomicBool::new(false));
+        let sink = ChunkCommitFile { file, committed: 0, pending: Vec::new(), closing: Arc::clone(&closing), broken: false, size_limit };
         let opts = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // zstd would otherwise spawn a thread per core.
             .compression_threads(0)
+            // Chunks are built in memory and written whole (see the module docs).
+            .disable_seeking(true)
+            .chunk_size(Some(CHUNK_MAX_BYTES))
             .profile("")
             .library(concat!("colonav ", env!("CARGO_PKG_VERSION")));
-        let mut writer = opts.create(BufWriter::new(file)).context("cannot start the MCAP file")?;
+        let mut writer = mcap::Writer::with_options(sink, opts).with_context(|| format!("{}: cannot start the MCAP file", path.display()))?;
         let mut schemas: BTreeMap<&str, u16> = BTreeMap::new();
         let mut channels = BTreeMap::new();
         for &(topic, name) in CHANNELS {
@@ -115,7 +313,13 @@ impl McapLog {
             let id = writer.add_channel(schema_id, topic, "json", &BTreeMap::new())?;
             channels.insert(topic, id);
         }
-        Ok(Self { writer, channels, sequence: 0 })
+        writer.flush().with_context(|| format!("{}: cannot write", path.display()))?;
+        Ok(Self { writer, channels, sequence: 0, chunk_opened: None, closing, path: path.to_path_buf() })
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
     }
 
     /// Writes `msg` on `topic` (one of [`CHANNELS`]) at time `ns`.
@@ -123,13 +327,299 @@ impl McapLog {
         let channel_id = *self.channels.get(topic).with_context(|| format!("MCAP: unknown topic {topic}"))?;
         self.sequence += 1;
         let header = mcap::records::MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns };
-        self.writer.write_to_known_channel(&header, msg.to_string().as_bytes())?;
+        self.writer
+            .write_to_known_channel(&header, msg.to_string().as_bytes())
+            .with_context(|| format!("{}: cannot write", self.path.display()))?;
+        self.chunk_opened.get_or_insert_with(Instant::now);
+        self.tick()
+    }
+
+    /// Writes the open chunk if its oldest message is [`CHUNK_MAX_AGE`] old.
+    pub fn tick(&mut self) -> anyhow::Result<()> {
+        if self.chunk_opened.is_some_and(|t| t.elapsed() >= CHUNK_MAX_AGE) {
+            self.flush()?;
+        }
         Ok(())
+    }
+
+    /// Writes the open chunk now.
+    pub fn flush(&mut self) -> anyhow::Result<()> {
+        self.chunk_opened = None;
+        self.writer.flush().with_context(|| format!("{}: cannot write", self.path.display()))
     }
 
     /// Writes the summary and index; the file is then complete.
     pub fn finish(mut self) -> anyhow::Result<()> {
-        self.writer.finish().context("cannot finish the MCAP file")?;
+        self.closing.store(true, Ordering::SeqCst);
+        self.writer.finish().with_context(|| format!("{}: cannot finish the MCAP file", self.path.display()))?;
         Ok(())
+    }
+}
+
+impl Drop for McapLog {
+    /// The writer's own drop finishes the file; it must do so without a provisional end.
+    fn drop(&mut self) {
+        self.closing.store(true, Ordering::SeqCst);
+    }
+}
+
+/// Whether `path` is a complete MCAP file: it ends in a footer that points
+/// to a summary section (an unfinished file has a provisional end or none).
+pub fn is_complete(path: &Path) -> io::Result<bool> {
+    let mut f = File::open(path)?;
+    let len = f.metadata()?.len();
+    if len < (MAGIC.len() + FOOTER_AND_MAGIC) as u64 {
+        return Ok(false);
+    }
+    let mut tail = [0u8; FOOTER_AND_MAGIC];
+    f.seek(SeekFrom::End(-(FOOTER_AND_MAGIC as i64)))?;
+    f.read_exact(&mut tail)?;
+    let summary_start = u64::from_le_bytes(tail[9..17].try_into().expect("8 bytes"));
+    Ok(tail[0] == OP_FOOTER && tail[29..] == MAGIC && summary_start != 0)
+}
+
+/// What [`recover`] did to an unfinished file.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Recovered {
+    /// Messages kept.
+    pub messages: u64,
+    /// Why reading stopped before the file's end, if it did (a torn tail).
+    pub stopped_at: Option<String>,
+}
+
+/// Rewrites an unfinished MCAP file into a complete, indexed one (temporary
+/// file + rename), keeping every channel and every message that decodes, in
+/// order; stops at the first record that does not (a tail torn by a crash).
+/// Returns `None` when the file is complete already. Memory stays within a
+/// chunk: the file is streamed.
+pub fn recover(path: &Path) -> anyhow::Result<Option<Recovered>> {
+    if is_complete(path).with_context(|| format!("{}: cannot read", path.display()))? {
+        return Ok(None);
+    }
+    let file = File::open(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.recover-{}", std::process::id()));
+    let result = (|| -> anyhow::Result<Recovered> {
+        let out = File::create(&tmp).with_context(|| format!("{}: cannot create", tmp.display()))?;
+        let opts = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .compression_threads(0)
+            .profile("")
+            .library(concat!("colonav ", env!("CARGO_PKG_VERSION"), " (recovered)"));
+        let mut writer = opts.create(BufWriter::new(out))?;
+        // A provisional end stops the data section at its DataEnd; a torn tail ends in an error.
+        let read_opts = mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true);
+        let mut reader = mcap::io::MessageReader::new_with_options(BufReader::new(file), read_opts);
+        let mut messages = 0u64;
+        let mut stopped_at = None;
+        for m in reader.by_ref() {
+            match m {
+                Ok(m) => {
+                    writer.write(&m)?;
+                    messages += 1;
+                }
+                Err(e) => {
+                    stopped_at = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        // Channels without messages (e.g. no episode had ended) are kept too.
+        for id in 1..=1024u16 {
+            if let Some(ch) = reader.get_channel(id) {
+                let schema_id = match &ch.schema {
+                    Some(s) => writer.add_schema(&s.name, &s.encoding, &s.data)?,
+                    None => 0,
+                };
+                writer.add_channel(schema_id, &ch.topic, &ch.message_encoding, &ch.metadata)?;
+            }
+        }
+        writer.finish()?;
+        let out = writer.into_inner().into_inner().map_err(|e| e.into_error())?;
+        out.sync_all()?;
+        Ok(Recovered { messages, stopped_at })
+    })();
+    match result {
+        Ok(r) => {
+            std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace with the recovered file", path.display()))?;
+            Ok(Some(r))
+        }
+        Err(e) => {
+            let _ = std::fs::remove_file(&tmp);
+            Err(e.context(format!("{}: cannot recover", path.display())))
+        }
+    }
+}
+
+/// The `run*.mcap` files of a run directory, in name order.
+pub fn run_logs(run_dir: &Path) -> io::Result<Vec<PathBuf>> {
+    let mut out: Vec<PathBuf> = match std::fs::read_dir(run_dir) {
+        Ok(rd) => rd
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| {
+                let n = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+                n.starts_with("run") && n.ends_with(".mcap")
+            })
+            .collect(),
+        Err(e) if e.kind() == io::ErrorKind::NotFound => Vec::new(),
+        Err(e) => return Err(e),
+    };
+    out.sort();
+    Ok(out)
+}
+
+/// [`recover`] for every unfinished `run*.mcap` of `run_dir`; one line per
+/// file rewritten on stderr. Returns the files rewritten.
+pub fn recover_run_dir(run_dir: &Path) -> anyhow::Result<Vec<(PathBuf, Recovered)>> {
+    let mut done = Vec::new();
+    for p in run_logs(run_dir).with_context(|| format!("{}: cannot list", run_dir.display()))? {
+        if let Some(r) = recover(&p)? {
+            eprintln!(
+                "recovered {}: {} messages{} (the run had stopped without closing it)",
+                p.display(),
+                r.messages,
+                r.stopped_at.as_ref().map_or(String::new(), |e| format!(", torn tail dropped: {e}"))
+            );
+            done.push((p, r));
+        }
+    }
+    Ok(done)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("colonav-mcap-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    /// Messages per topic, read with the crate's strict in-memory reader.
+    fn read_all(path: &Path) -> mcap::McapResult<BTreeMap<String, u64>> {
+        let bytes = std::fs::read(path).unwrap();
+        let mut counts = BTreeMap::new();
+        for m in mcap::MessageStream::new(&bytes)? {
+            *counts.entry(m?.channel.topic.clone()).or_insert(0) += 1;
+        }
+        Ok(counts)
+    }
+
+    fn metric(i: u64) -> Value {
+        json!({"timestamp": stamp(i), "i": i, "pad": "x".repeat(200)})
+    }
+
+    #[test]
+    fn the_provisional_end_is_a_data_end_and_an_empty_footer() {
+        assert_eq!(&PROVISIONAL_END[..13], &[OP_DATA_END, 4, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
+        assert_eq!(PROVISIONAL_END[13], OP_FOOTER);
+        assert_eq!(u64::from_le_bytes(PROVISIONAL_END[14..22].try_into().unwrap()), 20);
+        assert!(PROVISIONAL_END[22..42].iter().all(|&b| b == 0), "summary_start, summary_offset_start, crc = 0");
+        assert_eq!(PROVISIONAL_END[42..], MAGIC);
+    }
+
+    #[test]
+    fn an_abandoned_log_holds_every_flushed_chunk_and_recovers_to_a_complete_file() {
+        let d = scratch("abandon");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        assert!(!is_complete(&path).unwrap());
+        assert_eq!(read_all(&path).unwrap().values().sum::<u64>(), 0, "empty but valid from the start");
+        for i in 0..30 {
+            log.write("/metrics/update", i, &metric(i)).unwrap();
+        }
+        log.flush().unwrap();
+        for i in 30..40 {
+            log.write("/metrics/update", i, &metric(i)).unwrap();
+        }
+        // A crash: no finish, no drop. The ten messages of the open chunk are lost.
+        std::mem::forget(log);
+        assert_eq!(read_all(&path).unwrap()["/metrics/update"], 30);
+        let r = recover(&path).unwrap().expect("unfinished");
+        assert_eq!(r, Recovered { messages: 30, stopped_at: None });
+        assert!(is_complete(&path).unwrap());
+        let bytes = std::fs::read(&path).unwrap();
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("indexed");
+        assert_eq!(summary.channels.len(), CHANNELS.len(), "channels without messages are kept");
+        assert_eq!(read_all(&path).unwrap()["/metrics/update"], 30);
+        assert_eq!(recover(&path).unwrap(), None, "a complete file is left alone");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn chunks_are_closed_after_at_most_a_second() {
+        let d = scratch("age");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        log.write("/metrics/update", 1, &metric(1)).unwrap();
+        assert_eq!(read_all(&path).unwrap().values().sum::<u64>(), 0);
+        std::thread::sleep(CHUNK_MAX_AGE + Duration::from_millis(50));
+        log.tick().unwrap();
+        assert_eq!(read_all(&path).unwrap()["/metrics/update"], 1);
+        log.finish().unwrap();
+        assert!(is_complete(&path).unwrap());
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_torn_tail_is_dropped_and_every_earlier_chunk_kept() {
+        let d = scratch("torn");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        let mut boundaries = Vec::new();
+        for c in 0..5u64 {
+            for i in 0..20 {
+                log.write("/metrics/episode", c * 20 + i, &metric(c * 20 + i)).unwrap();
+            }
+            log.flush().unwrap();
+            boundaries.push(std::fs::metadata(&path).unwrap().len() - PROVISIONAL_END.len() as u64);
+        }
+        std::mem::forget(log);
+        let full = std::fs::read(&path).unwrap();
+        // Cut inside the last chunk's write, then garble the cut: what a crash
+        // inside that one write could leave.
+        for cut in [boundaries[3] + 7, boundaries[3] + 200, boundaries[4] + 10] {
+            let mut torn = full[..cut as usize].to_vec();
+            torn.extend_from_slice(&[0xAB; 40]);
+            std::fs::write(&path, &torn).unwrap();
+            let r = recover(&path).unwrap().expect("unfinished");
+            assert!(r.messages >= 80, "cut at {cut}: {r:?}");
+            assert!(r.stopped_at.is_some(), "cut at {cut}: the tail is reported");
+            assert!(is_complete(&path).unwrap());
+            assert!(read_all(&path).unwrap()["/metrics/episode"] >= 80);
+        }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_failed_write_leaves_the_last_good_file_and_refuses_more() {
+        let d = scratch("fail");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create_limited(&path, 6_000).unwrap();
+        let mut good = Vec::new();
+        let mut failed_at = None;
+        for i in 0..200 {
+            log.write("/metrics/update", i, &metric(i)).unwrap();
+            if i % 5 == 4 {
+                match log.flush() {
+                    Ok(()) => good = std::fs::read(&path).unwrap(),
+                    Err(e) => {
+                        assert!(format!("{e:#}").contains("run.mcap: cannot write"), "{e:#}");
+                        failed_at = Some(i);
+                        break;
+                    }
+                }
+            }
+        }
+        let failed_at = failed_at.expect("the limit is reached");
+        assert!(!good.is_empty());
+        assert!(log.write("/metrics/update", 999, &metric(999)).is_err() || log.flush().is_err(), "later writes fail at once");
+        drop(log);
+        assert_eq!(std::fs::read(&path).unwrap(), good, "the file is as it was after the last good chunk");
+        assert_eq!(read_all(&path).unwrap()["/metrics/update"], failed_at - 4);
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

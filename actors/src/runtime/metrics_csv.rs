@@ -1,40 +1,140 @@
-//! `metrics.csv` of a run: one row per PPO update, the same columns for both engines.
+//! `metrics.csv` of a run: one row per PPO update, the same columns for both
+//! engines (and the same values as the `train/*` TensorBoard scalars,
+//! [`update_scalars`]).
+//!
+//! A resumed run first cuts the file back to the checkpoint's update
+//! ([`MetricsCsv::open_at`]), so every update appears once, in order, even
+//! when the run that wrote it died after its last checkpoint; each row is
+//! written with one `write`, and a row torn by a crash is dropped then too.
 
 use std::fs::OpenOptions;
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use colonav::train::IterationStats;
 
-/// `metrics.csv`: one row per PPO update, appended (a resumed run continues the file).
+/// The columns after `update, env_steps` with their values for one update:
+/// the `train/<column>` TensorBoard scalars, keyed by env steps.
+pub fn update_scalars(it: &IterationStats, sps: f64) -> [(&'static str, f64); 16] {
+    let (w, u, r) = (&it.window, &it.update, &it.rollout);
+    [
+        ("episodes", it.episodes as f64),
+        ("steps_per_s", sps),
+        ("mean_return", w.mean_return),
+        ("mean_length", w.mean_length),
+        ("success_rate", w.success_rate),
+        ("progress", w.mean_progress),
+        ("mean_reward", r.mean_reward),
+        ("pg_loss", u.pg_loss as f64),
+        ("v_loss", u.v_loss as f64),
+        ("entropy", u.entropy as f64),
+        ("kl", u.kl as f64),
+        ("clip_frac", u.clip_frac as f64),
+        ("lr", u.lr as f64),
+        ("explained_variance", u.explained_variance as f64),
+        ("rollout_s", r.wall_s),
+        ("update_s", u.wall_s),
+    ]
+}
+
+/// `metrics.csv`: one row per PPO update, appended.
 pub struct MetricsCsv {
     file: std::fs::File,
+    path: PathBuf,
 }
 
 impl MetricsCsv {
     /// The column names.
     pub const HEADER: &'static str = "update,env_steps,episodes,steps_per_s,mean_return,mean_length,success_rate,progress,mean_reward,pg_loss,v_loss,entropy,kl,clip_frac,lr,explained_variance,rollout_s,update_s";
 
-    /// Opens (appends to) `path`, writing the header if the file is new.
-    pub fn open(path: &Path) -> anyhow::Result<Self> {
-        let new = !path.exists();
-        let mut file = OpenOptions::new().create(true).append(true).open(path).with_context(|| format!("cannot open {}", path.display()))?;
-        if new {
-            writeln!(file, "{}", Self::HEADER)?;
+    /// Opens `path` for a run at `updates` updates: rows past that update
+    /// and a row torn by a crash are dropped first (atomically; a fresh run
+    /// passes 0 and starts from the header). A file with other columns (an
+    /// older build's) is kept as `metrics.csv.old`.
+    pub fn open_at(path: &Path, updates: u64) -> anyhow::Result<Self> {
+        let kept = Self::rows_up_to(path, updates)?;
+        let mut text = String::with_capacity(Self::HEADER.len() + 1 + kept.iter().map(|l| l.len() + 1).sum::<usize>());
+        text.push_str(Self::HEADER);
+        text.push('\n');
+        for l in &kept {
+            text.push_str(l);
+            text.push('\n');
         }
-        Ok(Self { file })
+        colonav::checkpoint::write_atomic(path, text.as_bytes())?;
+        let file = OpenOptions::new().append(true).open(path).with_context(|| format!("{}: cannot open", path.display()))?;
+        Ok(Self { file, path: path.to_path_buf() })
     }
 
-    /// Appends the row of one update.
+    /// The complete rows of `path` (same header) with `update ≤ updates`.
+    fn rows_up_to(path: &Path, updates: u64) -> anyhow::Result<Vec<String>> {
+        let text = match std::fs::read_to_string(path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+            Err(e) => return Err(e).with_context(|| format!("{}: cannot read", path.display())),
+        };
+        let mut lines = text.split_inclusive('\n');
+        if lines.next().map(str::trim_end) != Some(Self::HEADER) {
+            let old = path.with_extension("csv.old");
+            std::fs::rename(path, &old).with_context(|| format!("{}: cannot rename to {}", path.display(), old.display()))?;
+            eprintln!("{} has other columns than this build writes; kept as {}", path.display(), old.display());
+            return Ok(Vec::new());
+        }
+        let columns = Self::HEADER.split(',').count();
+        Ok(lines
+            .filter(|l| l.ends_with('\n'))
+            .map(str::trim_end)
+            .filter(|l| l.split(',').count() == columns)
+            .filter(|l| l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u >= 1 && u <= updates))
+            .map(str::to_string)
+            .collect())
+    }
+
+    /// The file.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Appends the row of one update, in one write.
     pub fn write(&mut self, it: &IterationStats, sps: f64) -> anyhow::Result<()> {
         let (w, u, r) = (&it.window, &it.update, &it.rollout);
-        writeln!(
-            self.file,
-            "{},{},{},{:.1},{:.4},{:.1},{:.4},{:.4},{:.5},{:.5},{:.5},{:.4},{:.5},{:.4},{:.3e},{:.4},{:.3},{:.3}",
+        let row = format!(
+            "{},{},{},{:.1},{:.4},{:.1},{:.4},{:.4},{:.5},{:.5},{:.5},{:.4},{:.5},{:.4},{:.3e},{:.4},{:.3},{:.3}\n",
             it.updates, it.env_steps, it.episodes, sps, w.mean_return, w.mean_length, w.success_rate, w.mean_progress, r.mean_reward,
             u.pg_loss, u.v_loss, u.entropy, u.kl, u.clip_frac, u.lr, u.explained_variance, r.wall_s, u.wall_s
-        )?;
-        Ok(())
+        );
+        self.file.write_all(row.as_bytes()).with_context(|| format!("{}: cannot write", self.path.display()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn open_at_keeps_complete_rows_up_to_the_checkpoint() {
+        let d = std::env::temp_dir().join(format!("colonav-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let p = d.join("metrics.csv");
+        let row = |u: u64| format!("{u},{}{}", u * 64, ",0".repeat(16));
+        let mut text = format!("{}\n", MetricsCsv::HEADER);
+        for u in 1..=7 {
+            text.push_str(&row(u));
+            text.push('\n');
+        }
+        text.push_str("8,512,0,0"); // torn by a crash
+        std::fs::write(&p, &text).unwrap();
+        drop(MetricsCsv::open_at(&p, 5).unwrap());
+        let got = std::fs::read_to_string(&p).unwrap();
+        let want: String = std::iter::once(MetricsCsv::HEADER.to_string()).chain((1..=5).map(row)).map(|l| l + "\n").collect();
+        assert_eq!(got, want);
+        drop(MetricsCsv::open_at(&p, 0).unwrap());
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), format!("{}\n", MetricsCsv::HEADER), "a fresh run starts over");
+        // Another header (an older build's columns): kept aside, not mixed in.
+        std::fs::write(&p, "update,other\n1,2\n").unwrap();
+        drop(MetricsCsv::open_at(&p, 9).unwrap());
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), format!("{}\n", MetricsCsv::HEADER));
+        assert_eq!(std::fs::read_to_string(d.join("metrics.csv.old")).unwrap(), "update,other\n1,2\n");
+        let _ = std::fs::remove_dir_all(&d);
     }
 }

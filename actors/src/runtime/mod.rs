@@ -17,6 +17,8 @@ pub mod mcap_log;
 pub mod metrics_csv;
 pub mod perception;
 pub mod supervisor;
+pub mod tensorboard;
+pub mod train_log;
 pub mod transport;
 pub mod wire;
 

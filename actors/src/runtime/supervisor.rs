@@ -49,6 +49,22 @@ pub struct SupervisorOptions {
     pub stop_after: Option<Duration>,
     /// Append `seconds,rss_mib` of this process (and env actor processes) every 10 s here.
     pub memory_log: Option<PathBuf>,
+    /// Faults on a timer (soak runs).
+    pub chaos: Option<Chaos>,
+}
+
+/// Faults injected on a timer by the supervisor (`colonav bench --soak-minutes`):
+/// each is the real thing, not a simulation, and is appended to `log` as
+/// `seconds,event,detail`.
+#[derive(Debug, Clone, Default)]
+pub struct Chaos {
+    /// `SIGKILL` to one env actor process (round robin) this often; needs
+    /// `runtime.isolation = "process"`.
+    pub kill_env_every: Option<Duration>,
+    /// `SIGUSR1` to this process (a checkpoint at the next rollout) this often.
+    pub usr1_every: Option<Duration>,
+    /// The fault log (CSV).
+    pub log: Option<PathBuf>,
 }
 
 /// Resident set size of process `pid` in MiB (Linux `/proc`), 0 if unknown.
@@ -65,6 +81,8 @@ pub struct RunStart {
     pub learner: PpoLearner,
     /// Counters so far.
     pub counters: Counters,
+    /// The recent-episode window (restored on resume).
+    pub recent: colonav::train::RecentEpisodes,
     /// Every env's state, when resuming.
     pub snapshots: Option<Vec<EnvSnapshot>>,
 }
@@ -148,12 +166,12 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let (out_tx, out_rx) = mpsc::channel::<LearnerOutcome>();
     let learner_handle = {
         let (plan, t, ready, progress) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone(), Arc::clone(&progress));
-        let (l, counters) = (start.learner, start.counters);
+        let (l, counters, recent) = (start.learner, start.counters, start.recent);
         spawn(
             "learner",
             Box::new(move || {
                 let ep = t.endpoint(ActorId::Learner)?;
-                let out = learner::run(&plan, l, counters, &ckpts, &progress, &*ep, &mut || {
+                let out = learner::run(&plan, l, counters, recent, &ckpts, &progress, &*ep, &mut || {
                     let _ = ready.send(ActorId::Learner);
                 })?;
                 let _ = out_tx.send(out);
@@ -194,7 +212,34 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
         let mut sigusr1 = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1())?;
         let mut tick = tokio::time::interval(Duration::from_millis(100));
         let mut last_mem = Instant::now() - Duration::from_secs(60);
+        let (mut last_kill, mut last_usr1, mut kills) = (Instant::now(), Instant::now(), 0usize);
+        let chaos_log = |event: &str, detail: String| -> std::io::Result<()> {
+            if let Some(path) = opts.chaos.as_ref().and_then(|c| c.log.as_ref()) {
+                use std::io::Write;
+                let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path)?;
+                writeln!(f, "{:.1},{event},{detail}", started.elapsed().as_secs_f64())?;
+            }
+            Ok(())
+        };
         loop {
+            if let Some(c) = &opts.chaos {
+                if c.kill_env_every.is_some_and(|d| last_kill.elapsed() >= d) && !draining {
+                    last_kill = Instant::now();
+                    let k = kills % n;
+                    kills += 1;
+                    if let EnvHandle::Process(child) = &mut envs[k] {
+                        let pid = child.id().unwrap_or(0);
+                        let _ = child.start_kill();
+                        chaos_log("kill_env_actor", format!("actor {k} pid {pid}"))?;
+                    }
+                }
+                if c.usr1_every.is_some_and(|d| last_usr1.elapsed() >= d) && !draining {
+                    last_usr1 = Instant::now();
+                    // SAFETY: kill(2) on our own pid with a signal tokio handles.
+                    unsafe { libc::kill(libc::getpid(), libc::SIGUSR1) };
+                    chaos_log("sigusr1", String::new())?;
+                }
+            }
             if let Some(path) = &opts.memory_log {
                 if last_mem.elapsed() >= Duration::from_secs(10) {
                     last_mem = Instant::now();
