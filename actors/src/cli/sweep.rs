@@ -624,8 +624,70 @@ fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, 
 }
 
 #[cfg(test)]
+#[path = "../../../tests/mutate/mod.rs"]
+mod mutate;
+
+#[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Hostile sweep files (issue 15): mutated copies of `experiments/*.toml`
+    /// — structure-aware, token and byte edits, fixed seed, a time budget
+    /// (`COLONAV_FUZZ_SECONDS`, default 2) — end in an error naming the sweep
+    /// file or the preset it points to, never a panic.
+    #[test]
+    fn fuzz_sweep_files() {
+        use rand::SeedableRng;
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let exp = root.join("experiments");
+        let seeds: Vec<Vec<u8>> = ["baselines.toml", "reward_ablation.toml", "smoothness.toml", "learned_depth.toml"]
+            .iter()
+            .map(|f| std::fs::read(exp.join(f)).unwrap())
+            .collect();
+        let secs = std::env::var("COLONAV_FUZZ_SECONDS").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(2.0);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(81);
+        // Next to the real ones, so relative `base` / `config` paths resolve.
+        let file = exp.join(format!(".fuzz-{}.toml", std::process::id()));
+        let parse = |p: &Path| -> anyhow::Result<()> {
+            let s = SweepFile::load(p)?;
+            for (i, v) in s.variants.iter().enumerate() {
+                for &seed in &s.seeds {
+                    resolve(&s, p, v, i, seed)?;
+                }
+            }
+            Ok(())
+        };
+        let (mut cases, mut rejected, mut failures) = (0usize, 0usize, Vec::new());
+        let t0 = std::time::Instant::now();
+        for s in &seeds {
+            std::fs::write(&file, s).unwrap();
+            parse(&file).expect("the shipped sweep files are valid");
+        }
+        let kinds = [mutate::Mutation::Toml, mutate::Mutation::Text, mutate::Mutation::Bytes];
+        while t0.elapsed().as_secs_f64() < secs && cases < 20_000 {
+            let bytes = kinds[cases % 3].apply(&mut rng, &seeds[cases % seeds.len()]);
+            std::fs::write(&file, &bytes).unwrap();
+            cases += 1;
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| parse(&file))) {
+                Err(_) => failures.push(format!("panic on {}", String::from_utf8_lossy(&bytes))),
+                Ok(Err(e)) => {
+                    rejected += 1;
+                    let msg = format!("{e:#}");
+                    if !msg.contains(".fuzz-") && !msg.contains("configs/") {
+                        failures.push(format!("error names no file: {msg}"));
+                    }
+                }
+                Ok(Ok(())) => {}
+            }
+            if failures.len() >= 3 {
+                break;
+            }
+        }
+        let _ = std::fs::remove_file(&file);
+        eprintln!("fuzz sweep files: {cases} cases in {:.1} s ({rejected} rejected)", t0.elapsed().as_secs_f64());
+        assert!(failures.is_empty(), "{}", failures.join("\n"));
+        assert!(cases >= 50);
+    }
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);
