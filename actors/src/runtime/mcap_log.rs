@@ -581,7 +581,7 @@ mod tests {
         let full = std::fs::read(&path).unwrap();
         // Cut inside the last chunk's write, then garble the cut: what a crash
         // inside that one write could leave.
-        for cut in [boundaries[3] + 7, boundaries[3] + 200, boundaries[4] + 10] {
+        for cut in [boundaries[3] + 7, boundaries[3] + 200, boundaries[4] - 5] {
             let mut torn = full[..cut as usize].to_vec();
             torn.extend_from_slice(&[0xAB; 40]);
             std::fs::write(&path, &torn).unwrap();

@@ -34,7 +34,7 @@ pub fn update_scalars(it: &IterationStats, sps: f64) -> [(&'static str, f64); 16
         ("lr", u.lr as f64),
         ("explained_variance", u.explained_variance as f64),
         ("rollout_s", r.wall_s),
-        ("update_s", u.wall_s),
+        ("update_s", u.wall_s as f64),
     ]
 }
 
@@ -88,11 +88,6 @@ impl MetricsCsv {
             .filter(|l| l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u >= 1 && u <= updates))
             .map(str::to_string)
             .collect())
-    }
-
-    /// The file.
-    pub fn path(&self) -> &Path {
-        &self.path
     }
 
     /// Appends the row of one update, in one write.

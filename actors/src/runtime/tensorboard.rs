@@ -239,6 +239,7 @@ impl TbWriter {
     }
 
     /// The file.
+    #[allow(dead_code)] // API for further writers (episode videos, evaluation)
     pub fn path(&self) -> &Path {
         &self.path
     }
@@ -257,6 +258,7 @@ impl TbWriter {
     }
 
     /// Buffers one scalar `tag = value` at `step`.
+    #[allow(dead_code)] // API for further writers (episode videos, evaluation)
     pub fn scalar(&mut self, tag: &str, step: u64, value: f64) -> Result<(), TbError> {
         self.scalars(step, &[(tag, value)])
     }

@@ -136,6 +136,7 @@ impl TrainLog {
 
     /// The TensorBoard writer, while it works (for further tags; write each
     /// tag in step order and flush).
+    #[allow(dead_code)] // API for further writers (episode videos)
     pub fn tb(&mut self) -> Option<&mut TbWriter> {
         self.tb.as_mut()
     }
