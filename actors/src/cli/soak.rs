@@ -50,8 +50,8 @@ pub fn run(base: &ExperimentConfig, o: &SoakOptions) -> anyhow::Result<()> {
     cfg.runtime.env_actors = 2;
     cfg.runtime.isolation = Isolation::Process;
     cfg.train.envs = 2 * o.envs_per_actor;
-    // A restart per kill; never the reason the run stops.
-    cfg.runtime.max_restarts = 1_000_000;
+    // A restart per kill; never the reason the run stops (1000 is the config's maximum).
+    cfg.runtime.max_restarts = 1000;
     super::bench::fix_minibatch(&mut cfg);
     let dir = &o.dir;
     let _ = std::fs::remove_dir_all(dir);

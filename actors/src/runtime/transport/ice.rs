@@ -261,10 +261,12 @@ struct IceWaiter {
 
 impl Waiter for IceWaiter {
     fn wait(&mut self, timeout: Duration) -> Result<bool, TransportError> {
-        let n = self
-            .listener
-            .timed_wait(|_| {}, timeout)
-            .map_err(|e| TransportError::new("wait", format!("wake/{}", self.actor), format!("{e:?}")))?;
-        Ok(n > 0)
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(n) => Ok(n > 0),
+            // A signal for the process (`kill -USR1`, Ctrl-C: the supervisor
+            // handles them) interrupted the wait: a spurious wake-up.
+            Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(false),
+            Err(e) => Err(TransportError::new("wait", format!("wake/{}", self.actor), format!("{e:?}"))),
+        }
     }
 }
