@@ -115,14 +115,9 @@ fn latest_checkpoint(out: &Path) -> u64 {
         .unwrap_or(0)
 }
 
-fn python() -> Option<PathBuf> {
-    match common::python_tools() {
-        Ok(p) => Some(p),
-        Err(why) => {
-            eprintln!("SKIPPED the Python reader checks: {why}");
-            None
-        }
-    }
+/// The test venv's Python (the reference readers are part of what is tested: no skipping).
+fn python() -> PathBuf {
+    common::python_tools().unwrap_or_else(|why| panic!("the Python readers are needed: {why}"))
 }
 
 /// `read_mcap.py`'s report: topic → count, and the `updates` / `indexed` / `scene` lines.
@@ -186,7 +181,7 @@ fn kill_9_leaves_an_mcap_file_the_reference_reader_opens_and_log_recover_indexes
     child.kill().unwrap();
     child.wait().unwrap();
     let mcap = out.join("run.mcap");
-    let Some(py) = python() else { return };
+    let py = python();
     let (counts, updates, indexed, scene) = read_mcap(&py, &mcap, false);
     assert!(!indexed, "a killed run's log has no summary");
     assert!(updates.len() as u64 >= logged_before, "{} updates in the MCAP, {logged_before} logged 2.5 s before the kill", updates.len());
@@ -243,7 +238,7 @@ fn crash_and_resume_give_the_metrics_and_curves_of_an_uninterrupted_run() {
     assert!(b[ckpt as usize][keep.iter().position(|&i| i == n_col).unwrap()] != "0", "episodes had ended by update {ckpt}");
 
     // TensorBoard: the same curves, each step once.
-    let Some(py) = python() else { return };
+    let py = python();
     let (ta, _) = read_tb(&py, &straight.join("tb"));
     let (tb, _) = read_tb(&py, &crashed.join("tb"));
     assert_eq!(ta.keys().collect::<Vec<_>>(), tb.keys().collect::<Vec<_>>());
@@ -263,7 +258,7 @@ fn tensorboard_reads_back_every_metric_at_its_env_steps() {
     let cfg = tiny_config(&d);
     let out = d.join("run");
     train(&cfg, &out, &["--max-updates", "12"]);
-    let Some(py) = python() else { return };
+    let py = python();
     let (scalars, images) = read_tb(&py, &out.join("tb"));
     let header = csv_header(&out);
     let rows = csv_rows(&out);
@@ -345,7 +340,7 @@ fn a_full_disk_costs_the_logs_but_not_the_run() {
     assert!(String::from_utf8_lossy(&o.stdout).contains("16 updates"));
     assert_eq!(csv_rows(&out).len(), 16, "metrics.csv is small and complete");
     inspect_all(&out);
-    let Some(py) = python() else { return };
+    let py = python();
     let (counts, updates, indexed, _) = read_mcap(&py, &out.join("run.mcap"), false);
     assert!(!indexed && counts["/camera/rgb"] > 0, "the log keeps what it held: {counts:?}");
     assert_eq!(updates, (1..=updates.len() as u64).collect::<Vec<_>>());

@@ -268,7 +268,8 @@ impl Seek for ChunkCommitFile {
 
 /// The run log writer.
 pub struct McapLog {
-    writer: mcap::Writer<ChunkCommitFile>,
+    /// `None` once finished.
+    writer: Option<mcap::Writer<ChunkCommitFile>>,
     channels: BTreeMap<&'static str, u16>,
     sequence: u32,
     /// When the oldest message of the open chunk was written.
@@ -314,7 +315,7 @@ impl McapLog {
             channels.insert(topic, id);
         }
         writer.flush().with_context(|| format!("{}: cannot write", path.display()))?;
-        Ok(Self { writer, channels, sequence: 0, chunk_opened: None, closing, path: path.to_path_buf() })
+        Ok(Self { writer: Some(writer), channels, sequence: 0, chunk_opened: None, closing, path: path.to_path_buf() })
     }
 
     /// The file.
@@ -327,7 +328,7 @@ impl McapLog {
         let channel_id = *self.channels.get(topic).with_context(|| format!("MCAP: unknown topic {topic}"))?;
         self.sequence += 1;
         let header = mcap::records::MessageHeader { channel_id, sequence: self.sequence, log_time: ns, publish_time: ns };
-        self.writer
+        self.writer_mut()?
             .write_to_known_channel(&header, msg.to_string().as_bytes())
             .with_context(|| format!("{}: cannot write", self.path.display()))?;
         self.chunk_opened.get_or_insert_with(Instant::now);
@@ -345,21 +346,37 @@ impl McapLog {
     /// Writes the open chunk now.
     pub fn flush(&mut self) -> anyhow::Result<()> {
         self.chunk_opened = None;
-        self.writer.flush().with_context(|| format!("{}: cannot write", self.path.display()))
+        let path = self.path.display().to_string();
+        self.writer_mut()?.flush().with_context(|| format!("{path}: cannot write"))
+    }
+
+    fn writer_mut(&mut self) -> anyhow::Result<&mut mcap::Writer<ChunkCommitFile>> {
+        let path = &self.path;
+        self.writer.as_mut().with_context(|| format!("{}: the MCAP file is finished", path.display()))
     }
 
     /// Writes the summary and index; the file is then complete.
     pub fn finish(mut self) -> anyhow::Result<()> {
+        self.finish_file()
+    }
+
+    /// The open chunk, the summary section, the footer: one write, no provisional end.
+    fn finish_file(&mut self) -> anyhow::Result<()> {
+        let Some(mut writer) = self.writer.take() else { return Ok(()) };
+        let what = || format!("{}: cannot finish the MCAP file", self.path.display());
         self.closing.store(true, Ordering::SeqCst);
-        self.writer.finish().with_context(|| format!("{}: cannot finish the MCAP file", self.path.display()))?;
-        Ok(())
+        // `finish` leaves the chunk and the summary in the sink's pending bytes.
+        let result = writer.finish().map(drop);
+        let mut sink = writer.into_inner();
+        result.with_context(what)?;
+        sink.commit().with_context(what)
     }
 }
 
 impl Drop for McapLog {
-    /// The writer's own drop finishes the file; it must do so without a provisional end.
+    /// Finishes the file (an error on the way out leaves it as it was after its last chunk).
     fn drop(&mut self) {
-        self.closing.store(true, Ordering::SeqCst);
+        let _ = self.finish_file();
     }
 }
 

@@ -6,35 +6,36 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::sync::Mutex;
 
-/// The Python packages the tests read our files with (PyPI): the reference
-/// MCAP reader and TensorBoard's `EventAccumulator`.
-pub const PY_PACKAGES: &[&str] = &["mcap==1.*", "tensorboard==2.*"];
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("actors/ is in the workspace").to_path_buf()
+}
 
-/// A Python with [`PY_PACKAGES`], in a venv under `target/` (created by the
-/// first test that needs it, once per test binary), or why not.
+/// The Python of the project's test venv (`scripts/python-venv.sh`, made
+/// or reused under this build's target directory; its requirements include
+/// the reference MCAP reader and TensorBoard's `EventAccumulator`), or why not.
 pub fn python_tools() -> Result<PathBuf, String> {
+    // Tests of one binary run in parallel: one of them makes the venv.
     static LOCK: Mutex<()> = Mutex::new(());
     let _guard = LOCK.lock().unwrap_or_else(|p| p.into_inner());
-    let venv = Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/py-tools");
-    let py = venv.join("bin/python");
-    let has = |py: &Path| {
-        Command::new(py)
-            .args(["-c", "import mcap.reader, tensorboard.backend.event_processing.event_accumulator"])
-            .output()
-            .is_ok_and(|o| o.status.success())
-    };
-    if has(&py) {
-        return Ok(py);
+    // This test binary is target/<profile>/deps/<name>-<hash>.
+    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let target = exe.ancestors().nth(3).ok_or("the test binary is not under target/<profile>/deps")?.to_path_buf();
+    let o = Command::new("bash")
+        .arg(repo().join("scripts/python-venv.sh"))
+        .env("CARGO_TARGET_DIR", &target)
+        .output()
+        .map_err(|e| format!("cannot run scripts/python-venv.sh: {e}"))?;
+    if !o.status.success() {
+        return Err(format!("scripts/python-venv.sh failed: {}", String::from_utf8_lossy(&o.stderr)));
     }
-    if !py.exists() {
-        let o = Command::new("python3").args(["-m", "venv", venv.to_str().unwrap()]).output().map_err(|e| format!("no python3: {e}"))?;
-        if !o.status.success() {
-            return Err(format!("python3 -m venv failed: {}", String::from_utf8_lossy(&o.stderr)));
-        }
-    }
-    let o = Command::new(&py).args(["-m", "pip", "install", "--quiet"]).args(PY_PACKAGES).output().map_err(|e| e.to_string())?;
-    if !o.status.success() || !has(&py) {
-        return Err(format!("pip install {PY_PACKAGES:?} failed: {}", String::from_utf8_lossy(&o.stderr)));
+    eprint!("{}", String::from_utf8_lossy(&o.stderr));
+    let py = PathBuf::from(String::from_utf8_lossy(&o.stdout).trim()).join("bin/python");
+    let has = Command::new(&py)
+        .args(["-c", "import mcap.reader, tensorboard.backend.event_processing.event_accumulator"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !has {
+        return Err(format!("{} lacks mcap or tensorboard", py.display()));
     }
     Ok(py)
 }
