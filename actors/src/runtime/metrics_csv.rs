@@ -42,6 +42,8 @@ pub fn update_scalars(it: &IterationStats, sps: f64) -> [(&'static str, f64); 16
 pub struct MetricsCsv {
     file: std::fs::File,
     path: PathBuf,
+    /// Length of the file after the last complete row.
+    len: u64,
 }
 
 impl MetricsCsv {
@@ -63,7 +65,7 @@ impl MetricsCsv {
         }
         colonav::checkpoint::write_atomic(path, text.as_bytes())?;
         let file = OpenOptions::new().append(true).open(path).with_context(|| format!("{}: cannot open", path.display()))?;
-        Ok(Self { file, path: path.to_path_buf() })
+        Ok(Self { file, path: path.to_path_buf(), len: text.len() as u64 })
     }
 
     /// The complete rows of `path` (same header) with `update ≤ updates`.
@@ -90,7 +92,8 @@ impl MetricsCsv {
             .collect())
     }
 
-    /// Appends the row of one update, in one write.
+    /// Appends the row of one update, in one write; a failed write is cut
+    /// back to the last complete row.
     pub fn write(&mut self, it: &IterationStats, sps: f64) -> anyhow::Result<()> {
         let (w, u, r) = (&it.window, &it.update, &it.rollout);
         let row = format!(
@@ -98,7 +101,17 @@ impl MetricsCsv {
             it.updates, it.env_steps, it.episodes, sps, w.mean_return, w.mean_length, w.success_rate, w.mean_progress, r.mean_reward,
             u.pg_loss, u.v_loss, u.entropy, u.kl, u.clip_frac, u.lr, u.explained_variance, r.wall_s, u.wall_s
         );
-        self.file.write_all(row.as_bytes()).with_context(|| format!("{}: cannot write", self.path.display()))
+        match self.file.write_all(row.as_bytes()) {
+            Ok(()) => {
+                self.len += row.len() as u64;
+                Ok(())
+            }
+            Err(e) => {
+                // No half row left behind (a full disk may take part of one).
+                let _ = self.file.set_len(self.len);
+                Err(e).with_context(|| format!("{}: cannot write", self.path.display()))
+            }
+        }
     }
 }
 
