@@ -155,7 +155,7 @@ pub struct IterationStats {
     pub window: EpisodeWindow,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct EpisodeStat {
     ret: f64,
     len: usize,
@@ -175,25 +175,48 @@ impl RecentEpisodes {
     /// Name of the window's blob in a checkpoint.
     pub const BLOB: &'static str = "recent_episodes";
 
-    /// The window as a checkpoint blob (JSON; floats round-trip exactly).
+    /// Bytes of one episode in the blob: return (f64), length (u64),
+    /// success (u8), progress (f64), little-endian.
+    const BLOB_RECORD: usize = 8 + 8 + 1 + 8;
+
+    /// The window as a checkpoint blob: one fixed-size little-endian record
+    /// per episode, oldest first, so every value — NaN and ±inf included —
+    /// comes back bit for bit.
     pub fn to_blob(&self) -> Vec<u8> {
-        serde_json::to_vec(&self.0).expect("episode stats serialise")
+        let mut b = Vec::with_capacity(self.0.len() * Self::BLOB_RECORD);
+        for e in &self.0 {
+            b.extend_from_slice(&e.ret.to_bits().to_le_bytes());
+            b.extend_from_slice(&(e.len as u64).to_le_bytes());
+            b.push(e.success as u8);
+            b.extend_from_slice(&e.progress.to_bits().to_le_bytes());
+        }
+        b
     }
 
     /// The window of a checkpoint: its blob, or an empty window for a
     /// checkpoint written before the window was saved.
     pub fn from_checkpoint(ckpt: &Checkpoint) -> Result<Self, TrainError> {
-        match ckpt.blob(Self::BLOB) {
-            None => Ok(Self::default()),
-            Some(b) => {
-                let v: VecDeque<EpisodeStat> = serde_json::from_slice(b)
-                    .map_err(|e| TrainError::Incompatible(format!("recent-episode window does not decode: {e}")))?;
-                if v.len() > WINDOW {
-                    return Err(TrainError::Incompatible(format!("recent-episode window holds {} episodes, at most {WINDOW}", v.len())));
-                }
-                Ok(Self(v))
-            }
+        let Some(b) = ckpt.blob(Self::BLOB) else { return Ok(Self::default()) };
+        let bad = |why: String| TrainError::Incompatible(format!("recent-episode window: {why}"));
+        if b.len() % Self::BLOB_RECORD != 0 {
+            return Err(bad(format!("{} bytes is not a whole number of {}-byte records", b.len(), Self::BLOB_RECORD)));
         }
+        let n = b.len() / Self::BLOB_RECORD;
+        if n > WINDOW {
+            return Err(bad(format!("holds {n} episodes, at most {WINDOW}")));
+        }
+        let mut v = VecDeque::with_capacity(n);
+        for r in b.chunks_exact(Self::BLOB_RECORD) {
+            let word = |at: usize| u64::from_le_bytes(r[at..at + 8].try_into().expect("8 bytes"));
+            let success = match r[16] {
+                0 => false,
+                1 => true,
+                x => return Err(bad(format!("success flag {x} is neither 0 nor 1"))),
+            };
+            let len = usize::try_from(word(8)).map_err(|_| bad(format!("episode length {} does not fit", word(8))))?;
+            v.push_back(EpisodeStat { ret: f64::from_bits(word(0)), len, success, progress: f64::from_bits(word(17)) });
+        }
+        Ok(Self(v))
     }
 
     /// Records a finished episode: its undiscounted return, length, whether it

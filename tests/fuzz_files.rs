@@ -5,10 +5,11 @@
 //! file: never a panic, an abort or an allocation beyond the file's size
 //! times a small factor (measured per case by a counting allocator).
 //!
-//! Fixed seeds; each parser gets `COLONAV_FUZZ_SECONDS` seconds (default 2)
-//! or at most `COLONAV_FUZZ_CASES` cases (default 20,000), whichever ends
-//! first. Each test prints its case count and the largest allocation ratio
-//! it saw (`cargo test --test fuzz_files -- --nocapture`).
+//! Fixed seeds and a fixed number of cases per parser (`CASES`, fewer for the
+//! slow whole-mesh import), so every machine runs — and finds — the same
+//! cases; `COLONAV_FUZZ_CASES=N` runs N per parser instead (a longer hunt).
+//! Each test prints its case count, time and the largest allocation ratio it
+//! saw (`cargo test --test fuzz_files -- --nocapture`).
 
 mod mutate;
 
@@ -17,7 +18,7 @@ use std::cell::Cell;
 use std::collections::HashMap;
 use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use glam::Vec3;
 use rand::SeedableRng;
@@ -79,10 +80,13 @@ fn measured<T>(f: impl FnOnce() -> T) -> (T, usize) {
     (out, (PEAK.with(Cell::get) - base).max(0) as usize)
 }
 
-fn budget() -> (Duration, usize) {
-    let secs = std::env::var("COLONAV_FUZZ_SECONDS").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(2.0);
-    let cases = std::env::var("COLONAV_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(20_000);
-    (Duration::from_secs_f64(secs), cases)
+/// Cases per campaign by default.
+const CASES: usize = 2_000;
+
+/// The number of cases a campaign whose default is `default` runs:
+/// `COLONAV_FUZZ_CASES` when set, else `default`.
+fn case_count(default: usize) -> usize {
+    std::env::var("COLONAV_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(default)
 }
 
 fn scratch(name: &str) -> PathBuf {
@@ -100,9 +104,12 @@ struct Campaign<'a> {
     seed: u64,
     /// Valid files to start from.
     seeds: Vec<Vec<u8>>,
+    /// Mutated cases to run (see `case_count`).
+    cases: usize,
     /// How to mutate.
     mutation: Mutation,
-    /// Allowed allocation: `factor × file bytes + base`.
+    /// Allowed allocation per case: `factor × file bytes + 2 × (the seeds'
+    /// peak) + base`.
     factor: usize,
     base: usize,
 }
@@ -121,25 +128,30 @@ impl Campaign<'_> {
     /// Writes each case to `file` and runs `parse(file)`; `Err(message)` must
     /// contain `names` (the file, or the directory of a data set).
     fn run(&self, file: &Path, names: &str, mut parse: impl FnMut(&Path) -> Result<(), String>) -> Report {
-        let (time, max_cases) = budget();
+        let max_cases = case_count(self.cases);
         let mut rng = ChaCha8Rng::seed_from_u64(self.seed);
         let mut r = Report::default();
         let start = Instant::now();
         let mut failures = Vec::new();
-        // The valid seeds first: they must parse.
+        // The valid seeds first: they must parse. What the largest of them
+        // allocates is the baseline every case is allowed on top of
+        // `factor × its size` (a parser's fixed costs: defaults, tables).
+        let mut seed_peak = 0usize;
         for (i, s) in self.seeds.iter().enumerate() {
             std::fs::write(file, s).unwrap();
-            if let Err(e) = parse(file) {
+            let (out, alloc) = measured(|| parse(file));
+            if let Err(e) = out {
                 panic!("{}: seed {i} does not parse: {e}", self.name);
             }
+            seed_peak = seed_peak.max(alloc);
         }
-        while r.cases < max_cases && start.elapsed() < time {
+        while r.cases < max_cases {
             let seed = &self.seeds[r.cases % self.seeds.len()];
             let bytes = self.mutation.apply(&mut rng, seed);
             std::fs::write(file, &bytes).unwrap();
             let (out, alloc) = measured(|| std::panic::catch_unwind(AssertUnwindSafe(|| parse(file))));
             r.cases += 1;
-            let limit = self.factor * bytes.len() + self.base;
+            let limit = self.factor * bytes.len() + 2 * seed_peak + self.base;
             r.max_alloc = r.max_alloc.max(alloc);
             r.max_ratio = r.max_ratio.max(alloc as f64 / bytes.len().max(1) as f64);
             let keep = |failures: &mut Vec<String>, what: String, bytes: &[u8]| {
@@ -167,17 +179,17 @@ impl Campaign<'_> {
             }
         }
         eprintln!(
-            "fuzz {}: {} cases in {:.1} s ({} accepted, {} rejected); largest allocation {} kB, {:.1}× the file",
+            "fuzz {}: {} cases in {:.1} s ({} accepted, {} rejected); largest allocation {} kB, {:.1}× the file (seed parse {} kB)",
             self.name,
             r.cases,
             start.elapsed().as_secs_f64(),
             r.accepted,
             r.rejected,
             r.max_alloc / 1024,
-            r.max_ratio
+            r.max_ratio,
+            seed_peak / 1024
         );
         assert!(failures.is_empty(), "{}: {} failures, e.g.\n{}", self.name, failures.len(), failures.join("\n"));
-        assert!(r.cases >= 50, "{}: only {} cases ran", self.name, r.cases);
         r
     }
 }
@@ -280,7 +292,7 @@ fn fuzz_experiment_configs() {
     seeds.retain(|s| !String::from_utf8_lossy(s).contains("[data]")); // depth-train configs have their own parser
     seeds.extend(files_in("configs/baselines", "toml"));
     for (mutation, seed) in [(Mutation::Toml, 1), (Mutation::Text, 2), (Mutation::Bytes, 3)] {
-        Campaign { name: &format!("experiment config ({mutation:?})"), seed, seeds: seeds.clone(), mutation, factor: 64, base: 4 << 20 }
+        Campaign { name: &format!("experiment config ({mutation:?})"), seed, seeds: seeds.clone(), cases: CASES, mutation, factor: 64, base: 64 << 10 }
             .run(&file, "hostile.toml", |p| colonav::config::ExperimentConfig::load(p).map(drop).map_err(err_string));
     }
 }
@@ -291,7 +303,7 @@ fn fuzz_depth_train_configs() {
     let file = d.join("hostile.toml");
     let seeds: Vec<Vec<u8>> = files_in("configs", "toml").into_iter().filter(|s| String::from_utf8_lossy(s).contains("[data]")).collect();
     for (mutation, seed) in [(Mutation::Toml, 11), (Mutation::Text, 12)] {
-        Campaign { name: &format!("depth-train config ({mutation:?})"), seed, seeds: seeds.clone(), mutation, factor: 64, base: 4 << 20 }
+        Campaign { name: &format!("depth-train config ({mutation:?})"), seed, seeds: seeds.clone(), cases: CASES, mutation, factor: 64, base: 64 << 10 }
             .run(&file, "hostile.toml", |p| colonav::depth::train_config::DepthTrainConfig::load(p).map(drop).map_err(err_string));
     }
 }
@@ -302,6 +314,9 @@ fn small_checkpoint() -> Vec<u8> {
     let cfg = PpoConfig { hidden: vec![8, 8], horizon: 4, minibatch_size: 8, ..PpoConfig::default() };
     let learner = PpoLearner::new(&cfg, 4, 3, 2, 1).unwrap();
     let rng = ChaCha8Rng::seed_from_u64(3);
+    let mut recent = colonav::train::RecentEpisodes::default();
+    recent.push(1.5, 30, false, 0.25);
+    recent.push(f64::NAN, 7, true, 1.0);
     Checkpoint {
         config_toml: "name = \"fuzz\"\n[ppo]\nhidden = [8, 8]\n".into(),
         counters: Counters { env_steps: 128, episodes: 2 },
@@ -309,7 +324,7 @@ fn small_checkpoint() -> Vec<u8> {
         rngs: vec![("actions".into(), RngState::capture(&rng))],
         blobs: vec![
             ("tasks".into(), b"[]".to_vec()),
-            ("recent_episodes".into(), br#"[{"ret":1.5,"len":30,"success":false,"progress":0.25}]"#.to_vec()),
+            (colonav::train::RecentEpisodes::BLOB.into(), recent.to_blob()),
         ],
     }
     .to_bytes()
@@ -338,9 +353,9 @@ fn fuzz_checkpoints() {
         Ok(())
     };
     let seeds = vec![small_checkpoint()];
-    Campaign { name: "checkpoint (bytes)", seed: 21, seeds: seeds.clone(), mutation: Mutation::Bytes, factor: 16, base: 1 << 20 }
+    Campaign { name: "checkpoint (bytes)", seed: 21, seeds: seeds.clone(), cases: CASES, mutation: Mutation::Bytes, factor: 16, base: 64 << 10 }
         .run(&file, "hostile.cnav", parse);
-    Campaign { name: "checkpoint (forged checksum)", seed: 22, seeds, mutation: Mutation::BytesThen(refresh_checksum), factor: 16, base: 1 << 20 }
+    Campaign { name: "checkpoint (forged checksum)", seed: 22, seeds, cases: CASES, mutation: Mutation::BytesThen(refresh_checksum), factor: 16, base: 64 << 10 }
         .run(&file, "hostile.cnav", parse);
 }
 
@@ -357,7 +372,7 @@ fn fuzz_mesh_files() {
     ];
     for (ext, seeds, mutation, seed) in cases {
         let file = d.join(format!("hostile.{ext}"));
-        Campaign { name: &format!("mesh .{ext} ({mutation:?})"), seed, seeds, mutation, factor: 64, base: 2 << 20 }.run(&file, "hostile.", |p| {
+        Campaign { name: &format!("mesh .{ext} ({mutation:?})"), seed, seeds, cases: CASES, mutation, factor: 64, base: 64 << 10 }.run(&file, "hostile.", |p| {
             let m = read_mesh_file(p, 1.0).map_err(err_string)?;
             validate_tube(&m, p).map(drop).map_err(err_string)
         });
@@ -373,7 +388,7 @@ fn fuzz_mesh_import() {
     // mesh): slow per case, so fewer cases; the ring mesh's size follows the
     // traced length, not the file, hence the larger base.
     let spec = MeshColon { path: file.clone(), ..MeshColon::new(&file) };
-    Campaign { name: "mesh import (OBJ)", seed: 36, seeds: vec![mesh_bytes("obj")], mutation: Mutation::Text, factor: 64, base: 64 << 20 }
+    Campaign { name: "mesh import (OBJ)", seed: 36, seeds: vec![mesh_bytes("obj")], cases: CASES / 20, mutation: Mutation::Text, factor: 64, base: 64 << 20 }
         .run(&file, "hostile.obj", |_| colonav::sim::import::import_model(&spec, &d).map(drop).map_err(err_string));
 }
 
@@ -386,7 +401,7 @@ fn fuzz_centerline_csv() {
         let z = i as f32 * 5.0;
         s.push_str(&format!("{},{},{}\n", 0.01 * z * z, 0.5 * i as f32, z));
     }
-    Campaign { name: "centerline CSV", seed: 41, seeds: vec![s.into_bytes()], mutation: Mutation::Text, factor: 64, base: 1 << 20 }
+    Campaign { name: "centerline CSV", seed: 41, seeds: vec![s.into_bytes()], cases: CASES, mutation: Mutation::Text, factor: 64, base: 64 << 10 }
         .run(&file, "hostile.csv", |p| colonav::sim::import::read_centerline_csv(p, 1.0).map(drop).map_err(err_string));
 }
 
@@ -406,14 +421,14 @@ fn fuzz_safetensors_weights() {
     small.insert("a".into(), (vec![2, 3], vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0]));
     small.insert("b".into(), (vec![4], vec![0.5; 4]));
     let small = encode_safetensors(&small, &HashMap::from([("note".to_string(), "fuzz".to_string())]));
-    Campaign { name: "safetensors (read)", seed: 51, seeds: vec![small], mutation: Mutation::Bytes, factor: 16, base: 1 << 20 }
+    Campaign { name: "safetensors (read)", seed: 51, seeds: vec![small], cases: CASES, mutation: Mutation::Bytes, factor: 16, base: 64 << 10 }
         .run(&file, "hostile.safetensors", |p| read_safetensors(p).map(drop).map_err(err_string));
     // A whole model file: header, our config in the metadata, every tensor
     // checked against the architecture it describes.
     let device = burn::tensor::Device::flex();
-    Campaign { name: "safetensors (model)", seed: 52, seeds: vec![tiny_weights()], mutation: Mutation::Bytes, factor: 16, base: 8 << 20 }
+    Campaign { name: "safetensors (model)", seed: 52, seeds: vec![tiny_weights()], cases: CASES, mutation: Mutation::Bytes, factor: 16, base: 256 << 10 }
         .run(&file, "hostile.safetensors", |p| load_model(p, &device).map(drop).map_err(err_string));
-    Campaign { name: "safetensors (model metadata)", seed: 53, seeds: vec![tiny_weights()], mutation: Mutation::Text, factor: 16, base: 8 << 20 }
+    Campaign { name: "safetensors (model metadata)", seed: 53, seeds: vec![tiny_weights()], cases: CASES, mutation: Mutation::Text, factor: 16, base: 256 << 10 }
         .run(&file, "hostile.safetensors", |p| load_model(p, &device).map(drop).map_err(err_string));
 }
 
@@ -426,7 +441,7 @@ fn fuzz_hugging_face_configs() {
       "out_indices": [9, 10, 11, 12], "layerscale_value": 1.0, "use_swiglu_ffn": false},
       "neck_hidden_sizes": [48, 96, 192, 384], "fusion_hidden_size": 64, "reassemble_factors": [4, 2, 1, 0.5],
       "head_hidden_size": 32, "depth_estimation_type": "relative"}"#;
-    Campaign { name: "Hugging Face config.json", seed: 54, seeds: vec![seed.as_bytes().to_vec()], mutation: Mutation::Text, factor: 64, base: 1 << 20 }
+    Campaign { name: "Hugging Face config.json", seed: 54, seeds: vec![seed.as_bytes().to_vec()], cases: CASES, mutation: Mutation::Text, factor: 64, base: 64 << 10 }
         .run(&file, "config.json", |p| colonav::depth::weights::hf_config(p).map(drop).map_err(err_string));
 }
 
@@ -445,8 +460,33 @@ fn fuzz_npy() {
     f8.extend(data.iter().flat_map(|&x| (x as f64).to_le_bytes()));
     let seeds = vec![encode_f32(&[2, 3, 4], &data), encode_f32(&[24], &data), f8];
     for (mutation, seed) in [(Mutation::Bytes, 61), (Mutation::Text, 62)] {
-        Campaign { name: &format!(".npy ({mutation:?})"), seed, seeds: seeds.clone(), mutation, factor: 16, base: 1 << 20 }
+        Campaign { name: &format!(".npy ({mutation:?})"), seed, seeds: seeds.clone(), cases: CASES, mutation, factor: 16, base: 64 << 10 }
             .run(&file, "hostile.npy", |p| read_f32(p).map(drop).map_err(err_string));
+    }
+}
+
+/// CRC-32 (IEEE, as PNG uses) of `data`.
+fn crc32(data: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in data {
+        c ^= b as u32;
+        for _ in 0..8 {
+            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+/// Recomputes the CRC of every PNG chunk that lies wholly in the file (a
+/// forged file: the mutation reaches the decoder).
+fn fix_png_crcs(b: &mut [u8]) {
+    let mut at = 8;
+    while at + 12 <= b.len() {
+        let len = u32::from_be_bytes(b[at..at + 4].try_into().unwrap()) as usize;
+        let Some(end) = (at + 8).checked_add(len).filter(|&e| e + 4 <= b.len()) else { break };
+        let crc = crc32(&b[at + 4..end]);
+        b[end..end + 4].copy_from_slice(&crc.to_be_bytes());
+        at = end + 4;
     }
 }
 
@@ -498,18 +538,31 @@ fn fuzz_data_sets() {
         ("dataset.json", Mutation::Text, 72, 64),
         ("rgb/000000.png", Mutation::Bytes, 73, 2100),
         ("depth/000001.png", Mutation::Bytes, 74, 2100),
+        // Forged: every chunk's CRC recomputed, so huge widths, heights and
+        // chunk lengths reach the decoder instead of failing the checksum.
+        ("rgb/000001.png", Mutation::BytesThen(fix_png_crcs), 76, 2100),
+        ("depth/000000.png", Mutation::BytesThen(fix_png_crcs), 77, 2100),
     ] {
         let file = set.join(name);
         let original = std::fs::read(&file).unwrap();
         // PNG is deflate-compressed: decoded data may be up to ~1032× its
         // compressed size (deflate's limit), so the factor is that, not 64.
-        Campaign { name: &format!("data set {name}"), seed, seeds: vec![original.clone()], mutation, factor, base: 1 << 20 }.run(&file, &dir_name, |_| open_all(&set));
+        Campaign { name: &format!("data set {name}"), seed, seeds: vec![original.clone()], cases: CASES, mutation, factor, base: 64 << 10 }.run(&file, &dir_name, |_| open_all(&set));
         std::fs::write(&file, original).unwrap();
     }
     // The datagen resume path reads the same files leniently.
     let header = colonav::datagen::read_header(&set).unwrap();
     let file = set.join("manifest.jsonl");
     let original = std::fs::read(&file).unwrap();
-    Campaign { name: "data set resume (manifest.jsonl)", seed: 75, seeds: vec![original], mutation: Mutation::Text, factor: 64, base: 1 << 20 }
+    Campaign { name: "data set resume (manifest.jsonl)", seed: 75, seeds: vec![original], cases: CASES, mutation: Mutation::Text, factor: 64, base: 64 << 10 }
         .run(&file, &dir_name, |_| colonav::datagen::DatasetWriter::open(&set, header.clone()).map(drop).map_err(err_string));
+}
+
+#[test]
+fn the_png_crc_is_the_standard_one() {
+    // Every PNG ends in the same IEND chunk: CRC AE 42 60 82.
+    assert_eq!(crc32(b"IEND"), 0xAE42_6082);
+    let mut png = b"\x89PNG\r\n\x1a\n\0\0\0\0IEND\0\0\0\0".to_vec();
+    fix_png_crcs(&mut png);
+    assert_eq!(&png[16..], &[0xAE, 0x42, 0x60, 0x82]);
 }

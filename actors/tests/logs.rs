@@ -165,6 +165,14 @@ fn read_tb(py: &Path, dir: &Path) -> (TbScalars, BTreeMap<String, Vec<(u64, u64,
     (scalars, images)
 }
 
+/// `/metrics/update` messages in the completed chunks of an MCAP file that
+/// may still be written (read linearly, up to its provisional end).
+fn mcap_updates_on_disk(file: &Path) -> u64 {
+    let Ok(bytes) = fs::read(file) else { return 0 };
+    let Ok(stream) = mcap::MessageStream::new(&bytes) else { return 0 };
+    stream.map_while(Result::ok).filter(|m| m.channel.topic == "/metrics/update").count() as u64
+}
+
 /// Columns that measure wall time, which differ between any two runs.
 const WALL_TIME_COLUMNS: &[&str] = &["steps_per_s", "rollout_s", "update_s"];
 
@@ -175,16 +183,17 @@ fn kill_9_leaves_an_mcap_file_the_reference_reader_opens_and_log_recover_indexes
     let out = d.join("run");
     let mut child = spawn_train(&cfg, &out, &[]);
     wait_until("4 updates", 300, || csv_rows(&out).len() >= 4);
-    // What was logged more than a second ago is in a completed chunk.
-    let logged_before = csv_rows(&out).len() as u64;
-    std::thread::sleep(Duration::from_millis(2500));
+    // Kill once the file holds at least 4 updates in completed chunks (read
+    // here with the crate's linear reader): the reference reader must see them all.
+    let mcap = out.join("run.mcap");
+    wait_until("4 updates in the MCAP file", 300, || mcap_updates_on_disk(&mcap) >= 4);
+    let logged_before = mcap_updates_on_disk(&mcap);
     child.kill().unwrap();
     child.wait().unwrap();
-    let mcap = out.join("run.mcap");
     let py = python();
     let (counts, updates, indexed, scene) = read_mcap(&py, &mcap, false);
     assert!(!indexed, "a killed run's log has no summary");
-    assert!(updates.len() as u64 >= logged_before, "{} updates in the MCAP, {logged_before} logged 2.5 s before the kill", updates.len());
+    assert!(updates.len() as u64 >= logged_before, "{} updates in the MCAP, {logged_before} on disk before the kill", updates.len());
     assert_eq!(updates, (1..=updates.len() as u64).collect::<Vec<_>>(), "every update once, in order");
     assert!(counts["/camera/rgb"] > 0 && counts["/robot/tip"] > 0, "{counts:?}");
     assert_eq!(counts["/colon/scene"], 1);
@@ -213,11 +222,23 @@ fn crash_and_resume_give_the_metrics_and_curves_of_an_uninterrupted_run() {
     // kill -9 after the checkpoint at update 4 once updates past it are logged.
     let crashed = d.join("crashed");
     let mut child = spawn_train(&cfg, &crashed, &["--deterministic"]);
-    wait_until("an update after the checkpoint at 4", 300, || latest_checkpoint(&crashed) >= 4 && csv_rows(&crashed).len() >= 5);
+    // Stopped (SIGSTOP) while rows are counted, so the kill lands when rows
+    // past the newest checkpoint exist, whatever the machine's speed.
+    let pid = child.id() as libc::pid_t;
+    let (at_kill, ckpt) = loop {
+        wait_until("an update after the checkpoint at 4", 300, || latest_checkpoint(&crashed) >= 4 && csv_rows(&crashed).len() >= 5);
+        // SAFETY: signals to our own child process.
+        unsafe { libc::kill(pid, libc::SIGSTOP) };
+        let (rows, ckpt) = (csv_rows(&crashed).len() as u64, latest_checkpoint(&crashed));
+        if rows > ckpt && ckpt < 10 {
+            break (rows, ckpt);
+        }
+        assert!(ckpt < 10, "the run reached update 10 before a kill between checkpoints");
+        unsafe { libc::kill(pid, libc::SIGCONT) };
+        std::thread::sleep(Duration::from_millis(20));
+    };
     child.kill().unwrap();
     child.wait().unwrap();
-    let at_kill = csv_rows(&crashed).len() as u64;
-    let ckpt = latest_checkpoint(&crashed);
     assert!(at_kill > ckpt, "the dead run logged updates {}..={at_kill} after its checkpoint {ckpt}", ckpt + 1);
     let o = train(&cfg, &crashed, &["--deterministic", "--resume", "latest", "--max-updates", "10"]);
     assert!(stderr(&o).contains(&format!("at update {ckpt}")), "{}", stderr(&o));
@@ -250,6 +271,27 @@ fn crash_and_resume_give_the_metrics_and_curves_of_an_uninterrupted_run() {
             assert_eq!(ea, eb, "{tag}: values differ after the resume");
         }
     }
+}
+
+#[test]
+fn a_row_lost_after_the_actor_engines_checkpoint_is_written_again_on_resume() {
+    let d = scratch("row-restore");
+    let cfg = tiny_config(&d);
+    let out = d.join("run");
+    train(&cfg, &out, &["--transport", "crossbeam", "--max-updates", "8"]);
+    let rows = csv_rows(&out);
+    assert_eq!(rows.len(), 8);
+    // What a kill between checkpoint 8 and the logger's row 8 leaves (the
+    // logger writes rows on its own thread, after the learner checkpoints).
+    let text = fs::read_to_string(out.join("metrics.csv")).unwrap();
+    fs::write(out.join("metrics.csv"), text.split_inclusive('\n').take(8).collect::<String>()).unwrap();
+    assert_eq!(csv_rows(&out).len(), 7);
+    let o = train(&cfg, &out, &["--transport", "crossbeam", "--resume", "latest", "--max-updates", "10"]);
+    assert!(stderr(&o).contains("wrote the row of update 8 from the checkpoint"), "{}", stderr(&o));
+    let after = csv_rows(&out);
+    let updates: Vec<u64> = after.iter().map(|r| r[0].parse().unwrap()).collect();
+    assert_eq!(updates, (1..=10).collect::<Vec<_>>(), "every update once");
+    assert_eq!(after[7], rows[7], "row 8 as the uninterrupted run logged it");
 }
 
 #[test]

@@ -109,6 +109,14 @@ struct Row {
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let base = ExperimentConfig::load(&a.config)?;
     if let Some(minutes) = a.soak_minutes {
+        if !(minutes.is_finite() && minutes > 0.0) {
+            anyhow::bail!("--soak-minutes {minutes}: must be a positive number of minutes");
+        }
+        for (flag, v) in [("--soak-kill-every-s", a.soak_kill_every_s), ("--soak-checkpoint-every-s", a.soak_checkpoint_every_s)] {
+            if !v.is_finite() || v < 0.0 {
+                anyhow::bail!("{flag} {v}: must be a number of seconds ≥ 0 (0: never)");
+            }
+        }
         let secs = |s: f64| (s > 0.0).then(|| std::time::Duration::from_secs_f64(s));
         return super::soak::run(
             &base,

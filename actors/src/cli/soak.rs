@@ -7,7 +7,8 @@
 //!    `--soak-checkpoint-every-s` (default 60 s); both are logged to
 //!    `faults.csv`; the run drains (checkpoint, stop) after `T` minutes;
 //! 2. memory of the supervisor process and of the env actor processes
-//!    every 10 s to `memory.csv`, plotted as `memory.png`;
+//!    every 10 s to `memory.csv`, plotted as `memory.png`; flat means the
+//!    median of the last 5 minutes is within 10 % + 16 MiB of minutes 5–10;
 //! 3. checks: every update appears once in `metrics.csv` (none lost to a
 //!    restart), every checkpoint kept passes `inspect`, `run.mcap` is
 //!    complete and every message decodes; the outcome goes to
@@ -148,7 +149,12 @@ pub fn run(base: &ExperimentConfig, o: &SoakOptions) -> anyhow::Result<()> {
         let end = rows.last().map_or(0.0, |r| r[0]);
         let (early, late) = (window(300.0, 600.0), window(end - 300.0, end + 1.0));
         if let (Some(e), Some(l)) = (median(&early), median(&late)) {
-            lines.push(format!("memory, {who}: median {e:.1} MiB in minutes 5–10, {l:.1} MiB in the last 5 ({:+.1} MiB)", l - e));
+            // Flat: the last 5 minutes' median within 10 % + 16 MiB of minutes 5–10's.
+            let flat = l <= 1.1 * e + 16.0;
+            lines.push(format!("memory, {who}: median {e:.1} MiB in minutes 5–10, {l:.1} MiB in the last 5 ({:+.1} MiB), flat: {}", l - e, yes(flat)));
+            if !flat {
+                failed.push(format!("memory of the {who} grew from {e:.1} to {l:.1} MiB"));
+            }
         }
     }
     lines.push(format!("files: {}", ["memory.csv", "memory.png", "faults.csv", "metrics.csv", "summary.txt"].join(", ")));

@@ -632,9 +632,9 @@ mod tests {
     use super::*;
 
     /// Hostile sweep files (issue 15): mutated copies of `experiments/*.toml`
-    /// — structure-aware, token and byte edits, fixed seed, a time budget
-    /// (`COLONAV_FUZZ_SECONDS`, default 2) — end in an error naming the sweep
-    /// file or the preset it points to, never a panic.
+    /// — structure-aware, token and byte edits, fixed seed, a fixed number
+    /// of cases (2,000, or `COLONAV_FUZZ_CASES`) — end in an error naming the
+    /// sweep file or the preset it points to, never a panic.
     #[test]
     fn fuzz_sweep_files() {
         use rand::SeedableRng;
@@ -644,7 +644,7 @@ mod tests {
             .iter()
             .map(|f| std::fs::read(exp.join(f)).unwrap())
             .collect();
-        let secs = std::env::var("COLONAV_FUZZ_SECONDS").ok().and_then(|s| s.parse::<f64>().ok()).unwrap_or(2.0);
+        let max_cases = std::env::var("COLONAV_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(2_000usize);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(81);
         // Next to the real ones, so relative `base` / `config` paths resolve.
         let file = exp.join(format!(".fuzz-{}.toml", std::process::id()));
@@ -664,7 +664,7 @@ mod tests {
             parse(&file).expect("the shipped sweep files are valid");
         }
         let kinds = [mutate::Mutation::Toml, mutate::Mutation::Text, mutate::Mutation::Bytes];
-        while t0.elapsed().as_secs_f64() < secs && cases < 20_000 {
+        while cases < max_cases {
             let bytes = kinds[cases % 3].apply(&mut rng, &seeds[cases % seeds.len()]);
             std::fs::write(&file, &bytes).unwrap();
             cases += 1;
@@ -686,7 +686,6 @@ mod tests {
         let _ = std::fs::remove_file(&file);
         eprintln!("fuzz sweep files: {cases} cases in {:.1} s ({rejected} rejected)", t0.elapsed().as_secs_f64());
         assert!(failures.is_empty(), "{}", failures.join("\n"));
-        assert!(cases >= 50);
     }
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {

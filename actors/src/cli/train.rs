@@ -160,6 +160,14 @@ fn differs_beyond_runtime(ckpt_toml: &str, cfg: &ExperimentConfig) -> anyhow::Re
     Ok((a != b).then(|| colonav::train::config_differences(&a, &b)))
 }
 
+/// Rewrites the run's unfinished MCAP logs ([`mcap_log::recover_run_dir`]);
+/// a log that cannot be recovered costs a warning, never the run.
+fn recover_logs(out: &Path) {
+    if let Err(e) = mcap_log::recover_run_dir(out) {
+        eprintln!("warning: {e:#}; the run goes on (`colonav log-recover` can be retried later)");
+    }
+}
+
 /// The actor runtime (default engine).
 fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let fault = a.fault_kill_env_actor.as_deref().map(parse_fault).transpose()?;
@@ -171,6 +179,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let out = std::path::absolute(&out).unwrap_or(out);
     let ckpts = CheckpointDir::new(out.join("checkpoints"), cfg.train.keep_checkpoints)?;
     let n = cfg.train.envs;
+    let mut resume_row = None;
     let start = match &a.resume {
         Some(r) => {
             let path = ckpts.resolve(r)?;
@@ -182,6 +191,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             let (learner, counters, recent, snaps) =
                 learner::restore(&plan, &ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
             eprintln!("resumed {} at update {} ({} env steps)", path.display(), learner.updates(), counters.env_steps);
+            resume_row = ckpt.blob(learner::UPDATE_ROW_BLOB).map(<[u8]>::to_vec);
             RunStart { learner, counters, recent, snapshots: Some(snaps) }
         }
         None => {
@@ -195,7 +205,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None }
         }
     };
-    mcap_log::recover_run_dir(&out)?;
+    recover_logs(&out);
     write_run_files(&out, &cfg, "actors")?;
     let per_update = (n * cfg.ppo.horizon) as u64;
     let total_updates = a.max_updates.unwrap_or(cfg.train.total_steps.div_ceil(per_update));
@@ -204,7 +214,8 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         println!("the run is already at update {start_updates} of {total_updates}; nothing to do");
         return Ok(());
     }
-    let plan = RunPlan::new(cfg, out, start_updates, total_updates);
+    let mut plan = RunPlan::new(cfg, out, start_updates, total_updates);
+    plan.resume_row = resume_row;
     let s = supervisor::run(plan, start, ckpts, SupervisorOptions { quiet: a.quiet, fault, ..Default::default() })?;
     if s.outcome.interrupted {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
@@ -269,7 +280,8 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_position(trainer.updates());
-    let mut log = TrainLog::open(&out, trainer.updates(), trainer.counters().env_steps)?;
+    // The synchronous engine writes each row before its checkpoint: no row to restore.
+    let mut log = TrainLog::open(&out, trainer.updates(), trainer.counters().env_steps, None);
     let started = Instant::now();
     let start_steps = trainer.counters().env_steps;
     let mut best = f64::NEG_INFINITY;

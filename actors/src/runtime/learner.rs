@@ -25,6 +25,12 @@ use super::wire::{self, ACT, Control, Fragment};
 pub const TASKS_BLOB: &str = "tasks";
 /// Name of the blob naming the engine that wrote a checkpoint.
 pub const ENGINE_BLOB: &str = "engine";
+/// Checkpoint blob holding the `update` message of the checkpoint's own
+/// update (`{"it": IterationStats, "sps": f64, ..}` JSON): the logger writes
+/// that update's `metrics.csv` row asynchronously, so a kill right after the
+/// checkpoint can lose the row; a resume writes it from here
+/// ([`super::train_log::TrainLog::open`]).
+pub const UPDATE_ROW_BLOB: &str = "update_row";
 /// The actor engine's value of [`ENGINE_BLOB`].
 pub const ENGINE_ACTORS: &[u8] = b"actors";
 
@@ -212,14 +218,15 @@ pub fn run(
             "fragment_bytes_copied": copied_bytes,
         });
         copied_bytes = 0;
-        stats_pub.send_bytes(msg.to_string().as_bytes())?;
+        let update_row = msg.to_string();
+        stats_pub.send_bytes(update_row.as_bytes())?;
 
         let updates = learner.updates();
         let has_states = frags.iter().all(|f| f.states.is_some());
         let last = updates >= plan.total_updates;
         let scheduled = updates % cfg.train.checkpoint_every == 0;
         if has_states && (scheduled || last || want_checkpoint || draining) {
-            let ckpt = checkpoint(plan, &learner, counters, &recent, &frags)?;
+            let ckpt = checkpoint(plan, &learner, counters, &recent, &frags, update_row.as_bytes())?;
             let w = it.window;
             let is_best = w.n > 0 && w.mean_return > best;
             if is_best {
@@ -252,7 +259,14 @@ fn publish_weights(learner: &PpoLearner, publ: &mut dyn Publisher) -> anyhow::Re
 
 /// The run's state after this update: learner, counters, and every env's
 /// state at the rollout boundary (from the fragments, in global env order).
-fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, recent: &RecentEpisodes, frags: &[Fragment]) -> anyhow::Result<Checkpoint> {
+fn checkpoint(
+    plan: &RunPlan,
+    learner: &PpoLearner,
+    counters: Counters,
+    recent: &RecentEpisodes,
+    frags: &[Fragment],
+    update_row: &[u8],
+) -> anyhow::Result<Checkpoint> {
     let mut tasks: Vec<TaskState> = Vec::with_capacity(plan.cfg.train.envs);
     let mut rngs = Vec::with_capacity(plan.cfg.train.envs);
     for f in frags {
@@ -274,6 +288,7 @@ fn checkpoint(plan: &RunPlan, learner: &PpoLearner, counters: Counters, recent: 
                 (TASKS_BLOB.to_string(), serde_json::to_vec(&tasks)?),
                 (ENGINE_BLOB.to_string(), ENGINE_ACTORS.to_vec()),
                 (RecentEpisodes::BLOB.to_string(), recent.to_blob()),
+                (UPDATE_ROW_BLOB.to_string(), update_row.to_vec()),
             ];
             if let Some(d) = colonav::perception::weights_digest(&plan.cfg.nav)? {
                 b.push((colonav::perception::WEIGHTS_BLOB.to_string(), d.into_bytes()));

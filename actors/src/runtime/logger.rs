@@ -71,9 +71,19 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
     let mut control = ep.subscriber(Topic::Control, 16)?;
     let mut waiter = ep.waiter()?;
     on_ready();
-    let mut log = Mcap(Some(McapLog::create(&mcap_path(&plan.run_dir))?));
+    let mut log = Mcap(match McapLog::create(&mcap_path(&plan.run_dir)) {
+        Ok(l) => Some(l),
+        Err(e) => {
+            eprintln!("warning: {e:#}; no MCAP log is written (training goes on)");
+            None
+        }
+    });
     let start_steps = plan.start_updates * (cfg.train.envs * cfg.ppo.horizon) as u64;
-    let mut train_log = TrainLog::open(&plan.run_dir, plan.start_updates, start_steps)?;
+    let resume_row = plan.resume_row.as_deref().and_then(|b| {
+        let v: Value = serde_json::from_slice(b).ok()?;
+        Some((serde_json::from_value::<IterationStats>(v["it"].clone()).ok()?, v["sps"].as_f64().unwrap_or(0.0)))
+    });
+    let mut train_log = TrainLog::open(&plan.run_dir, plan.start_updates, start_steps, resume_row);
     log.write_scene(cfg);
     let bar = if quiet { ProgressBar::hidden() } else { ProgressBar::new(plan.total_updates) };
     bar.set_style(

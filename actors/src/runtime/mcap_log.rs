@@ -10,8 +10,8 @@
 //!
 //! # Crash safety
 //!
-//! A `kill -9` or a power cut at any moment leaves a file the reference
-//! readers open, holding every message up to the last completed chunk:
+//! A `kill -9` (or any crash of the process) at any moment leaves a file
+//! that holds every message up to the last completed chunk:
 //!
 //! 1. A chunk is built in memory and reaches the file only when it is
 //!    complete, in one positioned write together with its message indexes
@@ -19,7 +19,10 @@
 //!    magic, [`PROVISIONAL_END`]). Between two chunks the file is therefore
 //!    a valid MCAP file without a summary section; readers then read it
 //!    linearly (Python `mcap`'s `make_reader(..).iter_messages()` does so by
-//!    itself). The next chunk overwrites the provisional end.
+//!    itself). The next chunk overwrites the provisional end. Chunk writes
+//!    are not fsynced (only the finished file is): after a power cut the
+//!    operating system may have kept the last chunks back, and the file may
+//!    need [`recover`].
 //! 2. A chunk is closed once its oldest message is [`CHUNK_MAX_AGE`] old
 //!    (the logger calls [`McapLog::tick`] at least every 200 ms) or it holds
 //!    [`CHUNK_MAX_BYTES`], so a crash loses at most about a second of log.
@@ -27,7 +30,9 @@
 //!    and index. [`recover`] (run by `--resume` and `colonav log-recover`)
 //!    rewrites an unfinished file — provisional, or torn by a crash inside
 //!    the one write of step 1 — into a complete indexed one, keeping every
-//!    message that still decodes.
+//!    message that still decodes; when it had to stop early, the original
+//!    is kept beside it as `<name>.torn`. A file that a running colonav
+//!    still writes (it holds an exclusive `flock`) is refused.
 //! 4. When a write fails (disk full, `RLIMIT_FSIZE`), the file is cut back
 //!    to its last good state and every later write fails at once: the
 //!    caller drops log data, the file stays readable.
@@ -38,7 +43,8 @@ use std::io::{self, BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::os::fd::AsRawFd;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -189,6 +195,8 @@ struct ChunkCommitFile {
     broken: bool,
     /// Largest file size writes may reach (a simulated `RLIMIT_FSIZE` for the tests).
     size_limit: u64,
+    /// `pending.len()`, for [`McapLog`] to see (the writer owns the sink).
+    pending_len: Arc<AtomicU64>,
 }
 
 impl ChunkCommitFile {
@@ -224,6 +232,7 @@ impl ChunkCommitFile {
             Ok(()) => {
                 self.committed += data_len;
                 self.pending.clear();
+                self.pending_len.store(0, Ordering::Relaxed);
                 Ok(())
             }
             Err(e) => {
@@ -246,6 +255,7 @@ impl Write for ChunkCommitFile {
             return Err(Self::broken_error());
         }
         self.pending.extend_from_slice(buf);
+        self.pending_len.store(self.pending.len() as u64, Ordering::Relaxed);
         Ok(buf.len())
     }
 
@@ -275,7 +285,21 @@ pub struct McapLog {
     /// When the oldest message of the open chunk was written.
     chunk_opened: Option<Instant>,
     closing: Arc<AtomicBool>,
+    /// Bytes the writer has handed the sink that are not on disk yet.
+    pending_len: Arc<AtomicU64>,
     path: PathBuf,
+}
+
+/// Takes an exclusive, non-blocking `flock` on `file`: `Ok(false)` when
+/// another open file (a running colonav's log) holds it. The lock lasts as
+/// long as the file stays open and dies with the process.
+fn try_lock(file: &File) -> io::Result<bool> {
+    // SAFETY: flock on a file descriptor this `File` owns; no memory is passed.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } == 0 {
+        return Ok(true);
+    }
+    let e = io::Error::last_os_error();
+    if e.raw_os_error() == Some(libc::EWOULDBLOCK) { Ok(false) } else { Err(e) }
 }
 
 impl McapLog {
@@ -287,9 +311,29 @@ impl McapLog {
 
     /// [`McapLog::create`] with writes failing beyond `size_limit` bytes (tests).
     fn create_limited(path: &Path, size_limit: u64) -> anyhow::Result<Self> {
-        let file = File::create(path).with_context(|| format!("{}: cannot create", path.display()))?;
+        let file = std::fs::OpenOptions::new()
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(path)
+            .with_context(|| format!("{}: cannot create", path.display()))?;
+        // Marks the file as being written (`recover` refuses it meanwhile);
+        // truncated only once the lock is ours.
+        if !try_lock(&file).with_context(|| format!("{}: cannot lock", path.display()))? {
+            anyhow::bail!("{}: another process is writing this log", path.display());
+        }
+        file.set_len(0).with_context(|| format!("{}: cannot truncate", path.display()))?;
         let closing = Arc::new(AtomicBool::new(false));
-        let sink = ChunkCommitFile { file, committed: 0, pending: Vec::new(), closing: Arc::clone(&closing), broken: false, size_limit };
+        let pending_len = Arc::new(AtomicU64::new(0));
+        let sink = ChunkCommitFile {
+            file,
+            committed: 0,
+            pending: Vec::new(),
+            closing: Arc::clone(&closing),
+            broken: false,
+            size_limit,
+            pending_len: Arc::clone(&pending_len),
+        };
         let opts = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             // zstd would otherwise spawn a thread per core.
@@ -315,7 +359,7 @@ impl McapLog {
             channels.insert(topic, id);
         }
         writer.flush().with_context(|| format!("{}: cannot write", path.display()))?;
-        Ok(Self { writer: Some(writer), channels, sequence: 0, chunk_opened: None, closing, path: path.to_path_buf() })
+        Ok(Self { writer: Some(writer), channels, sequence: 0, chunk_opened: None, closing, pending_len, path: path.to_path_buf() })
     }
 
     /// The file.
@@ -335,9 +379,12 @@ impl McapLog {
         self.tick()
     }
 
-    /// Writes the open chunk if its oldest message is [`CHUNK_MAX_AGE`] old.
+    /// Writes the open chunk if its oldest message is [`CHUNK_MAX_AGE`] old,
+    /// or the chunks the writer has closed (at [`CHUNK_MAX_BYTES`]) if they
+    /// reach that size: memory stays within about two chunks.
     pub fn tick(&mut self) -> anyhow::Result<()> {
-        if self.chunk_opened.is_some_and(|t| t.elapsed() >= CHUNK_MAX_AGE) {
+        let full = self.pending_len.load(Ordering::Relaxed) >= CHUNK_MAX_BYTES;
+        if full || self.chunk_opened.is_some_and(|t| t.elapsed() >= CHUNK_MAX_AGE) {
             self.flush()?;
         }
         Ok(())
@@ -353,6 +400,15 @@ impl McapLog {
     fn writer_mut(&mut self) -> anyhow::Result<&mut mcap::Writer<ChunkCommitFile>> {
         let path = &self.path;
         self.writer.as_mut().with_context(|| format!("{}: the MCAP file is finished", path.display()))
+    }
+
+    /// What a crash leaves (tests): the file as after its last committed
+    /// chunk, closed (so its lock is released) without finishing.
+    #[cfg(test)]
+    fn abandon(mut self) {
+        if let Some(w) = self.writer.take() {
+            drop(w.into_inner());
+        }
     }
 
     /// Writes the summary and index; the file is then complete.
@@ -404,16 +460,24 @@ pub struct Recovered {
     pub stopped_at: Option<String>,
 }
 
+/// Records longer than this are not read back by [`recover`] (the logger's
+/// chunks stay near [`CHUNK_MAX_BYTES`]; a longer length is a torn tail).
+pub const RECOVER_RECORD_LIMIT: usize = 1 << 30;
+
 /// Rewrites an unfinished MCAP file into a complete, indexed one (temporary
 /// file + rename), keeping every channel and every message that decodes, in
-/// order; stops at the first record that does not (a tail torn by a crash).
-/// Returns `None` when the file is complete already. Memory stays within a
-/// chunk: the file is streamed.
+/// order; stops at the first record that does not (a tail torn by a crash),
+/// and then keeps the original beside it as `<name>.torn`. Returns `None`
+/// when the file is complete already. Refuses a file a running colonav still
+/// writes. Memory stays within a chunk: the file is streamed.
 pub fn recover(path: &Path) -> anyhow::Result<Option<Recovered>> {
     if is_complete(path).with_context(|| format!("{}: cannot read", path.display()))? {
         return Ok(None);
     }
     let file = File::open(path).with_context(|| format!("{}: cannot open", path.display()))?;
+    if !try_lock(&file).with_context(|| format!("{}: cannot lock", path.display()))? {
+        anyhow::bail!("{}: a running colonav is still writing this log; recover it after the run stops", path.display());
+    }
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = dir.join(format!(".{name}.recover-{}", std::process::id()));
@@ -426,7 +490,7 @@ pub fn recover(path: &Path) -> anyhow::Result<Option<Recovered>> {
             .library(concat!("colonav ", env!("CARGO_PKG_VERSION"), " (recovered)"));
         let mut writer = opts.create(BufWriter::new(out))?;
         // A provisional end stops the data section at its DataEnd; a torn tail ends in an error.
-        let read_opts = mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true);
+        let read_opts = mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true).with_record_length_limit(RECOVER_RECORD_LIMIT);
         let mut reader = mcap::io::MessageReader::new_with_options(BufReader::new(file), read_opts);
         let mut messages = 0u64;
         let mut stopped_at = None;
@@ -459,6 +523,12 @@ pub fn recover(path: &Path) -> anyhow::Result<Option<Recovered>> {
     })();
     match result {
         Ok(r) => {
+            if r.stopped_at.is_some() {
+                let torn = dir.join(format!("{name}.torn"));
+                std::fs::hard_link(path, &torn)
+                    .or_else(|_| std::fs::copy(path, &torn).map(drop))
+                    .with_context(|| format!("{}: cannot keep the original as {}", path.display(), torn.display()))?;
+            }
             std::fs::rename(&tmp, path).with_context(|| format!("{}: cannot replace with the recovered file", path.display()))?;
             Ok(Some(r))
         }
@@ -552,8 +622,8 @@ mod tests {
         for i in 30..40 {
             log.write("/metrics/update", i, &metric(i)).unwrap();
         }
-        // A crash: no finish, no drop. The ten messages of the open chunk are lost.
-        std::mem::forget(log);
+        // A crash: no finish. The ten messages of the open chunk are lost.
+        log.abandon();
         assert_eq!(read_all(&path).unwrap()["/metrics/update"], 30);
         let r = recover(&path).unwrap().expect("unfinished");
         assert_eq!(r, Recovered { messages: 30, stopped_at: None });
@@ -563,6 +633,40 @@ mod tests {
         assert_eq!(summary.channels.len(), CHANNELS.len(), "channels without messages are kept");
         assert_eq!(read_all(&path).unwrap()["/metrics/update"], 30);
         assert_eq!(recover(&path).unwrap(), None, "a complete file is left alone");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn a_log_being_written_is_not_recovered() {
+        let d = scratch("live");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        log.write("/metrics/update", 1, &metric(1)).unwrap();
+        log.flush().unwrap();
+        let e = recover(&path).unwrap_err();
+        assert!(format!("{e:#}").contains("still writing this log"), "{e:#}");
+        assert!(McapLog::create(&path).is_err(), "a second writer is refused too");
+        log.abandon();
+        assert_eq!(recover(&path).unwrap().map(|r| r.messages), Some(1));
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn large_messages_reach_the_file_in_chunks_of_at_most_the_size_limit() {
+        let d = scratch("size");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        let big = |i: u64| json!({"i": i, "pad": "y".repeat(1 << 20)});
+        for i in 0..9 {
+            log.write("/metrics/runtime", i, &big(i)).unwrap();
+        }
+        // 9 MiB written within the chunk age: the chunks the writer closed at
+        // 4 MiB are on disk already, without waiting for the age tick.
+        let on_disk = read_all(&path).unwrap().get("/metrics/runtime").copied().unwrap_or(0);
+        assert!(on_disk >= 4, "only {on_disk} of 9 messages on disk");
+        assert!(log.pending_len.load(Ordering::Relaxed) < 2 * CHUNK_MAX_BYTES);
+        log.finish().unwrap();
+        assert_eq!(read_all(&path).unwrap()["/metrics/runtime"], 9);
         let _ = std::fs::remove_dir_all(&d);
     }
 
@@ -594,7 +698,7 @@ mod tests {
             log.flush().unwrap();
             boundaries.push(std::fs::metadata(&path).unwrap().len() - PROVISIONAL_END.len() as u64);
         }
-        std::mem::forget(log);
+        log.abandon();
         let full = std::fs::read(&path).unwrap();
         // Cut inside the last chunk's write, then garble the cut: what a crash
         // inside that one write could leave.
@@ -602,9 +706,11 @@ mod tests {
             let mut torn = full[..cut as usize].to_vec();
             torn.extend_from_slice(&[0xAB; 40]);
             std::fs::write(&path, &torn).unwrap();
+            let _ = std::fs::remove_file(d.join("run.mcap.torn"));
             let r = recover(&path).unwrap().expect("unfinished");
             assert!(r.messages >= 80, "cut at {cut}: {r:?}");
             assert!(r.stopped_at.is_some(), "cut at {cut}: the tail is reported");
+            assert_eq!(std::fs::read(d.join("run.mcap.torn")).unwrap(), torn, "cut at {cut}: the original is kept");
             assert!(is_complete(&path).unwrap());
             assert!(read_all(&path).unwrap()["/metrics/episode"] >= 80);
         }

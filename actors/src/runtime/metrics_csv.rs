@@ -44,6 +44,8 @@ pub struct MetricsCsv {
     path: PathBuf,
     /// Length of the file after the last complete row.
     len: u64,
+    /// Update of the last row (0: none).
+    last_update: u64,
 }
 
 impl MetricsCsv {
@@ -65,7 +67,13 @@ impl MetricsCsv {
         }
         colonav::checkpoint::write_atomic(path, text.as_bytes())?;
         let file = OpenOptions::new().append(true).open(path).with_context(|| format!("{}: cannot open", path.display()))?;
-        Ok(Self { file, path: path.to_path_buf(), len: text.len() as u64 })
+        let last_update = kept.last().and_then(|l| l.split(',').next()).and_then(|u| u.parse().ok()).unwrap_or(0);
+        Ok(Self { file, path: path.to_path_buf(), len: text.len() as u64, last_update })
+    }
+
+    /// The update of the last row in the file (0 when it has none).
+    pub fn last_update(&self) -> u64 {
+        self.last_update
     }
 
     /// The complete rows of `path` (same header) with `update ≤ updates`.
@@ -83,13 +91,16 @@ impl MetricsCsv {
             return Ok(Vec::new());
         }
         let columns = Self::HEADER.split(',').count();
-        Ok(lines
-            .filter(|l| l.ends_with('\n'))
-            .map(str::trim_end)
-            .filter(|l| l.split(',').count() == columns)
-            .filter(|l| l.split(',').next().and_then(|u| u.parse::<u64>().ok()).is_some_and(|u| u >= 1 && u <= updates))
-            .map(str::to_string)
-            .collect())
+        // One row per update, in update order: a later row of the same
+        // update (a run resumed by a build that did not cut the file back)
+        // replaces the earlier one.
+        let mut rows: std::collections::BTreeMap<u64, &str> = std::collections::BTreeMap::new();
+        for l in lines.filter(|l| l.ends_with('\n')).map(str::trim_end).filter(|l| l.split(',').count() == columns) {
+            if let Some(u) = l.split(',').next().and_then(|u| u.parse::<u64>().ok()).filter(|&u| u >= 1 && u <= updates) {
+                rows.insert(u, l);
+            }
+        }
+        Ok(rows.into_values().map(str::to_string).collect())
     }
 
     /// Appends the row of one update, in one write; a failed write is cut
@@ -104,6 +115,7 @@ impl MetricsCsv {
         match self.file.write_all(row.as_bytes()) {
             Ok(()) => {
                 self.len += row.len() as u64;
+                self.last_update = it.updates;
                 Ok(())
             }
             Err(e) => {
@@ -130,12 +142,18 @@ mod tests {
             text.push_str(&row(u));
             text.push('\n');
         }
+        text.push_str(&row(3).replace(",0,", ",9,")); // update 3 again, out of order (an older build's resume)
+        text.push('\n');
         text.push_str("8,512,0,0"); // torn by a crash
         std::fs::write(&p, &text).unwrap();
         drop(MetricsCsv::open_at(&p, 5).unwrap());
         let got = std::fs::read_to_string(&p).unwrap();
-        let want: String = std::iter::once(MetricsCsv::HEADER.to_string()).chain((1..=5).map(row)).map(|l| l + "\n").collect();
-        assert_eq!(got, want);
+        let want: String = std::iter::once(MetricsCsv::HEADER.to_string())
+            .chain((1..=5).map(|u| if u == 3 { row(3).replace(",0,", ",9,") } else { row(u) }))
+            .map(|l| l + "\n")
+            .collect();
+        assert_eq!(got, want, "one row per update, the later one of a repeated update, in order");
+        assert_eq!(MetricsCsv::open_at(&p, 5).unwrap().last_update(), 5);
         drop(MetricsCsv::open_at(&p, 0).unwrap());
         assert_eq!(std::fs::read_to_string(&p).unwrap(), format!("{}\n", MetricsCsv::HEADER), "a fresh run starts over");
         // Another header (an older build's columns): kept aside, not mixed in.

@@ -44,6 +44,8 @@ pub struct RunPlan {
     pub run_dir: PathBuf,
     /// Shared-memory service prefix of this run (unique per run and start).
     pub prefix: String,
+    /// The resumed checkpoint's [`learner::UPDATE_ROW_BLOB`], if it has one.
+    pub resume_row: Option<Vec<u8>>,
 }
 
 impl RunPlan {
@@ -53,6 +55,6 @@ impl RunPlan {
         let config_toml = cfg.to_toml_string();
         let t = wire::now_ns();
         let prefix = format!("{}-{}", std::process::id(), t % 1_000_000_000_000);
-        Self { cfg, config_toml, envs_per_actor, total_updates, start_updates, run_dir, prefix }
+        Self { cfg, config_toml, envs_per_actor, total_updates, start_updates, run_dir, prefix, resume_row: None }
     }
 }

@@ -348,6 +348,16 @@ pub fn event_files(dir: &Path) -> Result<Vec<PathBuf>, TbError> {
 /// removed. Atomic per file (temporary file + rename).
 pub fn cut_back(dir: &Path, max_step: u64) -> Result<CutBack, TbError> {
     let mut done = CutBack::default();
+    // A crash inside an earlier cut-back leaves its temporary file; its name
+    // holds "tfevents", which TensorBoard would read as an event file.
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for p in rd.filter_map(|e| e.ok().map(|e| e.path())) {
+            let n = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            if n.starts_with(".events.out.tfevents.") && n.contains(".tmp-") {
+                std::fs::remove_file(&p).map_err(|source| TbError::Io { path: p.clone(), op: "remove", source })?;
+            }
+        }
+    }
     for path in event_files(dir)? {
         let bytes = std::fs::read(&path).map_err(|source| TbError::Io { path: path.clone(), op: "read", source })?;
         let (events, torn) = parse_records(&bytes);
@@ -480,7 +490,11 @@ mod tests {
         // A crash tore the last record.
         let len = std::fs::metadata(&path).unwrap().len();
         OpenOptions::new().write(true).open(&path).unwrap().set_len(len - 3).unwrap();
+        // And an earlier cut-back's temporary file, left by a crash.
+        let leftover = d.join(format!(".{}.tmp-1-0", path.file_name().unwrap().to_string_lossy()));
+        std::fs::write(&leftover, b"partial").unwrap();
         let c = cut_back(&d, 50).unwrap();
+        assert!(!leftover.exists(), "the temporary file is removed");
         assert_eq!(c, CutBack { files: 1, dropped_events: 2, removed: 0 }, "steps 60, 70 dropped; 80 was torn");
         // The resumed run appends a new file from step 60 on.
         std::thread::sleep(std::time::Duration::from_millis(10));

@@ -68,28 +68,56 @@ impl TrainLog {
     /// Opens the logs of `run_dir` for a run that has done `updates` updates
     /// and `env_steps` env steps (0 and 0 for a fresh run): `metrics.csv`
     /// keeps its rows up to `updates`, `tb/` its events up to `env_steps`,
-    /// and a new event file is started.
-    pub fn open(run_dir: &Path, updates: u64, env_steps: u64) -> anyhow::Result<Self> {
-        let csv = MetricsCsv::open_at(&run_dir.join("metrics.csv"), updates)?;
+    /// and a new event file is started. `last_row` is the checkpoint's own
+    /// update (`it`, steps/s) when it has one: written again if the file
+    /// lacks it (the actor engine's logger writes rows after the learner
+    /// checkpoints, so a kill in between loses the row otherwise).
+    ///
+    /// A log that cannot be opened (read-only directory, file size limit)
+    /// costs one line on stderr and that log, never the run.
+    pub fn open(run_dir: &Path, updates: u64, env_steps: u64, last_row: Option<(IterationStats, f64)>) -> Self {
+        let csv = match MetricsCsv::open_at(&run_dir.join("metrics.csv"), updates) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                eprintln!("warning: {e:#}; no rows go to metrics.csv (training goes on)");
+                None
+            }
+        };
         let dir = tb_dir(run_dir);
-        let cut = tensorboard::cut_back(&dir, env_steps)?;
-        if cut.dropped_events > 0 && updates > 0 {
-            eprintln!(
-                "TensorBoard: dropped {} events after env step {env_steps} (the checkpoint) from {} file(s) in {}",
-                cut.dropped_events,
-                cut.files + cut.removed,
-                dir.display()
-            );
-        }
-        let tb = TbWriter::create(&dir)?;
-        Ok(Self {
-            csv: Some(csv),
-            tb: Some(tb),
+        let tb = tensorboard::cut_back(&dir, env_steps).and_then(|cut| {
+            if cut.dropped_events > 0 && updates > 0 {
+                eprintln!(
+                    "TensorBoard: dropped {} events after env step {env_steps} (the checkpoint) from {} file(s) in {}",
+                    cut.dropped_events,
+                    cut.files + cut.removed,
+                    dir.display()
+                );
+            }
+            TbWriter::create(&dir)
+        });
+        let tb = match tb {
+            Ok(tb) => Some(tb),
+            Err(e) => {
+                eprintln!("warning: {e}; no TensorBoard events are written (training goes on)");
+                None
+            }
+        };
+        let missing_row = csv.as_ref().is_some_and(|c| c.last_update() < updates);
+        let mut log = Self {
+            csv,
+            tb,
             pending_episodes: Vec::new(),
             last_step: env_steps,
-            last_image_update: None,
+            // A resumed run's first image comes IMAGE_EVERY_UPDATES after the
+            // checkpoint, not at its step again.
+            last_image_update: (updates > 0).then_some(updates),
             last_update: updates,
-        })
+        };
+        if let Some((it, sps)) = last_row.filter(|(it, _)| missing_row && it.updates == updates && it.env_steps == env_steps) {
+            eprintln!("metrics.csv: wrote the row of update {updates} from the checkpoint (the run had stopped before logging it)");
+            log.update(&it, sps);
+        }
+        log
     }
 
     /// Logs one update: its `metrics.csv` row, the episodes that ended up to
