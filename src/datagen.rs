@@ -360,11 +360,29 @@ pub fn encode_depth_png(width: u32, height: u32, depth: &[f32], scale_mm: f32) -
 
 /// Decodes a PNG file into `(width, height, channels, 8- or 16-bit samples as u16)`.
 pub fn decode_png(path: &Path) -> Result<(u32, u32, usize, Vec<u16>), DatasetError> {
+    decode_png_sized(path, None)
+}
+
+/// The largest decoded image [`decode_png`] accepts, bytes (a 4096 × 4096
+/// RGB image with 16-bit samples; far above any view colonav renders).
+pub const PNG_MAX_DECODED_BYTES: usize = 4096 * 4096 * 3 * 2;
+
+/// [`decode_png`], refusing before decoding a file whose header declares
+/// other dimensions than `expect` (`width, height`), or a decoded size above
+/// [`PNG_MAX_DECODED_BYTES`]: a forged header cannot make it allocate more
+/// than the image it should hold.
+pub fn decode_png_sized(path: &Path, expect: Option<(u32, u32)>) -> Result<(u32, u32, usize, Vec<u16>), DatasetError> {
     let f = File::open(path).map_err(io_err(path))?;
     let dec = png::Decoder::new(BufReader::new(f));
     let invalid = |m: String| DatasetError::Invalid { path: path.to_path_buf(), message: m };
     let mut reader = dec.read_info().map_err(|e| invalid(format!("not a PNG: {e}")))?;
-    let size = reader.output_buffer_size().ok_or_else(|| invalid("PNG too large".into()))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    if let Some((ew, eh)) = expect.filter(|&e| e != (w, h)) {
+        return Err(invalid(format!("expected a {ew}x{eh} image, the file declares {w}x{h}")));
+    }
+    let size = reader.output_buffer_size().filter(|&n| n <= PNG_MAX_DECODED_BYTES).ok_or_else(|| {
+        invalid(format!("PNG declares {w}x{h}: larger than the {} MB this reader decodes", PNG_MAX_DECODED_BYTES >> 20))
+    })?;
     let mut buf = vec![0; size];
     let info = reader.next_frame(&mut buf).map_err(|e| invalid(format!("corrupt PNG: {e}")))?;
     let channels = info.color_type.samples();

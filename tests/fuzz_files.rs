@@ -372,7 +372,10 @@ fn fuzz_mesh_files() {
     ];
     for (ext, seeds, mutation, seed) in cases {
         let file = d.join(format!("hostile.{ext}"));
-        Campaign { name: &format!("mesh .{ext} ({mutation:?})"), seed, seeds, cases: CASES, mutation, factor: 64, base: 64 << 10 }.run(&file, "hostile.", |p| {
+        // base 256 KiB: the PLY reader allocates ~260 kB on a face whose list
+        // count is out of its type's range (e.g. 2³² for a `uchar`), whatever
+        // the file's size — bounded, so allowed.
+        Campaign { name: &format!("mesh .{ext} ({mutation:?})"), seed, seeds, cases: CASES, mutation, factor: 64, base: 256 << 10 }.run(&file, "hostile.", |p| {
             let m = read_mesh_file(p, 1.0).map_err(err_string)?;
             validate_tube(&m, p).map(drop).map_err(err_string)
         });

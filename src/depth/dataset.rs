@@ -3,7 +3,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::datagen::{DatasetHeader, SampleRecord, decode_png, read_header, read_manifest};
+use crate::datagen::{DatasetHeader, SampleRecord, decode_png_sized, read_header, read_manifest};
 
 use super::error::DepthError;
 
@@ -101,12 +101,12 @@ impl DepthSet {
         let rec = &self.samples[i];
         let (w, h) = self.size();
         let rgb_path = self.dir.join(&rec.rgb);
-        let (rw, rh, rc, rgb) = decode_png(&rgb_path)?;
+        let (rw, rh, rc, rgb) = decode_png_sized(&rgb_path, Some((w as u32, h as u32)))?;
         if (rw as usize, rh as usize, rc) != (w, h, 3) {
             return Err(DepthError::format(&rgb_path, format!("expected {w}x{h} RGB, got {rw}x{rh} with {rc} channels")));
         }
         let d_path = self.dir.join(&rec.depth);
-        let (dw, dh, dc, d) = decode_png(&d_path)?;
+        let (dw, dh, dc, d) = decode_png_sized(&d_path, Some((w as u32, h as u32)))?;
         if (dw as usize, dh as usize, dc) != (w, h, 1) {
             return Err(DepthError::format(&d_path, format!("expected {w}x{h} grey, got {dw}x{dh} with {dc} channels")));
         }
