@@ -656,7 +656,21 @@ mod tests {
         let d = scratch("size");
         let path = d.join("run.mcap");
         let mut log = McapLog::create(&path).unwrap();
-        let big = |i: u64| json!({"i": i, "pad": "y".repeat(1 << 20)});
+        // Incompressible payloads: the writer closes a chunk once its
+        // *compressed* size passes CHUNK_MAX_BYTES.
+        let mut x = 0x9E37_79B9_7F4A_7C15u64;
+        let mut noise = |n: usize| -> String {
+            let bytes: Vec<u8> = (0..n)
+                .map(|_| {
+                    x ^= x << 13;
+                    x ^= x >> 7;
+                    x ^= x << 17;
+                    x as u8
+                })
+                .collect();
+            base64::engine::general_purpose::STANDARD.encode(bytes)
+        };
+        let mut big = |i: u64| json!({"i": i, "pad": noise(1 << 20)});
         for i in 0..9 {
             log.write("/metrics/runtime", i, &big(i)).unwrap();
         }
