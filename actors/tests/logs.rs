@@ -370,7 +370,9 @@ fn a_full_disk_costs_the_logs_but_not_the_run() {
     // The size of a checkpoint of this run.
     let probe = d.join("probe");
     train(&cfg, &probe, &["--transport", "crossbeam", "--max-updates", "4"]);
-    let limit = checkpoint_size(&probe) * 3 / 2;
+    // Room for every checkpoint (they vary by ~25 % with the envs' trails),
+    // far less than the frames the MCAP log would get.
+    let limit = checkpoint_size(&probe) * 4;
     let out = d.join("run");
     // Frames fill the MCAP log past the limit long before the last update.
     let o = colonav_limited(&train_args(&cfg, &out, &["--transport", "crossbeam", "--max-updates", "16"]), limit);
@@ -384,7 +386,10 @@ fn a_full_disk_costs_the_logs_but_not_the_run() {
     inspect_all(&out);
     let py = python();
     let (counts, updates, indexed, _) = read_mcap(&py, &out.join("run.mcap"), false);
-    assert!(!indexed && counts["/camera/rgb"] > 0, "the log keeps what it held: {counts:?}");
+    // What it holds depends on how much a chunk (≤ 1 s) gathered before the
+    // limit: the file must open and hold its updates in order, whatever that was.
+    assert!(!indexed, "the log keeps what it held, unfinished: {counts:?}");
+    assert!(counts.get("/colon/scene").copied().unwrap_or(0) <= 1, "{counts:?}");
     assert_eq!(updates, (1..=updates.len() as u64).collect::<Vec<_>>());
     assert!(fs::metadata(out.join("run.mcap")).unwrap().len() <= limit);
 }
@@ -403,8 +408,9 @@ fn a_checkpoint_that_cannot_be_written_stops_the_run_and_keeps_the_last_one() {
         first.extend(["--max-updates", "4"]);
         train(&cfg, &out, &first);
         let good = fs::read(out.join("checkpoints/ckpt-0000000004.cnav")).unwrap();
-        // Below a checkpoint's size: the next one cannot be written.
-        let limit = good.len() as u64 * 9 / 10;
+        // Far below a checkpoint's size (they vary by ~25 % with the envs'
+        // trails): the next one cannot be written.
+        let limit = good.len() as u64 / 2;
         let mut resume = extra.clone();
         resume.extend(["--resume", "latest", "--max-updates", "8"]);
         let o = colonav_limited(&train_args(&cfg, &out, &resume), limit);
