@@ -155,7 +155,7 @@ pub struct IterationStats {
     pub window: EpisodeWindow,
 }
 
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 struct EpisodeStat {
     ret: f64,
     len: usize,
@@ -164,11 +164,61 @@ struct EpisodeStat {
 }
 
 /// The last [`WINDOW`] finished episodes, summarised as an [`EpisodeWindow`]
-/// (the synchronous trainer's and the actor learner's progress statistics).
-#[derive(Debug, Clone, Default)]
+/// (the synchronous trainer's and the actor learner's progress statistics:
+/// `success_rate`, `mean_return` of `metrics.csv` and the progress line).
+/// It is part of every checkpoint (blob [`RecentEpisodes::BLOB`]), so a
+/// resumed run reports the same window as an uninterrupted one.
+#[derive(Debug, Clone, Default, PartialEq)]
 pub struct RecentEpisodes(VecDeque<EpisodeStat>);
 
 impl RecentEpisodes {
+    /// Name of the window's blob in a checkpoint.
+    pub const BLOB: &'static str = "recent_episodes";
+
+    /// Bytes of one episode in the blob: return (f64), length (u64),
+    /// success (u8), progress (f64), little-endian.
+    const BLOB_RECORD: usize = 8 + 8 + 1 + 8;
+
+    /// The window as a checkpoint blob: one fixed-size little-endian record
+    /// per episode, oldest first, so every value — NaN and ±inf included —
+    /// comes back bit for bit.
+    pub fn to_blob(&self) -> Vec<u8> {
+        let mut b = Vec::with_capacity(self.0.len() * Self::BLOB_RECORD);
+        for e in &self.0 {
+            b.extend_from_slice(&e.ret.to_bits().to_le_bytes());
+            b.extend_from_slice(&(e.len as u64).to_le_bytes());
+            b.push(e.success as u8);
+            b.extend_from_slice(&e.progress.to_bits().to_le_bytes());
+        }
+        b
+    }
+
+    /// The window of a checkpoint: its blob, or an empty window for a
+    /// checkpoint written before the window was saved.
+    pub fn from_checkpoint(ckpt: &Checkpoint) -> Result<Self, TrainError> {
+        let Some(b) = ckpt.blob(Self::BLOB) else { return Ok(Self::default()) };
+        let bad = |why: String| TrainError::Incompatible(format!("recent-episode window: {why}"));
+        if b.len() % Self::BLOB_RECORD != 0 {
+            return Err(bad(format!("{} bytes is not a whole number of {}-byte records", b.len(), Self::BLOB_RECORD)));
+        }
+        let n = b.len() / Self::BLOB_RECORD;
+        if n > WINDOW {
+            return Err(bad(format!("holds {n} episodes, at most {WINDOW}")));
+        }
+        let mut v = VecDeque::with_capacity(n);
+        for r in b.chunks_exact(Self::BLOB_RECORD) {
+            let word = |at: usize| u64::from_le_bytes(r[at..at + 8].try_into().expect("8 bytes"));
+            let success = match r[16] {
+                0 => false,
+                1 => true,
+                x => return Err(bad(format!("success flag {x} is neither 0 nor 1"))),
+            };
+            let len = usize::try_from(word(8)).map_err(|_| bad(format!("episode length {} does not fit", word(8))))?;
+            v.push_back(EpisodeStat { ret: f64::from_bits(word(0)), len, success, progress: f64::from_bits(word(17)) });
+        }
+        Ok(Self(v))
+    }
+
     /// Records a finished episode: its undiscounted return, length, whether it
     /// reached the end, and its final centerline progress (fraction of `L_c`).
     pub fn push(&mut self, episode_return: f64, length: usize, success: bool, progress: f64) {
@@ -211,7 +261,27 @@ pub struct SyncTrainer {
     obs: Vec<f32>,
     counters: Counters,
     recent: RecentEpisodes,
+    /// Episodes finished in the last rollout, for the logs.
+    last_episodes: Vec<EpisodeLog>,
     baseline: Option<BaselineTraining>,
+}
+
+/// A finished episode of a rollout as the logs report it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpisodeLog {
+    /// Env steps of the run when it ended (`env_steps` before the rollout +
+    /// `(k + 1) · envs` for step `k` of the rollout): its TensorBoard step.
+    pub env_steps: u64,
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// Length, steps.
+    pub length: usize,
+    /// Whether it reached the end of the colon.
+    pub success: bool,
+    /// Final centerline progress, fraction of `L_c`.
+    pub progress: f64,
+    /// The paper's metrics of the episode.
+    pub metrics: EpisodeMetrics,
 }
 
 /// Length of the recent-episode window.
@@ -258,6 +328,7 @@ impl SyncTrainer {
             obs: vec![0.0; n * OBS_DIM],
             counters: Counters::default(),
             recent: RecentEpisodes::default(),
+            last_episodes: Vec::new(),
             baseline,
         })
     }
@@ -286,6 +357,7 @@ impl SyncTrainer {
         t.learner = PpoLearner::from_state(&cfg.ppo, cfg.train.envs, ckpt.learner.clone())?;
         t.policy = t.learner.policy();
         t.counters = ckpt.counters;
+        t.recent = RecentEpisodes::from_checkpoint(&ckpt)?;
         let actions = ckpt.rng(ACTIONS_RNG).ok_or_else(|| TrainError::Incompatible("no `actions` RNG stream".into()))?;
         t.act_rng = actions.restore();
         let blob = ckpt.blob(TASKS_BLOB).ok_or_else(|| TrainError::Incompatible("no env states".into()))?;
@@ -312,7 +384,10 @@ impl SyncTrainer {
     /// The complete state at this update boundary.
     pub fn checkpoint(&self) -> Checkpoint {
         let states: Vec<TaskState> = self.tasks.iter().map(NavTask::state).collect();
-        let mut blobs = vec![(TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise"))];
+        let mut blobs = vec![
+            (TASKS_BLOB.to_string(), serde_json::to_vec(&states).expect("task states serialise")),
+            (RecentEpisodes::BLOB.to_string(), self.recent.to_blob()),
+        ];
         if let Some(b) = &self.baseline {
             blobs.push((BASELINE_BLOB.to_string(), serde_json::to_vec(b.state()).expect("baseline state serialises")));
         }
@@ -343,10 +418,11 @@ impl SyncTrainer {
         let mut reward_sum = 0.0f64;
         let mut episodes = 0u64;
         let mut finished = Vec::new();
+        self.last_episodes.clear();
         if let Some(b) = &mut self.baseline {
             b.begin_rollout();
         }
-        for _ in 0..self.cfg.ppo.horizon {
+        for k in 0..self.cfg.ppo.horizon {
             for (e, task) in self.tasks.iter().enumerate() {
                 self.obs[e * OBS_DIM..(e + 1) * OBS_DIM].copy_from_slice(&task.observation());
             }
@@ -370,11 +446,20 @@ impl SyncTrainer {
                 }
                 if let Some(ep) = out.episode {
                     episodes += 1;
-                    finished.push(EpisodeStat {
+                    let stat = EpisodeStat {
                         ret: ep.episode_return,
                         len: ep.length,
                         success: ep.termination.is_success(),
                         progress: ep.final_progress(),
+                    };
+                    finished.push(stat);
+                    self.last_episodes.push(EpisodeLog {
+                        env_steps: self.counters.env_steps + ((k + 1) * n) as u64,
+                        episode_return: stat.ret,
+                        length: stat.len,
+                        success: stat.success,
+                        progress: stat.progress,
+                        metrics: episode_metrics(&ep.record, &self.cfg.eval),
                     });
                 }
             }
@@ -435,6 +520,16 @@ impl SyncTrainer {
     /// The recent-episode window.
     pub fn window(&self) -> EpisodeWindow {
         self.recent.window()
+    }
+
+    /// The envs' tasks (env 0's frame goes to the logs).
+    pub fn tasks(&self) -> &[NavTask] {
+        &self.tasks
+    }
+
+    /// The episodes that ended in the last rollout, in the order they ended.
+    pub fn last_episodes(&self) -> &[EpisodeLog] {
+        &self.last_episodes
     }
 
     /// Env steps, episodes so far.

@@ -1,9 +1,15 @@
 //! `colonav train`: a PPO training run of an experiment config.
 //!
 //! Every run directory holds the resolved config (`config.toml`), the seed and
-//! commit (`run.json`), `checkpoints/` and `metrics.csv`; the actor engine
-//! (default) also writes `run.mcap`. `--deterministic` runs the synchronous
-//! single-threaded trainer instead: bitwise reproducible given config and seed.
+//! commit (`run.json`), `checkpoints/`, `metrics.csv` and TensorBoard event
+//! files in `tb/`; the actor engine (default) also writes `run.mcap`.
+//! `--deterministic` runs the synchronous single-threaded trainer instead:
+//! bitwise reproducible given config and seed.
+//!
+//! A resumed run continues the logs where its checkpoint was: `metrics.csv`
+//! and `tb/` are cut back to the checkpoint's update (a run killed after
+//! its last checkpoint had logged further), unfinished MCAP files are
+//! rewritten into indexed ones ([`mcap_log::recover_run_dir`]).
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -21,8 +27,9 @@ use colonav::ppo::PpoLearner;
 use colonav::train::{ACT_DIM, IterationStats, SyncTrainer, derive_seed};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use crate::runtime::metrics_csv::MetricsCsv;
+use crate::runtime::mcap_log;
 use crate::runtime::supervisor::{self, Fault, RunStart, SupervisorOptions};
+use crate::runtime::train_log::{TrainLog, episode_scalars};
 use crate::runtime::{RunPlan, learner};
 
 /// Arguments of `colonav train`.
@@ -161,6 +168,14 @@ fn differs_beyond_runtime(ckpt_toml: &str, cfg: &ExperimentConfig) -> anyhow::Re
     Ok((a != b).then(|| colonav::train::config_differences(&a, &b)))
 }
 
+/// Rewrites the run's unfinished MCAP logs ([`mcap_log::recover_run_dir`]);
+/// a log that cannot be recovered costs a warning, never the run.
+fn recover_logs(out: &Path) {
+    if let Err(e) = mcap_log::recover_run_dir(out) {
+        eprintln!("warning: {e:#}; the run goes on (`colonav log-recover` can be retried later)");
+    }
+}
+
 /// The actor runtime (default engine).
 fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let fault = a.fault_kill_env_actor.as_deref().map(parse_fault).transpose()?;
@@ -172,6 +187,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let out = std::path::absolute(&out).unwrap_or(out);
     let ckpts = CheckpointDir::new(out.join("checkpoints"), cfg.train.keep_checkpoints)?;
     let n = cfg.train.envs;
+    let mut resume_row = None;
     let start = match &a.resume {
         Some(r) => {
             let path = ckpts.resolve(r)?;
@@ -180,10 +196,11 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
                 bail!("cannot resume from {}: the config differs from the checkpoint's; changed: {diff}", path.display());
             }
             let plan = RunPlan::new(cfg.clone(), out.clone(), 0, 0);
-            let (learner, counters, snaps) =
+            let (learner, counters, recent, snaps) =
                 learner::restore(&plan, &ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
             eprintln!("resumed {} at update {} ({} env steps)", path.display(), learner.updates(), counters.env_steps);
-            RunStart { learner, counters, snapshots: Some(snaps) }
+            resume_row = ckpt.blob(learner::UPDATE_ROW_BLOB).map(<[u8]>::to_vec);
+            RunStart { learner, counters, recent, snapshots: Some(snaps) }
         }
         None => {
             if ckpts.latest()?.is_some() {
@@ -193,9 +210,10 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
                 );
             }
             let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
-            RunStart { learner, counters: Default::default(), snapshots: None }
+            RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None }
         }
     };
+    recover_logs(&out);
     write_run_files(&out, &cfg, "actors")?;
     let per_update = (n * cfg.ppo.horizon) as u64;
     let total_updates = a.max_updates.unwrap_or(cfg.train.total_steps.div_ceil(per_update));
@@ -204,7 +222,8 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         println!("the run is already at update {start_updates} of {total_updates}; nothing to do");
         return Ok(());
     }
-    let plan = RunPlan::new(cfg, out, start_updates, total_updates);
+    let mut plan = RunPlan::new(cfg, out, start_updates, total_updates);
+    plan.resume_row = resume_row;
     let s = supervisor::run(plan, start, ckpts, SupervisorOptions { quiet: a.quiet, fault, ..Default::default() })?;
     if s.outcome.interrupted {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
@@ -269,7 +288,8 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             .progress_chars("=> "),
     );
     bar.set_position(trainer.updates());
-    let mut csv = MetricsCsv::open(&out.join("metrics.csv"))?;
+    // The synchronous engine writes each row before its checkpoint: no row to restore.
+    let mut log = TrainLog::open(&out, trainer.updates(), trainer.counters().env_steps, None);
     let started = Instant::now();
     let start_steps = trainer.counters().env_steps;
     let mut best = f64::NEG_INFINITY;
@@ -277,7 +297,20 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     while trainer.updates() < total_updates && !stop.load(Ordering::SeqCst) {
         let it = trainer.iteration()?;
         let sps = (it.env_steps - start_steps) as f64 / started.elapsed().as_secs_f64();
-        csv.write(&it, sps)?;
+        for e in trainer.last_episodes() {
+            log.episode(e.env_steps, episode_scalars(e.episode_return, e.length as f64, e.success, e.progress, &e.metrics));
+        }
+        log.update(&it, sps);
+        if log.image_due() {
+            // Env 0's current frame.
+            let task = &trainer.tasks()[0];
+            let (rgb, depth) = task.frame();
+            let cam = task.env().camera();
+            let (w, h) = (cam.width as usize, cam.height as usize);
+            let t = task.target();
+            let strip = crate::runtime::tensorboard::frame_strip(w, h, rgb, depth, (t.x, t.y));
+            log.image("frames/rgb_depth_target", 3 * w as u32, h as u32, &strip);
+        }
         bar.set_position(it.updates);
         bar.set_message(format!(
             "{:.0} steps/s | return {:.1} | success {:.0}% | progress {:.0}%",
@@ -303,6 +336,7 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         last = Some(it);
     }
     let path = ckpts.save(&trainer.checkpoint(), false)?;
+    log.finish();
     bar.finish_and_clear();
     if stop.load(Ordering::SeqCst) {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
