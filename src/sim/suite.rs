@@ -98,6 +98,7 @@ fn draw(rng: &mut ChaCha8Rng, t: f32, name: String, index: usize) -> ProceduralC
         lobe_amplitude: 0.05,
         fold_jitter_mm: 3.0,
         texture: if index % 2 == 0 { MucosaPreset::Pink } else { MucosaPreset::Pale },
+        palette: None,
         seed: rng.random_range(0..u32::MAX as u64),
     }
 }
