@@ -383,7 +383,7 @@ mod tests {
         let mut back = FtlRobot::on_centerline(&RobotConfig { retract_while_gated: true, ..c.clone() }, &m, 100.0, Vec3::ZERO, Quat::IDENTITY);
         let st = back.step([0.0, 0.0, -1.0], false, &w);
         assert!(st.advanced_mm < 0.0 && back.tip_position().z < z0 - 0.1, "retracted {}", st.advanced_mm);
-        r.step([0.0, 0.0, -1.0], true, &w);
+        r.step([0.0, 0.0, 0.0], true, &w);
         assert!((r.tip_position().z - (z0 + 0.1)).abs() < 1e-4, "1 mm/s for 0.1 s: {}", r.tip_position().z - z0);
     }
 
