@@ -419,7 +419,9 @@ fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -
     save_png(path, &buf, w, h)
 }
 
-fn read_xyz(path: &Path) -> anyhow::Result<Vec<[f64; 3]>> {
+/// The rows of a three-column numeric CSV with a header line (centerlines,
+/// trajectories, the soak's `memory.csv`); rows that are not three numbers are skipped.
+pub(super) fn read_xyz(path: &Path) -> anyhow::Result<Vec<[f64; 3]>> {
     let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
     Ok(text
         .lines()

@@ -142,7 +142,8 @@ pub fn run(base: &ExperimentConfig, o: &SoakOptions) -> anyhow::Result<()> {
     }
 
     // Memory: the last 5 minutes against the 5 after warm-up.
-    let rows = read_memory(&mem)?;
+    // `memory.csv` rows: seconds, supervisor MiB, env actors MiB.
+    let rows = super::report::read_xyz(&mem)?;
     plot_memory(&dir.join("memory.png"), &rows, &fault_text)?;
     for (k, who) in [(1, "supervisor"), (2, "env actors")] {
         let window = |from: f64, to: f64| -> Vec<f64> { rows.iter().filter(|r| r[0] >= from && r[0] < to).map(|r| r[k]).collect() };
@@ -175,19 +176,6 @@ fn median(v: &[f64]) -> Option<f64> {
     let mut v = v.to_vec();
     v.sort_by(f64::total_cmp);
     (!v.is_empty()).then(|| v[v.len() / 2])
-}
-
-/// `memory.csv` rows: seconds, supervisor MiB, env actors MiB.
-fn read_memory(path: &Path) -> anyhow::Result<Vec<[f64; 3]>> {
-    let text = std::fs::read_to_string(path)?;
-    Ok(text
-        .lines()
-        .skip(1)
-        .filter_map(|l| {
-            let v: Vec<f64> = l.split(',').filter_map(|x| x.parse().ok()).collect();
-            (v.len() == 3).then(|| [v[0], v[1], v[2]])
-        })
-        .collect())
 }
 
 /// The memory curves against minutes, with the env actor kills marked.
