@@ -40,8 +40,13 @@ gen c2_val --model c2 --count 200 --seed 42
 
 OUT=experiments/depth_paper/results
 mkdir -p "$OUT"
-{ time "$BIN" depth-train --config configs/depth_foundation_broad.toml --quiet; } 2> "$OUT/foundation_time.txt"
-cp runs/depth/depth_foundation_broad/log.csv "$OUT/foundation_log.csv"
+# Each (re)started foundation training appends its wall time; a finished one
+# (its curve already copied) is not started again, so a resume records nothing.
+if [ ! -f "$OUT/foundation_log.csv" ]; then
+  { echo "# $(date -u +%FT%TZ) depth-train --config configs/depth_foundation_broad.toml"
+    { time "$BIN" depth-train --config configs/depth_foundation_broad.toml --quiet; } 2>&1; } >> "$OUT/foundation_time.txt"
+  cp runs/depth/depth_foundation_broad/log.csv "$OUT/foundation_log.csv"
+fi
 SETS=(--data data/depth/c0_val --data data/depth/c0_val_wide --data data/depth/c1_val --data data/depth/c1_val_wide --data data/depth/c2_val --data data/depth/foreign_val)
 [ -f "$OUT/base_zero_shot.json" ] || "$BIN" depth-eval --weights runs/depth/depth_foundation_broad/last.safetensors "${SETS[@]}" --json "$OUT/base_zero_shot.json" > /dev/null
 
