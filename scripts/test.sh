@@ -1,8 +1,18 @@
 #!/usr/bin/env bash
 # The whole test suite, from a clean checkout: installs what the tests need,
-# then runs every test of the workspace (dependencies are optimised even in
-# the test profile, see Cargo.toml).
+# then runs every test of the workspace.
+#
+# One build serves both README commands: the tests run in cargo's `bench`
+# profile, which inherits `release` and shares its directory, so every
+# dependency `scripts/quickstart.sh` compiled (`cargo run --release`) is
+# reused and only our two crates are compiled again — with debug assertions
+# and overflow checks on, for the tests. They are set here rather than in
+# Cargo.toml so that `cargo bench` keeps measuring release code.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
-cargo test --workspace --locked "$@"
+checks=()
+for pkg in colonav '"colonav-actors"'; do
+    checks+=(--config "profile.bench.package.$pkg.debug-assertions=true" --config "profile.bench.package.$pkg.overflow-checks=true")
+done
+cargo test --workspace --locked --profile bench "${checks[@]}" "$@"

@@ -11,8 +11,17 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
+pub mod overrides;
 mod runtime;
+pub use overrides::Override;
 pub use runtime::{Engine, Isolation, RuntimeConfig, TransportKind};
+
+/// What `--set` needs to know about the experiment schema: the spellings of
+/// one setting that replace each other, and the keys that hold paths.
+pub const OVERRIDE_RULES: overrides::OverrideRules<'static> = overrides::OverrideRules {
+    alternatives: &[&["ppo.minibatch_size", "ppo.num_minibatches"], &["colon.model", "colon.procedural", "colon.mesh"]],
+    paths: &["colon.mesh.path", "colon.mesh.centerline", "nav.depth_weights"],
+};
 
 /// A config that cannot be used, with the file and field it concerns.
 #[derive(Debug, Clone, PartialEq)]
@@ -517,11 +526,24 @@ pub struct TrainConfig {
     pub checkpoint_every: u64,
     /// How many recent checkpoints to keep (plus the best), in [1, 1000].
     pub keep_checkpoints: usize,
+    /// Record one deterministic evaluation episode as a video every this many
+    /// PPO updates (`videos/update-<u>.gif` in the run directory; off the env
+    /// actors' hot path, on its own thread). 0 = never (default, and then left
+    /// out of the resolved config). Like `[runtime]`, it may change on resume.
+    /// In [0, 1e6].
+    #[serde(skip_serializing_if = "is_zero_u64")]
+    pub video_every: u64,
+}
+
+/// `0` (serde: an unused option is left out of the resolved config, so
+/// configs without it hash as before).
+fn is_zero_u64(x: &u64) -> bool {
+    *x == 0
 }
 
 impl Default for TrainConfig {
     fn default() -> Self {
-        Self { envs: 16, total_steps: 200_000, checkpoint_every: 10, keep_checkpoints: 3 }
+        Self { envs: 16, total_steps: 200_000, checkpoint_every: 10, keep_checkpoints: 3, video_every: 0 }
     }
 }
 
@@ -587,12 +609,19 @@ impl ExperimentConfig {
     /// centerline paths of `[colon.mesh]` are made absolute against the
     /// file's directory.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
+        Self::load_with(path, &[])
+    }
+
+    /// [`Self::load`] with `--set` overrides applied to the file's table
+    /// before it is deserialised and validated (see [`overrides`]); an error
+    /// caused by an override says so.
+    pub fn load_with(path: &Path, sets: &[Override]) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConfigError {
             file: path.to_path_buf(),
             field: String::new(),
             message: format!("cannot read config file: {e}"),
         })?;
-        let mut cfg = Self::from_toml_str(&text, path)?;
+        let mut cfg = Self::from_toml_str_with(&text, path, sets)?;
         let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
         let dir = std::path::absolute(dir).unwrap_or_else(|_| dir.to_path_buf());
         cfg.colon.resolve_paths(&dir);
@@ -602,18 +631,66 @@ impl ExperimentConfig {
 
     /// Parses and validates TOML text; `file` is only used in error messages.
     pub fn from_toml_str(text: &str, file: &Path) -> Result<Self, ConfigError> {
-        let de = toml::Deserializer::parse(text).map_err(|e| ConfigError {
+        Self::from_toml_str_with(text, file, &[])
+    }
+
+    /// [`Self::from_toml_str`] with `--set` overrides (relative override
+    /// paths are taken from the working directory).
+    pub fn from_toml_str_with(text: &str, file: &Path, sets: &[Override]) -> Result<Self, ConfigError> {
+        let fail = |field: String, message: String| {
+            let message = match overrides::blame(sets, &field) {
+                Some(o) => format!("{message} (from {})", o.text),
+                None => message,
+            };
+            ConfigError { file: file.to_path_buf(), field, message }
+        };
+        let syntax = |e: toml::de::Error| ConfigError {
             file: file.to_path_buf(),
             field: String::new(),
             message: format!("invalid TOML: {}", toml_message(&e.to_string())),
-        })?;
-        let cfg: Self = serde_path_to_error::deserialize(de).map_err(|e| {
-            let field = e.path().to_string();
-            let message = toml_message(&e.into_inner().to_string());
-            ConfigError { file: file.to_path_buf(), field: if field == "." { String::new() } else { field }, message }
-        })?;
-        cfg.validate().map_err(|(field, message)| ConfigError { file: file.to_path_buf(), field, message })?;
+        };
+        let serde_fail = |path: String, message: String| fail(if path == "." { String::new() } else { path }, toml_message(&message));
+        let (mut cfg, table): (Self, Option<toml::Table>) = if sets.is_empty() {
+            // Straight from the text, so type errors keep their line and column.
+            let de = toml::Deserializer::parse(text).map_err(syntax)?;
+            let cfg = serde_path_to_error::deserialize(de).map_err(|e| serde_fail(e.path().to_string(), e.into_inner().to_string()))?;
+            (cfg, None)
+        } else {
+            let mut table: toml::Table = text.parse().map_err(syntax)?;
+            let cwd = std::env::current_dir().unwrap_or_default();
+            overrides::apply_overrides(&mut table, sets, &OVERRIDE_RULES, &cwd).map_err(|(f, m)| fail(f, m))?;
+            let cfg = serde_path_to_error::deserialize(toml::Value::Table(table.clone()))
+                .map_err(|e| serde_fail(e.path().to_string(), e.into_inner().to_string()))?;
+            (cfg, Some(table))
+        };
+        if cfg.ppo.num_minibatches.is_some() {
+            let table = match table {
+                Some(t) => t,
+                None => text.parse().map_err(syntax)?,
+            };
+            if overrides::contains(&table, "ppo.minibatch_size") {
+                return Err(fail(
+                    "ppo.num_minibatches".into(),
+                    "is given together with ppo.minibatch_size: give one (a count of minibatches per epoch, or their size)".into(),
+                ));
+            }
+        }
+        cfg.resolve_minibatch();
+        cfg.validate().map_err(|(field, message)| fail(field, message))?;
         Ok(cfg)
+    }
+
+    /// With `ppo.num_minibatches = k`, sets `ppo.minibatch_size` to the rollout
+    /// batch `train.envs × ppo.horizon` divided by `k` (when `k` divides it;
+    /// [`Self::validate`] reports it otherwise). Call it after changing
+    /// `train.envs` or `ppo.horizon` of a loaded config; loading calls it.
+    pub fn resolve_minibatch(&mut self) {
+        if let Some(k) = self.ppo.num_minibatches {
+            let batch = self.train.envs * self.ppo.horizon;
+            if k > 0 && batch % k == 0 {
+                self.ppo.minibatch_size = batch / k;
+            }
+        }
     }
 
     /// Checks every value against its documented range.
@@ -686,12 +763,28 @@ impl ExperimentConfig {
         }
         check_count("train.checkpoint_every", t.checkpoint_every as usize, 1, 1_000_000)?;
         check_count("train.keep_checkpoints", t.keep_checkpoints, 1, 1000)?;
+        check_count("train.video_every", t.video_every as usize, 0, 1_000_000)?;
         let batch = t.envs * self.ppo.horizon;
-        if batch % self.ppo.minibatch_size != 0 {
+        if let Some(k) = self.ppo.num_minibatches {
+            if batch % k != 0 {
+                return Err((
+                    "ppo.num_minibatches".into(),
+                    format!("= {k} must divide the rollout batch train.envs × ppo.horizon = {} × {} = {batch}", t.envs, self.ppo.horizon),
+                ));
+            }
+            if self.ppo.minibatch_size * k != batch {
+                // A layout changed after loading without `resolve_minibatch`.
+                return Err((
+                    "ppo.minibatch_size".into(),
+                    format!("= {} is not the batch {batch} / ppo.num_minibatches {k}", self.ppo.minibatch_size),
+                ));
+            }
+        } else if batch % self.ppo.minibatch_size != 0 {
             return Err((
                 "ppo.minibatch_size".into(),
                 format!(
-                    "= {} must divide the rollout batch train.envs × ppo.horizon = {} × {} = {batch}",
+                    "= {} must divide the rollout batch train.envs × ppo.horizon = {} × {} = {batch} \
+                     (or give ppo.num_minibatches instead, which scales with the env count)",
                     self.ppo.minibatch_size, t.envs, self.ppo.horizon
                 ),
             ));
@@ -882,6 +975,68 @@ mod tests {
         assert_eq!(e.field, "colon.procedural.control_points");
         // Round trip of a non-default colon.
         assert_eq!(parse(&m.to_toml_string()).unwrap(), m);
+    }
+
+    fn sets(list: &[&str]) -> Vec<Override> {
+        list.iter().map(|s| s.parse().unwrap()).collect()
+    }
+
+    #[test]
+    fn set_overrides_apply_before_validation_and_errors_name_the_field() {
+        let base = "[ppo]\ngamma = 0.9\n[colon]\nmodel = \"c0\"\n";
+        let file = Path::new("configs/test.toml");
+        let c = ExperimentConfig::from_toml_str_with(base, file, &sets(&["ppo.gamma=0.95", "seed=4", "colon.model=c1", "camera.width=32"])).unwrap();
+        assert_eq!((c.ppo.gamma, c.seed, c.colon.label(), c.camera.width), (0.95, 4, "c1".to_string(), 32));
+        // The resolved config shows the result.
+        let text = c.to_toml_string();
+        assert!(text.contains("gamma = 0.95") && text.contains("seed = 4") && text.contains("model = \"c1\""), "{text}");
+        let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["ppo.gamma=2"])).unwrap_err();
+        assert_eq!(e.field, "ppo.gamma");
+        assert_eq!(e.to_string(), "configs/test.toml: field `ppo.gamma`: = 2 is outside [0, 1] (from --set ppo.gamma=2)");
+        let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["ppo.gama=0.5"])).unwrap_err();
+        assert!(e.field == "ppo" && e.message.contains("unknown field `gama`") && e.message.contains("--set ppo.gama=0.5"), "{e}");
+        let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["robot.segments=many"])).unwrap_err();
+        assert_eq!(e.field, "robot.segments");
+        assert!(!e.to_string().contains('\n'), "one line: {e}");
+        let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["seed.x=1"])).unwrap_err();
+        assert_eq!(e.field, "seed");
+        // A mesh replaces the built-in model instead of clashing with it.
+        let c = ExperimentConfig::from_toml_str_with(base, file, &sets(&["colon.mesh.path=/m/a.obj"])).unwrap();
+        assert!(matches!(c.colon.source(), ColonSource::Mesh(m) if m.path == Path::new("/m/a.obj")));
+    }
+
+    #[test]
+    fn num_minibatches_follows_the_env_count_and_hashes_like_the_explicit_size() {
+        let explicit = parse("[train]\nenvs = 16\n[ppo]\nhorizon = 32\nminibatch_size = 512\n").unwrap();
+        let counted = parse("[train]\nenvs = 16\n[ppo]\nhorizon = 32\nnum_minibatches = 1\n").unwrap();
+        assert_eq!(counted.ppo.minibatch_size, 512);
+        assert_eq!(counted.to_toml_string(), explicit.to_toml_string(), "same run, same resolved config and hash");
+        // Any env count works; the size follows.
+        for (envs, want) in [(8, 256), (6, 192), (1, 32)] {
+            let c = ExperimentConfig::from_toml_str_with(
+                "[ppo]\nhorizon = 32\nnum_minibatches = 1\n",
+                Path::new("q.toml"),
+                &sets(&[&format!("train.envs={envs}")]),
+            )
+            .unwrap();
+            assert_eq!(c.ppo.minibatch_size, want);
+        }
+        let mut c = counted.clone();
+        c.train.envs = 4;
+        c.resolve_minibatch();
+        assert_eq!(c.ppo.minibatch_size, 128);
+        c.validate().unwrap();
+        let e = parse("[train]\nenvs = 3\n[ppo]\nhorizon = 5\nnum_minibatches = 2\n").unwrap_err();
+        assert_eq!(e.field, "ppo.num_minibatches");
+        assert!(e.message.contains("3 × 5 = 15"), "{e}");
+        let e = parse("[ppo]\nminibatch_size = 64\nnum_minibatches = 2\n").unwrap_err();
+        assert_eq!(e.field, "ppo.num_minibatches");
+        assert!(e.message.contains("give one"), "{e}");
+        // `--set` of one spelling replaces the other.
+        let c = ExperimentConfig::from_toml_str_with("[ppo]\nminibatch_size = 64\n", Path::new("q.toml"), &sets(&["ppo.num_minibatches=4"])).unwrap();
+        assert_eq!(c.ppo.minibatch_size, 64);
+        let e = parse("[train]\nenvs = 8\n[ppo]\nhorizon = 32\nminibatch_size = 512\n").unwrap_err();
+        assert!(e.field == "ppo.minibatch_size" && e.message.contains("ppo.num_minibatches"), "{e}");
     }
 
     #[test]

@@ -262,6 +262,18 @@ impl SyncTrainer {
         })
     }
 
+    /// A fresh run of `cfg` whose policy starts from `source`'s weights and
+    /// normalisers ([`crate::ppo::warm_start`]; optimiser, counters and envs
+    /// fresh; HI-PPO's behaviour cloning is skipped). Fails in one line when
+    /// the networks differ in shape.
+    pub fn warm_start(cfg: &ExperimentConfig, source: &crate::ppo::LearnerState) -> Result<Self, TrainError> {
+        let mut t = Self::build(cfg, false)?;
+        let state = crate::ppo::warm_start(t.learner.state(), source).map_err(|e| TrainError::Incompatible(e.to_string()))?;
+        t.learner = PpoLearner::from_state(&cfg.ppo, cfg.train.envs, state)?;
+        t.policy = t.learner.policy();
+        Ok(t)
+    }
+
     /// Continues the run saved in `ckpt`: learner, counters, RNG streams and
     /// every env mid-episode are restored, so training goes on bitwise as if
     /// never stopped. `cfg` must be the checkpoint's config (same hash).

@@ -6,6 +6,7 @@
 
 mod cli;
 mod runtime;
+mod video;
 
 use std::process::ExitCode;
 

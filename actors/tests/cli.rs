@@ -278,7 +278,227 @@ fn bad_mesh_is_one_clear_line_naming_the_file() {
     let e = stderr(&o);
     assert!(e.contains("wall.obj") && e.contains("implausible colon lumen"), "{e}");
     assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
+    // A name that is no model, config or mesh is a usage error, as for `--model`.
     let o = colonav(&["inspect-model", "c7"]);
-    assert_eq!(o.status.code(), Some(1));
+    assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("neither a built-in name"), "{}", stderr(&o));
+}
+
+fn hash_line(ckpt: &Path, key: &str) -> String {
+    let o = colonav(&["inspect", ckpt.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    text.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no `{key}` in {text}")).to_string()
+}
+
+#[test]
+fn set_overrides_reach_the_resolved_config_and_their_errors_are_one_line() {
+    let d = scratch("set");
+    let cfg = d.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let c = cfg.to_str().unwrap();
+    let run = d.join("run");
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "1", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.97", "--set", "reward.horizon_steps=35"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(resolved.contains("gamma = 0.97") && resolved.contains("horizon_steps = 35"), "{resolved}");
+    // A bad key or value: the same one line as in the file, naming the --set.
+    for (set, field) in [("ppo.gamma=1.5", "ppo.gamma"), ("ppo.gama=0.5", "gama"), ("camera.width=wide", "camera.width")] {
+        let o = colonav(&["train", c, "--deterministic", "--quiet", "--out", d.join("never").to_str().unwrap(), "--set", set]);
+        assert_eq!(o.status.code(), Some(1), "{set}");
+        let e = stderr(&o);
+        assert!(e.contains("tiny.toml") && e.contains(field) && e.contains(&format!("--set {set}")), "{set}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
+    }
+    let o = colonav(&["train", c, "--set", "gamma"]);
+    assert_eq!(o.status.code(), Some(2), "KEY=VALUE is checked as usage: {}", stderr(&o));
+    // Resuming with another --set is a config change like any other.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--resume", "latest", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.9", "--set", "reward.horizon_steps=35"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("ppo.gamma (0.97 → 0.9)"), "{e}");
+    // The same --set resumes; train.video_every may change on resume.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--resume", "latest", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.97", "--set", "reward.horizon_steps=35", "--set", "train.video_every=2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // datagen and eval take --set too.
+    let o = colonav(&["datagen", "--set", "camera.fov_deg=200", "--out", d.join("set").to_str().unwrap(), "--count", "1"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("camera.fov_deg") && stderr(&o).contains("--set camera.fov_deg=200"), "{}", stderr(&o));
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--set", "reward.horizon_steps=12", "--out", d.join("ep.jsonl").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ep: serde_json::Value = serde_json::from_str(fs::read_to_string(d.join("ep.jsonl")).unwrap().lines().next().unwrap()).unwrap();
+    assert!(ep["steps"].as_u64().unwrap() <= 12, "the override shortened the episode: {ep}");
+}
+
+#[test]
+fn any_env_layout_works_with_a_minibatch_count_and_a_bad_one_is_one_line() {
+    let d = scratch("layout");
+    let cfg = d.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let c = cfg.to_str().unwrap();
+    // An explicit minibatch size that does not divide the new batch: one line, pointing to the count.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--envs", "3", "--out", d.join("a").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("ppo.minibatch_size") && e.contains("ppo.num_minibatches") && e.trim().lines().count() == 1, "{e}");
+    // As a count, the minibatch follows the layout: 3 env actors of 1 env, actor engine.
+    let out = d.join("b");
+    let o = colonav(&[
+        "train", c, "--quiet", "--transport", "crossbeam", "--env-actors", "3", "--envs-per-actor", "1", "--max-updates", "1",
+        "--set", "ppo.num_minibatches=2", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(resolved.contains("minibatch_size = 24") && resolved.contains("envs = 3"), "{resolved}");
+    // A count that cannot divide the batch (3 envs × 16 steps = 48) is one line naming it.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--envs", "3", "--set", "ppo.num_minibatches=5", "--out", d.join("c").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("ppo.num_minibatches") && e.contains("= 5") && e.contains("48"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    // The shipped quickstart scales without editing: 2 × 4 resolves.
+    let o = colonav(&["train", configs_dir().join("quickstart.toml").to_str().unwrap(), "--env-actors", "2", "--envs-per-actor", "4", "--max-updates", "0", "--quiet", "--out", d.join("q").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(fs::read_to_string(d.join("q/config.toml")).unwrap().contains("minibatch_size = 256"));
+}
+
+#[test]
+fn init_from_takes_weights_and_normalisers_and_refuses_another_network() {
+    let d = scratch("init-from");
+    let cfg = d.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let c = cfg.to_str().unwrap();
+    let src = d.join("src");
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--out", src.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let src_ckpt = src.join("checkpoints/ckpt-0000000002.cnav");
+    // A new run with another config (reward, seed) from the trained policy; no update yet.
+    let dst = d.join("dst");
+    let o = colonav(&[
+        "train", c, "--deterministic", "--quiet", "--max-updates", "0", "--init-from", src.to_str().unwrap(), "--seed", "9",
+        "--set", "reward.horizon_steps=60", "--out", dst.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let start = dst.join("checkpoints/ckpt-0000000000.cnav");
+    for key in ["weights hash", "normalizer hash"] {
+        assert_eq!(hash_line(&start, key), hash_line(&src_ckpt, key), "{key} carried over");
+    }
+    assert_eq!(hash_line(&start, "env steps"), "env steps       0");
+    assert!(hash_line(&start, "optimizer       ").contains("step 0"), "fresh optimizer");
+    assert_ne!(hash_line(&start, "config hash"), hash_line(&src_ckpt, "config hash"));
+    let run: serde_json::Value = serde_json::from_str(&fs::read_to_string(dst.join("run.json")).unwrap()).unwrap();
+    let init = &run["init_from"];
+    assert!(init["checkpoint"].as_str().unwrap().ends_with("ckpt-0000000002.cnav"), "{run}");
+    assert_eq!(init["updates"], 2);
+    assert!(hash_line(&src_ckpt, "weights hash").ends_with(init["weights_hash"].as_str().unwrap()), "{run}");
+    // It trains on (actor engine too), and a resume keeps the record.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "1", "--resume", "latest", "--seed", "9", "--set", "reward.horizon_steps=60", "--out", dst.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run: serde_json::Value = serde_json::from_str(&fs::read_to_string(dst.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["init_from"]["updates"], 2, "{run}");
+    let o = colonav(&["train", c, "--quiet", "--transport", "crossbeam", "--max-updates", "1", "--init-from", src_ckpt.to_str().unwrap(), "--out", d.join("actors").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Another network: one line naming the field and the source.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--init-from", src_ckpt.to_str().unwrap(), "--set", "ppo.hidden=[32, 32]", "--out", d.join("bad").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("cannot initialise from") && e.contains("ckpt-0000000002.cnav") && e.contains("ppo.hidden ([128, 64] → [32, 32])"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    let o = colonav(&["train", c, "--init-from", src_ckpt.to_str().unwrap(), "--resume", "latest"]);
+    assert_eq!(o.status.code(), Some(2), "--init-from and --resume exclude each other");
+}
+
+/// Frames of a GIF file.
+fn gif_frames(path: &Path) -> (usize, (u16, u16)) {
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut dec = opts.read_info(fs::File::open(path).unwrap()).unwrap();
+    let mut n = 0;
+    let mut size = (0, 0);
+    while let Some(f) = dec.read_next_frame().unwrap() {
+        size = (f.width, f.height);
+        n += 1;
+    }
+    (n, size)
+}
+
+#[test]
+fn eval_video_has_one_frame_per_step_as_gif_and_mp4() {
+    let d = scratch("video");
+    let cfg = d.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let run = d.join("run");
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", "1", "--out", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let jsonl = d.join("ep.jsonl");
+    let gif = d.join("v/episode.gif");
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", gif.to_str().unwrap(), "--out", jsonl.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ep: serde_json::Value = serde_json::from_str(fs::read_to_string(&jsonl).unwrap().lines().next().unwrap()).unwrap();
+    let steps = ep["steps"].as_u64().unwrap() as usize;
+    let (frames, size) = gif_frames(&gif);
+    assert_eq!(frames, steps, "one frame per step of episode 0");
+    // 24×24 camera, panels scaled ×10: RGB | depth | overlay.
+    assert_eq!(size, (3 * 240, 240));
+    let mp4 = d.join("v/episode.mp4");
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", mp4.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let probe = Command::new("ffprobe")
+        .args(["-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries", "stream=nb_read_frames,width,height", "-of", "csv=p=0"])
+        .arg(&mp4)
+        .output()
+        .expect("ffprobe (scripts/setup.sh installs ffmpeg)");
+    let text = String::from_utf8_lossy(&probe.stdout).trim().to_string();
+    assert_eq!(text, format!("720,240,{steps}"), "width,height,frames of {}", mp4.display());
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", d.join("v.avi").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains(".gif or .mp4"), "{}", stderr(&o));
+}
+
+#[test]
+fn video_every_records_training_episodes_into_the_run_directory() {
+    let d = scratch("video-every");
+    let cfg = d.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    for (engine, extra) in [("sync", vec!["--deterministic"]), ("actors", vec!["--transport", "crossbeam"])] {
+        let run = d.join(engine);
+        let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--max-updates", "2", "--set", "train.video_every=1", "--out", run.to_str().unwrap()];
+        args.extend(extra);
+        let o = colonav(&args);
+        assert!(o.status.success(), "{engine}: {}", stderr(&o));
+        // The last version is always recorded; the sync trainer records each.
+        let last = run.join("videos/update-0000002.gif");
+        assert!(gif_frames(&last).0 > 0, "{engine}: {}", last.display());
+        if engine == "sync" {
+            assert!(gif_frames(&run.join("videos/update-0000001.gif")).0 > 0);
+        }
+        assert!(!fs::read_to_string(run.join("config.toml")).unwrap().is_empty());
+    }
+}
+
+#[test]
+fn every_command_names_a_colon_the_same_way() {
+    let d = scratch("colon-forms");
+    let mesh = d.join("c1.stl");
+    let o = colonav(&["export-model", "c1", "--out", mesh.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let builtin_cfg = configs_dir().join("colon_builtin.toml");
+    for model in ["c1", builtin_cfg.to_str().unwrap(), mesh.to_str().unwrap()] {
+        let png = d.join("r.png");
+        let o = colonav(&["render", "--model", model, "--width", "16", "--height", "16", "--out", png.to_str().unwrap()]);
+        assert!(o.status.success(), "render {model}: {}", stderr(&o));
+        let o = colonav(&["inspect-model", model, "--png", png.to_str().unwrap(), "--size", "100"]);
+        assert!(o.status.success(), "inspect-model {model}: {}", stderr(&o));
+        let o = colonav(&["datagen", "--model", model, "--count", "1", "--width", "16", "--height", "16", "--out", d.join(format!("set-{}", model.len())).to_str().unwrap()]);
+        assert!(o.status.success(), "datagen {model}: {}", stderr(&o));
+    }
+    let o = colonav(&["render", "--model", "c1", "--unit-mm", "10", "--out", d.join("x.png").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--unit-mm") && stderr(&o).contains("mesh file"), "{}", stderr(&o));
+    let o = colonav(&["eval", "--expert", "--model", "c9"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("c0, c1, c2") && stderr(&o).contains(".stl"), "{}", stderr(&o));
+    let o = colonav(&["render", "--model", d.join("missing.obj").to_str().unwrap(), "--out", d.join("x.png").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("missing.obj") && stderr(&o).trim().lines().count() == 1, "{}", stderr(&o));
 }

@@ -71,10 +71,37 @@ pub struct DepthTrainConfig {
 impl DepthTrainConfig {
     /// Parses and validates `path`; relative paths become relative to its directory.
     pub fn load(path: &Path) -> Result<Self, DepthError> {
+        Self::load_with(path, &[])
+    }
+
+    /// [`Self::load`] with `--set` overrides applied to the file's table
+    /// before validation (relative override paths are taken from the working
+    /// directory; `model_preset` and `[model]` replace each other).
+    pub fn load_with(path: &Path, sets: &[crate::config::Override]) -> Result<Self, DepthError> {
+        use crate::config::overrides;
+        const RULES: overrides::OverrideRules<'static> = overrides::OverrideRules {
+            alternatives: &[&["model_preset", "model"]],
+            paths: &["data.train", "data.val", "train.init_weights", "train.out_dir"],
+        };
+        let blamed = |field: &str, message: String| match overrides::blame(sets, field) {
+            Some(o) => format!("{message} (from {})", o.text),
+            None => message,
+        };
         let text = std::fs::read_to_string(path).map_err(|e| DepthError::io(path, e))?;
-        let de = toml::Deserializer::parse(&text).map_err(|e| DepthError::format(path, e.to_string()))?;
-        let mut cfg: Self = serde_path_to_error::deserialize(de)
-            .map_err(|e| DepthError::format(path, format!("field `{}`: {}", e.path(), e.inner().message())))?;
+        let field_error = |e: serde_path_to_error::Error<toml::de::Error>| {
+            let field = e.path().to_string();
+            DepthError::format(path, format!("field `{field}`: {}", blamed(&field, e.inner().message().to_string())))
+        };
+        let mut cfg: Self = if sets.is_empty() {
+            let de = toml::Deserializer::parse(&text).map_err(|e| DepthError::format(path, e.to_string()))?;
+            serde_path_to_error::deserialize(de).map_err(field_error)?
+        } else {
+            let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| DepthError::format(path, e.to_string()))?;
+            let cwd = std::env::current_dir().unwrap_or_default();
+            overrides::apply_overrides(&mut table, sets, &RULES, &cwd)
+                .map_err(|(f, m)| DepthError::format(path, format!("field `{f}`: {}", blamed(&f, m))))?;
+            serde_path_to_error::deserialize(toml::Value::Table(table)).map_err(field_error)?
+        };
         let base = path.parent().unwrap_or(Path::new("."));
         let abs = |p: &mut PathBuf| {
             if p.is_relative() {
@@ -85,7 +112,13 @@ impl DepthTrainConfig {
         cfg.data.val.as_mut().map(abs);
         cfg.train.init_weights.as_mut().map(abs);
         abs(&mut cfg.train.out_dir);
-        cfg.validate().map_err(|e| DepthError::format(path, e.to_string()))?;
+        cfg.validate().map_err(|e| {
+            let field = match &e {
+                DepthError::InvalidConfig { field, .. } => *field,
+                _ => "",
+            };
+            DepthError::format(path, blamed(field, e.to_string()))
+        })?;
         Ok(cfg)
     }
 
@@ -166,6 +199,21 @@ out_dir = "out"
         let c = DepthTrainConfig::load(&p).unwrap();
         assert_eq!(c.data.train[0], p.parent().unwrap().join("a"));
         assert_eq!(c.model_config().unwrap(), DepthModelConfig::tiny());
+    }
+
+    #[test]
+    fn set_overrides_apply_before_validation() {
+        let p = write("set.toml", GOOD);
+        let sets: Vec<crate::config::Override> = ["train.epochs=3", "train.lr=1e-4"].iter().map(|s| s.parse().unwrap()).collect();
+        let c = DepthTrainConfig::load_with(&p, &sets).unwrap();
+        assert_eq!((c.train.epochs, c.train.lr), (3, 1e-4));
+        let bad: Vec<crate::config::Override> = vec!["train.lr=3.0".parse().unwrap()];
+        let e = DepthTrainConfig::load_with(&p, &bad).unwrap_err().to_string();
+        assert!(e.contains("set.toml") && e.contains("train.lr") && e.contains("--set train.lr=3.0"), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+        let bad: Vec<crate::config::Override> = vec!["train.lrr=3.0".parse().unwrap()];
+        let e = DepthTrainConfig::load_with(&p, &bad).unwrap_err().to_string();
+        assert!(e.contains("lrr") && e.contains("--set train.lrr=3.0"), "{e}");
     }
 
     #[test]

@@ -115,6 +115,16 @@ pub struct PpoConfig {
     /// multiple of it (checked by [`crate::ppo::PpoLearner::new`]). Large minibatches amortise
     /// per-op overhead on the CPU. Our default: 256 (= the default 16 envs × horizon 16, one minibatch per epoch). In [1, 16777216].
     pub minibatch_size: usize,
+    /// Minibatches per epoch instead of their size (CleanRL's
+    /// `num_minibatches`): `minibatch_size = train.envs × horizon / num_minibatches`,
+    /// derived when the config is loaded (`ExperimentConfig::resolve_minibatch`),
+    /// so the minibatch follows the env count and any actor layout whose batch
+    /// it divides works. Exclusive with `minibatch_size` in a file (`--set`
+    /// of one replaces the other). Not written to the resolved config, which
+    /// holds the derived `minibatch_size` (so it hashes like that explicit
+    /// config). In [1, 16777216].
+    #[serde(skip_serializing)]
+    pub num_minibatches: Option<usize>,
     /// Normalise observations with a running mean/std (RL-Games `normalize_input`): `true`.
     pub normalize_input: bool,
     /// Normalise value targets with a running mean/std of returns (RL-Games `normalize_value`): `true`.
@@ -156,6 +166,7 @@ impl Default for PpoConfig {
             mini_epochs: 5,
             horizon: 16,
             minibatch_size: 256,
+            num_minibatches: None,
             normalize_input: true,
             normalize_value: true,
             normalize_advantage: true,
@@ -191,6 +202,9 @@ impl PpoConfig {
         check_count("ppo.mini_epochs", self.mini_epochs, 1, 100)?;
         check_count("ppo.horizon", self.horizon, 1, 100_000)?;
         check_count("ppo.minibatch_size", self.minibatch_size, 1, 1 << 24)?;
+        if let Some(k) = self.num_minibatches {
+            check_count("ppo.num_minibatches", k, 1, 1 << 24)?;
+        }
         check_range("ppo.obs_clip", self.obs_clip, 0.0, 1000.0, false)?;
         check_range("ppo.init_log_std", self.init_log_std, -5.0, 2.0, true)?;
         Ok(())

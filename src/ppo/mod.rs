@@ -22,6 +22,7 @@ mod learner;
 mod network;
 mod normalizer;
 mod policy;
+mod warm_start;
 
 #[cfg(test)]
 pub(crate) mod tests;
@@ -38,3 +39,4 @@ pub use learner::{
 pub use network::{HALF_LN_2PI, NetShape, ParamSpec, gaussian_entropy, gaussian_kl, gaussian_log_prob};
 pub use normalizer::{INITIAL_COUNT, NORM_EPS, RunningMeanStd};
 pub use policy::{ActOut, Policy, PolicyWeights, WEIGHTS_FORMAT_VERSION, WEIGHTS_MAGIC};
+pub use warm_start::{ShapeMismatch, warm_start};

@@ -202,8 +202,12 @@ fn empty_row() -> Row {
     }
 }
 
-/// Keeps `ppo.minibatch_size` a divisor of the batch when the env count changes.
+/// Keeps `ppo.minibatch_size` a divisor of the batch when the env count
+/// changes: the size as loaded (a `ppo.num_minibatches` config's derived size
+/// is taken as explicit, so every bench layout updates as before), else its
+/// largest divisor below.
 fn fix_minibatch(cfg: &mut ExperimentConfig) {
+    cfg.ppo.num_minibatches = None;
     let batch = cfg.train.envs * cfg.ppo.horizon;
     if batch % cfg.ppo.minibatch_size != 0 {
         cfg.ppo.minibatch_size = (1..=batch).rev().find(|d| batch % d == 0 && *d <= cfg.ppo.minibatch_size).unwrap_or(batch);

@@ -6,7 +6,6 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::Context;
 use clap::Args;
-use colonav::config::ColonModelName;
 use colonav::datagen::{DATASET_FORMAT, DEPTH_SCALE_MM, DatasetHeader, DatasetWriter, render_sample};
 use colonav::sim::camera::Renderer;
 use colonav::sim::colon::ColonModel;
@@ -15,9 +14,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// Arguments of `colonav datagen`.
 #[derive(Debug, Args)]
 pub struct DatagenArgs {
-    /// Built-in colon model: c0, c1 or c2 (overrides the config's [colon] model).
-    #[arg(long, value_parser = super::parse_model)]
-    model: Option<ColonModelName>,
+    // The colon (overrides the config's [colon]).
+    #[command(flatten)]
+    colon: super::colon::ColonArgs,
     /// Number of samples in the set (the paper's set has 5,068).
     #[arg(long, default_value_t = 5068, value_parser = clap::value_parser!(u64).range(1..=10_000_000))]
     count: u64,
@@ -36,6 +35,8 @@ pub struct DatagenArgs {
     /// Image height in pixels (overrides camera.height).
     #[arg(long)]
     height: Option<u32>,
+    #[command(flatten)]
+    sets: super::SetArgs,
     /// Worker threads (default: all cores).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=256))]
     jobs: Option<u64>,
@@ -44,11 +45,9 @@ pub struct DatagenArgs {
 /// Renders the pending samples on `jobs` threads; the main thread appends the
 /// manifest and drives the progress bar.
 pub fn run(a: DatagenArgs) -> anyhow::Result<()> {
-    let mut cfg = super::load_config(a.config.as_deref())?;
+    let mut cfg = super::load_config(a.config.as_deref(), &a.sets.set)?;
     super::override_resolution(&mut cfg, a.width, a.height)?;
-    if let Some(m) = a.model {
-        cfg.colon.set_builtin(m);
-    }
+    a.colon.apply(&mut cfg)?;
     let model_name = cfg.colon.label();
     // Mesh paths were made absolute by `load_config`.
     let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);

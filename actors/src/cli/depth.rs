@@ -51,6 +51,9 @@ pub struct TrainArgs {
     /// Stop after this many steps in this invocation (the run can be resumed).
     #[arg(long)]
     max_steps: Option<u64>,
+    // Overrides of the depth config (e.g. `--set train.epochs=3`).
+    #[command(flatten)]
+    sets: super::SetArgs,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -117,10 +120,12 @@ pub fn predict(a: PredictArgs) -> anyhow::Result<()> {
 /// Trains (or resumes) the run of a depth config, checkpointing on schedule,
 /// at the end and on Ctrl-C.
 pub fn train(a: TrainArgs) -> anyhow::Result<()> {
-    let cfg = DepthTrainConfig::load(&a.config)?;
+    let cfg = DepthTrainConfig::load_with(&a.config, &a.sets.set)?;
     let out_dir = cfg.train.out_dir.clone();
     std::fs::create_dir_all(&out_dir).with_context(|| format!("cannot create {}", out_dir.display()))?;
-    write_atomic(&out_dir.join("config.toml"), toml::to_string(&cfg).context("config serialises")?.as_bytes())?;
+    let text = toml::to_string(&cfg).context("config serialises")?;
+    refuse_changed_resume(&out_dir, &text)?;
+    write_atomic(&out_dir.join("config.toml"), text.as_bytes())?;
     let val = cfg.data.val.as_ref().map(|v| DepthSet::open(v)).transpose()?;
     let mut tr = DepthTrainer::new(cfg)?;
     let pc = tr.param_count();
@@ -179,6 +184,33 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     let p = tr.save()?;
     bar.finish_and_clear();
     println!("step {} of {}: checkpoint {}", tr.state.step, tr.total_steps(), p.display());
+    Ok(())
+}
+
+/// A run in `out_dir` resumes only under the config it was started with
+/// (`--set` included), except for `train.epochs` (to extend it) and
+/// `train.checkpoint_every`; anything else is refused, naming the keys.
+fn refuse_changed_resume(out_dir: &Path, text: &str) -> anyhow::Result<()> {
+    let Ok(old) = std::fs::read_to_string(out_dir.join("config.toml")) else { return Ok(()) };
+    if !out_dir.join("last.safetensors").exists() {
+        return Ok(());
+    }
+    let strip = |t: &str| -> String {
+        let mut table: toml::Table = t.parse().unwrap_or_default();
+        if let Some(toml::Value::Table(train)) = table.get_mut("train") {
+            train.remove("epochs");
+            train.remove("checkpoint_every");
+        }
+        toml::to_string(&table).unwrap_or_default()
+    };
+    let (a, b) = (strip(&old), strip(text));
+    if a != b {
+        bail!(
+            "{}: holds a run of another config; changed: {} (use another train.out_dir, or the run's config)",
+            out_dir.display(),
+            colonav::train::config_differences(&a, &b)
+        );
+    }
     Ok(())
 }
 

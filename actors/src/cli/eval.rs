@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use anyhow::Context;
 use clap::Args;
 use colonav::checkpoint::Checkpoint;
-use colonav::config::{ColonModelName, ExperimentConfig};
+use colonav::config::ExperimentConfig;
 use colonav::nav::DepthSource;
 use colonav::ppo::Policy;
 use colonav::baselines::expert::Expert;
@@ -25,9 +25,12 @@ pub struct EvalArgs {
     /// Experiment config of the expert evaluation (default: the built-in defaults).
     #[arg(long, requires = "expert")]
     config: Option<PathBuf>,
-    /// Built-in colon model to evaluate on (default: the training model).
-    #[arg(long, value_parser = super::parse_model)]
-    model: Option<ColonModelName>,
+    // The colon to evaluate on (default: the training model).
+    #[command(flatten)]
+    colon: super::colon::ColonArgs,
+    // Overrides of the run's config (or of `--config` with `--expert`).
+    #[command(flatten)]
+    sets: super::SetArgs,
     /// Evaluate with the navigation target from this DepthColNet weight file
     /// (sets `nav.depth_source = "model"`; e.g. a policy trained on
     /// ground-truth depth, deployed on predicted depth).
@@ -52,6 +55,11 @@ pub struct EvalArgs {
     /// Steps between the PNG strips of `--trace`.
     #[arg(long, default_value_t = 10, value_parser = clap::value_parser!(u64).range(1..=100_000))]
     trace_every: u64,
+    /// Write episode 0 as a video (`.gif`, or `.mp4` through the system
+    /// ffmpeg): RGB | the depth the target came from | RGB with the gate,
+    /// the perceived target and its truth; one frame per step.
+    #[arg(long, value_name = "FILE", conflicts_with = "expert")]
+    video: Option<PathBuf>,
     /// Also write per-episode metrics as JSON lines to this file.
     #[arg(long)]
     out: Option<PathBuf>,
@@ -64,11 +72,13 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     };
     let path = resolve_checkpoint(&checkpoint)?;
     let ckpt = Checkpoint::load(&path)?;
-    let mut cfg = ExperimentConfig::from_toml_str(&ckpt.config_toml, &checkpoint)
-        .with_context(|| format!("{}: the embedded config is not valid for this version", path.display()))?;
-    if let Some(m) = a.model {
-        cfg.colon.set_builtin(m);
-    }
+    // Overrides apply to the checkpoint's config; their errors stand alone.
+    let mut cfg = match ExperimentConfig::from_toml_str_with(&ckpt.config_toml, &path, &a.sets.set) {
+        Ok(c) => c,
+        Err(e) if !a.sets.set.is_empty() && ExperimentConfig::from_toml_str(&ckpt.config_toml, &path).is_ok() => return Err(e.into()),
+        Err(e) => return Err(e).with_context(|| format!("{}: the embedded config is not valid for this version", path.display())),
+    };
+    a.colon.apply(&mut cfg)?;
     if let Some(w) = &a.depth_weights {
         cfg.nav.depth_source = DepthSource::Model;
         cfg.nav.depth_weights = Some(std::path::absolute(w).unwrap_or_else(|_| w.clone()));
@@ -77,7 +87,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         cfg.nav.depth_source = DepthSource::GroundTruth;
     }
     if let Err((field, msg)) = cfg.validate() {
-        anyhow::bail!("{}: {field} {msg}", path.display());
+        anyhow::bail!("{}: field `{field}`: {msg}", path.display());
     }
     let mut policy = Policy::new(colonav::ppo::PolicyWeights {
         version: ckpt.learner.updates,
@@ -85,6 +95,11 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     })?;
     if let Some(dir) = &a.trace {
         trace_episode(&cfg, &mut policy, a.seed, dir, a.trace_every)?;
+    }
+    if let Some(file) = &a.video {
+        crate::video::VideoFormat::of(file)?;
+        let r = crate::video::record_episode(&cfg, &mut policy, a.seed, file)?;
+        println!("video of episode 0 ({} frames, {}): {}", r.frames, if r.success { "success" } else { "no success" }, file.display());
     }
     let (episodes, summary) = evaluate(&cfg, &mut policy, a.episodes as usize, a.seed)?;
     write_episodes(a.out.as_deref(), &episodes)?;
@@ -99,10 +114,8 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
 
 /// `--expert`: the scripted expert through the same task and metrics.
 fn run_expert(a: &EvalArgs) -> anyhow::Result<()> {
-    let mut cfg = super::load_config(a.config.as_deref())?;
-    if let Some(m) = a.model {
-        cfg.colon.set_builtin(m);
-    }
+    let mut cfg = super::load_config(a.config.as_deref(), &a.sets.set)?;
+    a.colon.apply(&mut cfg)?;
     let mut expert = Expert::new(&cfg.baseline.expert, &cfg.robot, a.seed);
     let run = evaluate_controller(&cfg, &mut expert, a.episodes as usize, a.seed, 0)?;
     write_episodes(a.out.as_deref(), &run.metrics)?;

@@ -3,6 +3,7 @@
 
 mod actor;
 mod bench;
+mod colon;
 mod datagen;
 mod depth;
 mod eval;
@@ -16,8 +17,8 @@ mod train;
 use std::path::{Path, PathBuf};
 
 use anyhow::Context;
-use clap::{Parser, Subcommand};
-use colonav::config::{ColonModelName, ExperimentConfig};
+use clap::{Args, Parser, Subcommand};
+use colonav::config::{ExperimentConfig, Override};
 
 /// Vision-based RL navigation for a follow-the-leader endoscope robot in a simulated colon.
 #[derive(Debug, Parser)]
@@ -82,11 +83,27 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
 }
 
-/// The experiment config: the file if given (validated), else the defaults.
-fn load_config(path: Option<&Path>) -> anyhow::Result<ExperimentConfig> {
+/// `--set KEY=VALUE`, repeatable: config overrides applied to the TOML
+/// before validation (`colonav::config::overrides`).
+#[derive(Debug, Clone, Default, Args)]
+pub struct SetArgs {
+    /// Override a config value before validation, e.g. `--set ppo.gamma=0.98`
+    /// or `--set colon.model=c1` (repeatable; the value is TOML, or a bare
+    /// string). Errors name the dotted field as for the same value in the file.
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = parse_override)]
+    pub set: Vec<Override>,
+}
+
+fn parse_override(s: &str) -> Result<Override, String> {
+    s.parse()
+}
+
+/// The experiment config: the file if given, else the defaults, with the
+/// `--set` overrides applied; validated.
+fn load_config(path: Option<&Path>, sets: &[Override]) -> anyhow::Result<ExperimentConfig> {
     match path {
-        Some(p) => Ok(ExperimentConfig::load(p)?),
-        None => Ok(ExperimentConfig::default()),
+        Some(p) => Ok(ExperimentConfig::load_with(p, sets)?),
+        None => Ok(ExperimentConfig::from_toml_str_with("", Path::new("(default config)"), sets)?),
     }
 }
 
@@ -98,12 +115,14 @@ fn override_resolution(cfg: &mut ExperimentConfig, width: Option<u32>, height: O
     if let Some(h) = height {
         cfg.camera.height = h;
     }
-    cfg.validate().map_err(|(field, msg)| anyhow::anyhow!("command-line override: field `{field}`: {msg}"))
+    validate_flags(cfg)
 }
 
-/// Parses a colon model name for clap.
-fn parse_model(s: &str) -> Result<ColonModelName, String> {
-    s.parse()
+/// Validates a config after command-line flags changed it (re-deriving
+/// `ppo.num_minibatches`' minibatch size first).
+fn validate_flags(cfg: &mut ExperimentConfig) -> anyhow::Result<()> {
+    cfg.resolve_minibatch();
+    cfg.validate().map_err(|(field, msg)| anyhow::anyhow!("command-line override: field `{field}`: {msg}"))
 }
 
 /// Creates the parent directory of an output file.

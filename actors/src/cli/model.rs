@@ -5,27 +5,24 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use colonav::config::{ColonModelName, ColonSource, ExperimentConfig, MeshColon};
+use colonav::config::ColonSource;
 use colonav::datagen::{encode_rgb_png, write_atomic};
 use colonav::sim::colon::{ColonModel, max_radius};
 use colonav::sim::import::{CenterlineSource, ImportReport, import_model, write_mesh_file};
 use colonav::sim::preview::top_down_view;
 
-/// Which model a `MODEL` argument names, and how to read a bare mesh file.
+use super::colon::{ColonSpec, MeshOptions, colon_config};
+
+/// Which model a `MODEL` argument names, and how to read a bare mesh file
+/// (the same forms and options as `--model` of the other commands).
 #[derive(Debug, Args)]
 pub struct ModelArg {
     /// A built-in name (c0, c1, c2), an experiment config (.toml: its [colon]
     /// section) or a mesh file (.obj, .stl, .ply).
-    model: String,
-    /// For a bare mesh file: millimetres per file unit.
-    #[arg(long, default_value_t = 1.0)]
-    unit_mm: f32,
-    /// For a bare mesh file: a centerline CSV (x,y,z rows, same unit).
-    #[arg(long)]
-    centerline: Option<PathBuf>,
-    /// For a bare mesh file with two open ends: start at the other end.
-    #[arg(long)]
-    reverse: bool,
+    #[arg(value_parser = super::colon::parse_spec)]
+    model: ColonSpec,
+    #[command(flatten)]
+    mesh: MeshOptions,
 }
 
 /// Arguments of `colonav inspect-model`.
@@ -59,33 +56,15 @@ struct Loaded {
 }
 
 fn load(a: &ModelArg) -> anyhow::Result<Loaded> {
-    if let Ok(name) = a.model.parse::<ColonModelName>() {
-        return Ok(Loaded { model: ColonModel::builtin(name), kind: "built-in".into(), report: None });
-    }
-    let path = Path::new(&a.model);
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
-    let mesh = |spec: &MeshColon| -> anyhow::Result<Loaded> {
-        let (model, report) = import_model(spec, Path::new(""))?;
-        Ok(Loaded { model, kind: "imported mesh".into(), report: Some(report) })
-    };
-    match ext.as_str() {
-        "toml" => {
-            let cfg = ExperimentConfig::load(path)?;
-            match cfg.colon.source() {
-                ColonSource::Builtin(n) => Ok(Loaded { model: ColonModel::builtin(n), kind: "built-in".into(), report: None }),
-                ColonSource::Procedural(p) => Ok(Loaded { model: ColonModel::procedural(p)?, kind: "procedural".into(), report: None }),
-                ColonSource::Mesh(m) => mesh(m),
-            }
+    let colon = colon_config(&a.model, &a.mesh, None)?;
+    Ok(match colon.source() {
+        ColonSource::Builtin(n) => Loaded { model: ColonModel::builtin(n), kind: "built-in".into(), report: None },
+        ColonSource::Procedural(p) => Loaded { model: ColonModel::procedural(p)?, kind: "procedural".into(), report: None },
+        ColonSource::Mesh(m) => {
+            let (model, report) = import_model(m, Path::new(""))?;
+            Loaded { model, kind: "imported mesh".into(), report: Some(report) }
         }
-        "obj" | "stl" | "ply" => {
-            let spec = MeshColon { unit_mm: a.unit_mm, centerline: a.centerline.clone(), reverse: a.reverse, ..MeshColon::new(path) };
-            mesh(&spec)
-        }
-        _ => anyhow::bail!(
-            "MODEL `{}` is neither a built-in name (c0, c1, c2), a config file (.toml) nor a mesh file (.obj, .stl, .ply)",
-            a.model
-        ),
-    }
+    })
 }
 
 /// Prints length, radius range, triangles, bounding box (and for a mesh the

@@ -4,7 +4,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use clap::Args;
-use colonav::config::ColonModelName;
 use colonav::datagen::{encode_rgb_png, write_atomic};
 use colonav::sim::camera::{CameraPose, Renderer};
 use colonav::sim::colon::ColonModel;
@@ -13,9 +12,9 @@ use glam::{Mat3, Quat};
 /// Arguments of `colonav render`.
 #[derive(Debug, Args)]
 pub struct RenderArgs {
-    /// Built-in colon model: c0, c1 or c2 (overrides the config's [colon] model).
-    #[arg(long, value_parser = super::parse_model)]
-    model: Option<ColonModelName>,
+    // The colon (overrides the config's [colon]).
+    #[command(flatten)]
+    colon: super::colon::ColonArgs,
     /// Where along the colon, as a fraction of the centerline length in [0, 1].
     #[arg(long, default_value_t = 0.3, value_parser = parse_fraction)]
     at: f32,
@@ -40,11 +39,9 @@ fn parse_fraction(s: &str) -> Result<f32, String> {
 
 /// Renders the centerline view at `--at` and writes the side-by-side PNG.
 pub fn run(a: RenderArgs) -> anyhow::Result<()> {
-    let mut cfg = super::load_config(a.config.as_deref())?;
+    let mut cfg = super::load_config(a.config.as_deref(), &[])?;
     super::override_resolution(&mut cfg, Some(a.width), Some(a.height))?;
-    if let Some(m) = a.model {
-        cfg.colon.set_builtin(m);
-    }
+    a.colon.apply(&mut cfg)?;
     let name = cfg.colon.label();
     let model = ColonModel::from_config(&cfg.colon, Path::new(""))?;
     let s = a.at * model.length();

@@ -189,19 +189,146 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The legend box every plot of the report uses, at `at`.
-fn draw_legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
-    chart: &mut ChartContext<'a, DB, CT>,
-    at: SeriesLabelPosition,
-) -> anyhow::Result<()> {
-    chart
-        .configure_series_labels()
-        .position(at)
-        .label_font(("sans-serif", 14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()
+/// A pixel rectangle `[x0, x1) × [y0, y1)` of a figure.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct Rect {
+    pub x0: i32,
+    pub y0: i32,
+    pub x1: i32,
+    pub y1: i32,
+}
+
+impl Rect {
+    /// Whether two rectangles share any pixel.
+    #[cfg(test)]
+    pub fn overlaps(&self, o: &Rect) -> bool {
+        self.x0 < o.x1 && o.x0 < self.x1 && self.y0 < o.y1 && o.y0 < self.y1
+    }
+}
+
+/// Where a figure put its data and its legend (for the tests: never on top of each other).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct FigureLayout {
+    /// Image size, pixels.
+    pub size: (u32, u32),
+    /// The plotting area (inside the axes).
+    pub plot: Rect,
+    /// The legend box.
+    pub legend: Rect,
+}
+
+/// How one series is drawn: its own colour and one of four dash patterns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct SeriesStyle {
+    pub color: RGBColor,
+    /// `(dash, gap)` in pixels; `None` = solid.
+    pub dash: Option<(u32, u32)>,
+}
+
+/// The style of series `i`: colours are Tableau's ten, then golden-angle hues
+/// at three lightnesses, so every series of a plot has its own colour however
+/// many there are; the dash pattern cycles solid, dashed, dotted, long-dashed,
+/// so neighbours differ in both.
+pub(crate) fn series_style(i: usize) -> SeriesStyle {
+    const TAB10: [RGBColor; 10] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(127, 127, 127),
+        RGBColor(188, 189, 34),
+        RGBColor(23, 190, 207),
+    ];
+    let color = match TAB10.get(i) {
+        Some(c) => *c,
+        None => {
+            let k = i - TAB10.len();
+            let hue = (k as f64 * 137.507_764 + 15.0) % 360.0 / 360.0;
+            let light = [0.38, 0.52, 0.64][k % 3];
+            let (r, g, b) = HSLColor(hue, 0.7, light).rgb();
+            RGBColor(r, g, b)
+        }
+    };
+    const DASHES: [Option<(u32, u32)>; 4] = [None, Some((10, 6)), Some((2, 4)), Some((20, 6))];
+    SeriesStyle { color, dash: DASHES[i % DASHES.len()] }
+}
+
+/// Draws `points` in `style` on `chart` (solid or dashed).
+macro_rules! draw_styled {
+    ($chart:expr, $points:expr, $style:expr, $width:expr) => {{
+        let st: SeriesStyle = $style;
+        let stroke = st.color.stroke_width($width);
+        match st.dash {
+            None => $chart.draw_series(LineSeries::new($points, stroke)).map(|_| ()),
+            Some((d, g)) => $chart.draw_series(DashedLineSeries::new($points, d, g, stroke)).map(|_| ()),
+        }
         .map_err(pe)
+    }};
+}
+
+const LEGEND_FONT: u32 = 14;
+const LEGEND_ROW: i32 = 20;
+const LEGEND_SAMPLE: i32 = 30;
+
+/// Legend entries: a label and how its series is drawn (stroke width).
+type Legend = Vec<(String, SeriesStyle, u32)>;
+
+/// Width of the legend column(s) for `entries` in a figure `height` tall, and
+/// the rows per column: entries go top to bottom, then into a new column.
+fn legend_width(entries: &Legend, height: u32) -> (u32, usize) {
+    let probe_buf = &mut [255u8; 3];
+    let probe = BitMapBackend::with_buffer(probe_buf, (1, 1)).into_drawing_area();
+    let style: TextStyle = ("sans-serif", LEGEND_FONT).into_font().into();
+    let text_w = entries.iter().map(|(l, _, _)| probe.estimate_text_size(l, &style).map_or(8 * l.len() as u32, |s| s.0)).max().unwrap_or(0);
+    let rows = (((height as i32 - 80) / LEGEND_ROW).max(1)) as usize;
+    let cols = entries.len().div_ceil(rows).max(1);
+    let col_w = LEGEND_SAMPLE as u32 + 10 + text_w + 14;
+    (cols as u32 * col_w + 16, rows)
+}
+
+/// Draws the legend in the column `[x0, x1)` of `root`, from `top` down; returns its box.
+fn draw_legend_panel<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    entries: &Legend,
+    x0: i32,
+    x1: i32,
+    top: i32,
+    rows: usize,
+) -> anyhow::Result<Rect> {
+    let n = entries.len().max(1);
+    let cols = n.div_ceil(rows);
+    let used_rows = n.min(rows) as i32;
+    let col_w = (x1 - x0 - 16) / cols as i32;
+    let b = Rect { x0: x0 + 4, y0: top, x1: x1 - 4, y1: top + used_rows * LEGEND_ROW + 10 };
+    root.draw(&Rectangle::new([(b.x0, b.y0), (b.x1, b.y1)], WHITE.filled())).map_err(pe)?;
+    root.draw(&Rectangle::new([(b.x0, b.y0), (b.x1, b.y1)], BLACK.stroke_width(1))).map_err(pe)?;
+    let font = ("sans-serif", LEGEND_FONT).into_font().color(&BLACK);
+    for (k, (label, st, width)) in entries.iter().enumerate() {
+        let (c, r) = ((k / rows) as i32, (k % rows) as i32);
+        let (x, y) = (b.x0 + 8 + c * col_w, b.y0 + 5 + r * LEGEND_ROW + LEGEND_ROW / 2);
+        let stroke = st.color.stroke_width(*width);
+        let line = vec![(x, y), (x + LEGEND_SAMPLE, y)];
+        match st.dash {
+            None => root.draw(&PathElement::new(line, stroke)).map_err(pe)?,
+            Some((d, g)) => root.draw(&plotters::element::DashedPathElement::new(line, d, g, stroke)).map_err(pe)?,
+        }
+        root.draw(&Text::new(label.clone(), (x + LEGEND_SAMPLE + 8, y - LEGEND_FONT as i32 / 2 - 1), font.clone())).map_err(pe)?;
+    }
+    Ok(b)
+}
+
+/// Figure width for a chart at least `chart_w` wide beside its legend.
+fn figure_width(chart_w: u32, entries: &Legend, height: u32) -> (u32, u32, usize) {
+    let (lw, rows) = legend_width(entries, height);
+    (chart_w + lw, lw, rows)
+}
+
+fn rect_of<DB: DrawingBackend, CT: plotters::coord::CoordTranslate>(area: &DrawingArea<DB, CT>) -> Rect {
+    let (x, y) = area.get_pixel_range();
+    Rect { x0: x.start, y0: y.start, x1: x.end, y1: y.end }
 }
 
 fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
@@ -232,20 +359,6 @@ fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
         }
     }
     bail!("no TrueType font found for plot text (tried {}); pass --font FILE.ttf", candidates[0].display())
-}
-
-fn palette(i: usize) -> RGBColor {
-    const C: [RGBColor; 8] = [
-        RGBColor(31, 119, 180),
-        RGBColor(255, 127, 14),
-        RGBColor(44, 160, 44),
-        RGBColor(214, 39, 40),
-        RGBColor(148, 103, 189),
-        RGBColor(140, 86, 75),
-        RGBColor(227, 119, 194),
-        RGBColor(127, 127, 127),
-    ];
-    C[i % C.len()]
 }
 
 /// Encodes an RGB8 buffer as PNG and writes it atomically.
@@ -292,17 +405,21 @@ fn learning_curves(dir: &Path, vars: &[(String, String)]) -> anyhow::Result<Curv
     Ok(out)
 }
 
-fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metric: &str) -> anyhow::Result<()> {
-    let (w, h) = (900u32, 560u32);
+fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metric: &str) -> anyhow::Result<FigureLayout> {
+    let h = 560u32;
+    let entries: Legend = curves.iter().map(|(i, label, seeds)| (format!("{label} ({} seeds)", seeds.len()), series_style(*i), 2)).collect();
+    let (w, lw, rows) = figure_width(760, &entries, h);
     let mut buf = vec![255u8; (w * h * 3) as usize];
     let x_max = curves
         .iter()
         .flat_map(|(_, _, s)| s.iter().flat_map(|c| c.get("env_steps").into_iter().flatten().copied()))
         .fold(1.0f64, f64::max);
+    let layout;
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(pe)?;
-        let mut chart = ChartBuilder::on(&root)
+        let (left, _) = root.split_horizontally(w - lw);
+        let mut chart = ChartBuilder::on(&left)
             .caption(title, ("sans-serif", 22))
             .margin(14)
             .x_label_area_size(40)
@@ -310,8 +427,8 @@ fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metr
             .build_cartesian_2d(0f64..x_max, 0f64..1.05f64)
             .map_err(pe)?;
         chart.configure_mesh().x_desc(xl).y_desc(yl).label_style(("sans-serif", 14)).draw().map_err(pe)?;
-        for (i, label, seeds) in curves {
-            let color = palette(*i);
+        for (i, _, seeds) in curves {
+            let st = series_style(*i);
             let n = seeds.iter().map(|c| c.get(metric).map_or(0, Vec::len)).min().unwrap_or(0);
             if n == 0 {
                 continue;
@@ -326,17 +443,16 @@ fn line_plot(path: &Path, title: &str, xl: &str, yl: &str, curves: &Curves, metr
                 .collect();
             let mut band: Vec<(f64, f64)> = stats.iter().map(|&(x, m, s)| (x, (m + s).min(1.05))).collect();
             band.extend(stats.iter().rev().map(|&(x, m, s)| (x, (m - s).max(0.0))));
-            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.18)))).map_err(pe)?;
-            chart
-                .draw_series(LineSeries::new(stats.iter().map(|&(x, m, _)| (x, m)), color.stroke_width(2)))
-                .map_err(pe)?
-                .label(format!("{label} ({} seeds)", seeds.len()))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(3)));
+            chart.draw_series(std::iter::once(Polygon::new(band, st.color.mix(0.12)))).map_err(pe)?;
+            draw_styled!(chart, stats.iter().map(|&(x, m, _)| (x, m)).collect::<Vec<_>>(), st, 2)?;
         }
-        draw_legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+        let plot = rect_of(chart.plotting_area());
+        let legend = draw_legend_panel(&root, &entries, (w - lw) as i32, w as i32, plot.y0, rows)?;
+        layout = FigureLayout { size: (w, h), plot, legend };
         root.present().map_err(pe)?;
     }
-    save_png(path, &buf, w, h)
+    save_png(path, &buf, w, h)?;
+    Ok(layout)
 }
 
 fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -> anyhow::Result<()> {
@@ -390,7 +506,7 @@ fn bar_plot(path: &Path, model: &str, rows: &[Row], vars: &[(String, String)]) -
                     continue;
                 }
                 let x = i as f64;
-                let c = palette(i);
+                let c = series_style(i).color;
                 chart.draw_series(std::iter::once(Rectangle::new([(x - 0.35, 0.0), (x + 0.35, *m)], c.filled()))).map_err(pe)?;
                 if s.is_finite() && *s > 0.0 {
                     let (lo, hi) = ((m - s).max(0.0), m + s);
@@ -440,12 +556,19 @@ fn first_trajectories(dir: &Path, model: &str, vars: &[(String, String)]) -> any
     Ok(out)
 }
 
+/// The legend of a trajectory plot: the centerline, then each variant's path.
+fn trajectory_legend(paths: &[(usize, String, Vec<[f32; 3]>)]) -> Legend {
+    let mut entries: Legend = vec![("centerline".into(), SeriesStyle { color: BLACK, dash: None }, 3)];
+    entries.extend(paths.iter().map(|(i, label, _)| (label.clone(), series_style(*i), 2)));
+    entries
+}
+
 /// `plots/trajectories3d_<model>.png`: the same paths as [`trajectory_plot`]
 /// in a 3-D view against the centerline (C1 bends in all three axes).
-fn trajectory_plot_3d(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<()> {
+fn trajectory_plot_3d(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<Option<FigureLayout>> {
     let center = read_xyz(&dir.join("centerlines").join(format!("{model}.csv")))?;
     if center.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
     let paths = first_trajectories(dir, model, vars)?;
     let mut lo = [f64::INFINITY; 3];
@@ -456,12 +579,16 @@ fn trajectory_plot_3d(path: &Path, dir: &Path, model: &str, vars: &[(String, Str
         }
     }
     let pad = 0.05 * (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max);
-    let (w, h) = (900u32, 800u32);
+    let h = 800u32;
+    let entries = trajectory_legend(&paths);
+    let (w, lw, rows) = figure_width(860, &entries, h);
     let mut buf = vec![255u8; (w * h * 3) as usize];
+    let layout;
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(pe)?;
-        let mut chart = ChartBuilder::on(&root)
+        let (left, _) = root.split_horizontally(w - lw);
+        let mut chart = ChartBuilder::on(&left)
             .caption(format!("Tip trajectories on {} (3-D, first evaluation episode; mm)", model.to_uppercase()), ("sans-serif", 20))
             .margin(14)
             .build_cartesian_3d((lo[0] - pad)..(hi[0] + pad), (lo[1] - pad)..(hi[1] + pad), (lo[2] - pad)..(hi[2] + pad))
@@ -473,29 +600,23 @@ fn trajectory_plot_3d(path: &Path, dir: &Path, model: &str, vars: &[(String, Str
             p.into_matrix()
         });
         chart.configure_axes().label_style(("sans-serif", 12)).draw().map_err(pe)?;
-        chart
-            .draw_series(LineSeries::new(center.iter().map(|p| (p[0], p[1], p[2])), BLACK.stroke_width(3)))
-            .map_err(pe)?
-            .label("centerline")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
-        for (i, label, t) in &paths {
-            let c = palette(*i);
-            chart
-                .draw_series(LineSeries::new(t.iter().map(|p| (p[0] as f64, p[1] as f64, p[2] as f64)), c.stroke_width(2)))
-                .map_err(pe)?
-                .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        chart.draw_series(LineSeries::new(center.iter().map(|p| (p[0], p[1], p[2])), BLACK.stroke_width(3))).map_err(pe)?;
+        for (i, _, t) in &paths {
+            draw_styled!(chart, t.iter().map(|p| (p[0] as f64, p[1] as f64, p[2] as f64)).collect::<Vec<_>>(), series_style(*i), 2)?;
         }
-        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        let plot = rect_of(chart.plotting_area());
+        let legend = draw_legend_panel(&root, &entries, (w - lw) as i32, w as i32, plot.y0 + 40, rows)?;
+        layout = FigureLayout { size: (w, h), plot, legend };
         root.present().map_err(pe)?;
     }
-    save_png(path, &buf, w, h)
+    save_png(path, &buf, w, h)?;
+    Ok(Some(layout))
 }
 
-fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<()> {
+fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String)]) -> anyhow::Result<Option<FigureLayout>> {
     let center = read_xyz(&dir.join("centerlines").join(format!("{model}.csv")))?;
     if center.is_empty() {
-        return Ok(());
+        return Ok(None);
     }
     // Top-down: the two axes along which the centerline extends most.
     let ext: Vec<f64> = (0..3)
@@ -504,23 +625,25 @@ fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String
     let mut axes = [0usize, 1, 2];
     axes.sort_by(|&a, &b| ext[b].partial_cmp(&ext[a]).unwrap_or(std::cmp::Ordering::Equal));
     let (ax, ay) = (axes[0], axes[1]);
-    let paths: Vec<(usize, String, Vec<(f64, f64)>)> = first_trajectories(dir, model, vars)?
-        .into_iter()
-        .map(|(i, label, t)| (i, label, t.iter().map(|p| (p[ax] as f64, p[ay] as f64)).collect()))
-        .collect();
-    let pts = center.iter().map(|p| (p[ax], p[ay])).chain(paths.iter().flat_map(|(_, _, t)| t.iter().copied()));
+    let raw = first_trajectories(dir, model, vars)?;
+    let entries = trajectory_legend(&raw);
+    let paths: Vec<(usize, Vec<(f64, f64)>)> = raw.into_iter().map(|(i, _, t)| (i, t.iter().map(|p| (p[ax] as f64, p[ay] as f64)).collect())).collect();
+    let pts = center.iter().map(|p| (p[ax], p[ay])).chain(paths.iter().flat_map(|(_, t)| t.iter().copied()));
     let (mut x0, mut x1, mut y0, mut y1) = (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY);
     for (x, y) in pts {
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
     }
     let pad = 0.05 * (x1 - x0).max(y1 - y0);
-    let (w, h) = (900u32, 800u32);
+    let h = 800u32;
+    let (w, lw, rows) = figure_width(860, &entries, h);
     let mut buf = vec![255u8; (w * h * 3) as usize];
+    let layout;
     {
         let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
         root.fill(&WHITE).map_err(pe)?;
+        let (left, _) = root.split_horizontally(w - lw);
         let names = ["x", "y", "z"];
-        let mut chart = ChartBuilder::on(&root)
+        let mut chart = ChartBuilder::on(&left)
             .caption(format!("Tip trajectories on {} (top-down, first evaluation episode)", model.to_uppercase()), ("sans-serif", 20))
             .margin(14)
             .x_label_area_size(40)
@@ -534,28 +657,76 @@ fn trajectory_plot(path: &Path, dir: &Path, model: &str, vars: &[(String, String
             .label_style(("sans-serif", 14))
             .draw()
             .map_err(pe)?;
-        chart
-            .draw_series(LineSeries::new(center.iter().map(|p| (p[ax], p[ay])), BLACK.stroke_width(3)))
-            .map_err(pe)?
-            .label("centerline")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.stroke_width(3)));
-        for (i, label, t) in &paths {
-            let c = palette(*i);
-            chart
-                .draw_series(LineSeries::new(t.iter().copied(), c.stroke_width(2)))
-                .map_err(pe)?
-                .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
+        chart.draw_series(LineSeries::new(center.iter().map(|p| (p[ax], p[ay])), BLACK.stroke_width(3))).map_err(pe)?;
+        for (i, t) in &paths {
+            draw_styled!(chart, t.clone(), series_style(*i), 2)?;
         }
-        draw_legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        let plot = rect_of(chart.plotting_area());
+        let legend = draw_legend_panel(&root, &entries, (w - lw) as i32, w as i32, plot.y0, rows)?;
+        layout = FigureLayout { size: (w, h), plot, legend };
         root.present().map_err(pe)?;
     }
-    save_png(path, &buf, w, h)
+    save_png(path, &buf, w, h)?;
+    Ok(Some(layout))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn every_series_has_its_own_colour_and_neighbours_differ_in_dash() {
+        let styles: Vec<SeriesStyle> = (0..40).map(series_style).collect();
+        for i in 0..styles.len() {
+            for j in 0..i {
+                assert_ne!(styles[i].color, styles[j].color, "series {i} and {j} share a colour");
+            }
+            if i > 0 {
+                assert_ne!(styles[i].dash, styles[i - 1].dash, "series {i} has its neighbour's dash");
+            }
+        }
+    }
+
+    /// Many series with long labels: the legend sits beside the data, not on it.
+    #[test]
+    fn legends_never_cover_the_plotting_area() {
+        load_font(None).unwrap();
+        let dir = std::env::temp_dir().join(format!("colonav-report-legend-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for n in [1usize, 12, 60] {
+            let curves: Curves = (0..n)
+                .map(|i| {
+                    let xs: Vec<f64> = (0..20).map(|k| 1000.0 * k as f64).collect();
+                    let ys: Vec<f64> = (0..20).map(|k| (k as f64 / 20.0 + i as f64 * 0.01).min(1.0)).collect();
+                    let seed: BTreeMap<String, Vec<f64>> = [("env_steps".to_string(), xs), ("success_rate".to_string(), ys)].into_iter().collect();
+                    (i, format!("variant number {i} with a long descriptive label"), vec![seed])
+                })
+                .collect();
+            let l = line_plot(&dir.join(format!("l{n}.png")), "t", "x", "y", &curves, "success_rate").unwrap();
+            assert!(!l.plot.overlaps(&l.legend), "{n} series: {l:?}");
+            let (w, h) = (l.size.0 as i32, l.size.1 as i32);
+            for r in [l.plot, l.legend] {
+                assert!(r.x0 >= 0 && r.y0 >= 0 && r.x1 <= w && r.y1 <= h && r.x1 > r.x0 && r.y1 > r.y0, "{n} series: {r:?} outside {w}×{h}");
+            }
+            assert!(l.plot.x1 - l.plot.x0 > 500, "the data keep their room: {l:?}");
+        }
+        // The trajectory plots too (top-down and 3-D).
+        let sweep = dir.join("sweep");
+        std::fs::create_dir_all(sweep.join("centerlines")).unwrap();
+        std::fs::write(sweep.join("centerlines/c1.csv"), "x,y,z\n0,0,0\n0,10,100\n5,20,200\n").unwrap();
+        let vars: Vec<(String, String)> = (0..15).map(|i| (format!("v{i}"), format!("a long method label {i}"))).collect();
+        for (v, _) in &vars {
+            let run = sweep.join("runs").join(v).join("seed-1");
+            std::fs::create_dir_all(&run).unwrap();
+            let e = serde_json::json!({"model": "c1", "summary": colonav::eval::summarize(&[]), "episodes": [], "trajectories": [[[0.0, 1.0, 2.0], [1.0, 11.0, 120.0]]]});
+            std::fs::write(run.join("eval-c1.json"), e.to_string()).unwrap();
+        }
+        let l = trajectory_plot(&dir.join("t.png"), &sweep, "c1", &vars).unwrap().unwrap();
+        assert!(!l.plot.overlaps(&l.legend), "{l:?}");
+        let l = trajectory_plot_3d(&dir.join("t3.png"), &sweep, "c1", &vars).unwrap().unwrap();
+        assert!(!l.plot.overlaps(&l.legend), "{l:?}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn stats_use_seed_spread_or_episode_spread_for_one_seed() {

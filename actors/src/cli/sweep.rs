@@ -26,7 +26,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use colonav::baselines::expert::Expert;
 use colonav::checkpoint::{Checkpoint, CheckpointDir, write_atomic};
-use colonav::config::{ColonModelName, ExperimentConfig};
+use colonav::config::{ExperimentConfig, Override, overrides};
 use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary};
 use colonav::nav::DepthSource;
 use colonav::ppo::Policy;
@@ -34,6 +34,8 @@ use colonav::reward::RewardConfig;
 use colonav::sim::colon::ColonModel;
 use colonav::train::{EvalRun, IterationStats, SyncTrainer, evaluate_controller, evaluate_policy};
 use serde::{Deserialize, Serialize};
+
+use super::colon::{ColonSpec, MeshOptions, colon_config};
 
 /// Arguments of `colonav sweep`.
 #[derive(Debug, Args)]
@@ -49,6 +51,11 @@ pub struct SweepArgs {
     /// List the runs and their state, train nothing.
     #[arg(long)]
     list: bool,
+    // Overrides of every cell's config, applied after the variant's own
+    // (a changed config reruns a finished cell; `seed` and `name` belong to
+    // the sweep).
+    #[command(flatten)]
+    sets: super::SetArgs,
 }
 
 /// Which trainer runs a cell. Cells run side by side with `--jobs`; within a
@@ -168,8 +175,16 @@ impl SweepFile {
         if s.eval.trajectories > s.eval.episodes {
             return Err(fail("eval.trajectories", format!("= {} exceeds eval.episodes = {}", s.eval.trajectories, s.eval.episodes)));
         }
+        let mut labels = std::collections::BTreeSet::new();
         for (i, m) in s.eval.models.iter().enumerate() {
-            m.parse::<ColonModelName>().map_err(|e| fail(&format!("eval.models[{i}]"), e))?;
+            let spec: ColonSpec = m.parse().map_err(|e| fail(&format!("eval.models[{i}]"), e))?;
+            let label = match &spec {
+                ColonSpec::Builtin(n) => n.as_str().to_string(),
+                ColonSpec::Config(p) | ColonSpec::Mesh(p) => p.file_stem().map_or(String::new(), |s| s.to_string_lossy().to_ascii_lowercase()),
+            };
+            if !labels.insert(label.clone()) {
+                return Err(fail(&format!("eval.models[{i}]"), format!("`{m}` has the same name `{label}` as another model")));
+            }
         }
         let mut names = std::collections::BTreeSet::new();
         for (i, v) in s.variants.iter().enumerate() {
@@ -190,11 +205,20 @@ impl SweepFile {
     }
 }
 
-/// Deep merge: tables merge key by key, other values replace.
+/// Deep merge: tables merge key by key, other values replace; a key that is
+/// an alternative spelling of another (`ppo.num_minibatches` for
+/// `ppo.minibatch_size`, `colon.mesh` for `colon.model`) replaces it.
 fn merge(into: &mut toml::Table, from: &toml::Table) {
+    for (key, _) in overrides::leaves(from) {
+        overrides::drop_alternatives(into, &key, &colonav::config::OVERRIDE_RULES);
+    }
+    deep_merge(into, from);
+}
+
+fn deep_merge(into: &mut toml::Table, from: &toml::Table) {
     for (k, v) in from {
         match (into.get_mut(k), v) {
-            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => deep_merge(a, b),
             _ => {
                 into.insert(k.clone(), v.clone());
             }
@@ -211,8 +235,10 @@ struct Run {
     dir: PathBuf,
 }
 
-/// The resolved config of `variant` with `seed`.
-fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize, seed: u64) -> anyhow::Result<ExperimentConfig> {
+/// The resolved config of `variant` with `seed`: the preset (or base), the
+/// variant's `overrides`, its reward stage and step budget, the seed and
+/// name, then the command line's `--set`s.
+fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize, seed: u64, sets: &[Override]) -> anyhow::Result<ExperimentConfig> {
     let dir = sweep_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let file = dir.join(variant.config.as_ref().unwrap_or(&sweep.base));
     let text = std::fs::read_to_string(&file).with_context(|| {
@@ -222,26 +248,55 @@ fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize
     if let Some(o) = &variant.overrides {
         merge(&mut table, o);
     }
+    let mut put = |key: &str, v: toml::Value| {
+        overrides::set(&mut table, key, v, &colonav::config::OVERRIDE_RULES).map_err(|(f, m)| anyhow::anyhow!("{}: field `{f}`: {m}", file.display()))
+    };
+    if let Some(k) = variant.reward_stage {
+        let st = RewardConfig::ablation_stage(k);
+        for (key, on) in [("use_dis", st.use_dis), ("use_dir", st.use_dir), ("use_succ", st.use_succ), ("use_penalty", st.use_penalty), ("use_step", st.use_step)] {
+            put(&format!("reward.{key}"), on.into())?;
+        }
+    }
+    if let Some(t) = variant.total_steps.or(sweep.total_steps) {
+        put("train.total_steps", toml::Value::Integer(t as i64))?;
+    }
+    put("seed", toml::Value::Integer(seed as i64))?;
+    put("name", format!("{}-{}-s{seed}", sweep.name, variant.name).into())?;
     let merged = toml::to_string(&table).expect("a TOML table serialises");
-    let mut cfg = ExperimentConfig::from_toml_str(&merged, &file)
+    let mut cfg = ExperimentConfig::from_toml_str_with(&merged, &file, sets)
         .with_context(|| format!("{}: variant `{}` (config and overrides)", sweep_path.display(), variant.name))?;
     let cfg_dir = std::path::absolute(file.parent().unwrap_or(Path::new("."))).unwrap_or_default();
     cfg.colon.resolve_paths(&cfg_dir);
     cfg.nav.resolve_paths(&cfg_dir);
-    if let Some(k) = variant.reward_stage {
-        let st = RewardConfig::ablation_stage(k);
-        let r = &mut cfg.reward;
-        (r.use_dis, r.use_dir, r.use_succ, r.use_penalty, r.use_step) = (st.use_dis, st.use_dir, st.use_succ, st.use_penalty, st.use_step);
-    }
-    if let Some(t) = variant.total_steps.or(sweep.total_steps) {
-        cfg.train.total_steps = t;
-    }
-    cfg.seed = seed;
-    cfg.name = format!("{}-{}-s{seed}", sweep.name, variant.name);
-    cfg.validate().map_err(|(field, msg)| {
-        anyhow::anyhow!("{}: variant `{}`: field `{field}`: {msg}", sweep_path.display(), variant.name)
-    })?;
     Ok(cfg)
+}
+
+/// The `--set`s of a sweep, refusing the keys the sweep itself sets per cell.
+fn sweep_sets(sets: &[Override]) -> anyhow::Result<&[Override]> {
+    if let Some(o) = sets.iter().find(|o| o.key == "seed" || o.key == "name") {
+        bail!("--set {}: the sweep sets `{}` of every cell (use the sweep file's `seeds` and `name`)", o.text, o.key);
+    }
+    Ok(sets)
+}
+
+/// The evaluation colons of a sweep: their file-name labels and specs
+/// (config and mesh paths relative to the sweep file).
+fn eval_models(sweep: &SweepFile, sweep_path: &Path) -> Vec<(String, ColonSpec)> {
+    let dir = sweep_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    sweep
+        .eval
+        .models
+        .iter()
+        .filter_map(|m| m.parse::<ColonSpec>().ok())
+        .map(|spec| {
+            let spec = super::colon::relative_to(spec, dir);
+            let label = match &spec {
+                ColonSpec::Builtin(n) => n.as_str().to_string(),
+                ColonSpec::Config(p) | ColonSpec::Mesh(p) => p.file_stem().map_or(String::new(), |s| s.to_string_lossy().to_ascii_lowercase()),
+            };
+            (label, spec)
+        })
+        .collect()
 }
 
 /// What `eval-<model>.json` holds.
@@ -320,7 +375,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         }
         let seeds: &[u64] = if v.method == Method::Expert { &sweep.seeds[..1] } else { &sweep.seeds };
         for &seed in seeds {
-            let cfg = resolve(&sweep, &a.file, v, i, seed)?;
+            let cfg = resolve(&sweep, &a.file, v, i, seed, sweep_sets(&a.sets.set)?)?;
             let dir = out.join("runs").join(&v.name).join(format!("seed-{seed}"));
             runs.push(Run { variant: v.clone(), seed, cfg, dir });
         }
@@ -334,7 +389,8 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_centerlines(&out, &sweep.eval.models)?;
+    let models = eval_models(&sweep, &a.file);
+    write_centerlines(&out, &models)?;
 
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
@@ -350,7 +406,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
                     }
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(r) = pending.get(i) else { break };
-                    match run_cell(&sweep, r) {
+                    match run_cell(&sweep, &models, r) {
                         Ok(()) => {
                             let _g = results_lock.lock().expect("results lock");
                             if let Err(e) = write_results(&out, &runs) {
@@ -383,7 +439,7 @@ fn is_done(r: &Run) -> bool {
 }
 
 /// Trains (unless the expert) and evaluates one run, then writes `done.json`.
-fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
+fn run_cell(sweep: &SweepFile, models: &[(String, ColonSpec)], r: &Run) -> anyhow::Result<()> {
     std::fs::create_dir_all(&r.dir).with_context(|| format!("cannot create {}", r.dir.display()))?;
     let toml = r.cfg.to_toml_string();
     write_atomic(&r.dir.join("config.toml"), toml.as_bytes())?;
@@ -399,10 +455,9 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
     };
     let t_eval = Instant::now();
     let mut policy = policy;
-    for m in &sweep.eval.models {
-        let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+    for (m, spec) in models {
         let mut cfg = r.cfg.clone();
-        cfg.colon.set_builtin(name);
+        cfg.colon = colon_config(spec, &MeshOptions::default(), Some(&r.cfg.colon))?;
         let (e, k) = (&sweep.eval, sweep.eval.trajectories);
         let run: EvalRun = match &mut policy {
             Some(p) => evaluate_policy(&cfg, p, e.episodes, e.seed, k)?,
@@ -412,7 +467,7 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
             }
         };
         let file = EvalFile {
-            model: m.to_ascii_lowercase(),
+            model: m.clone(),
             summary: run.summary,
             episodes: run.metrics,
             trajectories: run.records.iter().map(trajectory).collect(),
@@ -530,17 +585,17 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
 }
 
 /// `centerlines/<model>.csv`: `x,y,z` of every centerline station (for trajectory plots).
-fn write_centerlines(out: &Path, models: &[String]) -> anyhow::Result<()> {
+fn write_centerlines(out: &Path, models: &[(String, ColonSpec)]) -> anyhow::Result<()> {
     let dir = out.join("centerlines");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    for m in models {
-        let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
-        let model = ColonModel::builtin(name);
+    for (m, spec) in models {
+        let colon = colon_config(spec, &MeshOptions::default(), None)?;
+        let model = ColonModel::from_config(&colon, Path::new(""))?;
         let mut text = String::from("x,y,z\n");
         for f in model.centerline.frames() {
             text.push_str(&format!("{:.3},{:.3},{:.3}\n", f.pos.x, f.pos.y, f.pos.z));
         }
-        write_atomic(&dir.join(format!("{}.csv", m.to_ascii_lowercase())), text.as_bytes())?;
+        write_atomic(&dir.join(format!("{m}.csv")), text.as_bytes())?;
     }
     Ok(())
 }
@@ -637,27 +692,40 @@ mod tests {
     fn variants_resolve_presets_stages_and_overrides_and_errors_name_the_field() {
         let dir = std::env::temp_dir().join(format!("colonav-sweep-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        write(&dir, "base.toml", "name = \"b\"\n[reward]\nhorizon_steps = 77\n");
+        write(&dir, "base.toml", "name = \"b\"\n[reward]\nhorizon_steps = 77\n[ppo]\nminibatch_size = 64\n");
         let sweep = write(
             &dir,
             "s.toml",
             "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [3]\ntotal_steps = 512\n\
              [[variant]]\nname = \"stage2\"\nreward_stage = 2\n\
-             [[variant]]\nname = \"ov\"\ntotal_steps = 2048\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n",
+             [[variant]]\nname = \"ov\"\ntotal_steps = 2048\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n\
+             [[variant]]\nname = \"nm\"\noverrides = { ppo = { num_minibatches = 2 } }\n",
         );
         let s = SweepFile::load(&sweep).unwrap();
-        let c = resolve(&s, &sweep, &s.variants[0], 0, 3).unwrap();
+        let c = resolve(&s, &sweep, &s.variants[0], 0, 3, &[]).unwrap();
         assert!(c.reward.use_dis && c.reward.use_dir && !c.reward.use_succ && !c.reward.use_step && !c.reward.use_penalty);
         assert_eq!((c.seed, c.train.total_steps, c.reward.horizon_steps), (3, 512, 77));
-        let c = resolve(&s, &sweep, &s.variants[1], 1, 3).unwrap();
+        let c = resolve(&s, &sweep, &s.variants[1], 1, 3, &[]).unwrap();
         assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps, c.train.total_steps), (32, 0.5, 77, 2048));
+        // An override in the other spelling replaces the preset's minibatch size.
+        let c = resolve(&s, &sweep, &s.variants[2], 2, 3, &[]).unwrap();
+        assert_eq!(c.ppo.minibatch_size, 128);
+        // `--set` applies after the variant's own settings, and wins.
+        let sets: Vec<Override> = ["ppo.gamma=0.97", "train.total_steps=4096", "reward.use_succ=true"].iter().map(|x| x.parse().unwrap()).collect();
+        let c = resolve(&s, &sweep, &s.variants[0], 0, 3, &sets).unwrap();
+        assert_eq!((c.ppo.gamma, c.train.total_steps, c.reward.use_succ, c.reward.use_step), (0.97, 4096, true, false));
+        let bad: Vec<Override> = vec!["ppo.gamma=7".parse().unwrap()];
+        let e = format!("{:#}", resolve(&s, &sweep, &s.variants[0], 0, 3, &bad).unwrap_err());
+        assert!(e.contains("ppo.gamma") && e.contains("--set ppo.gamma=7") && !e.contains('\n'), "{e}");
+        let e = sweep_sets(&["seed=2".parse().unwrap()]).unwrap_err().to_string();
+        assert!(e.contains("seeds"), "{e}");
 
         let bad = write(&dir, "bad.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\nreward_stage = 9\n");
         let e = SweepFile::load(&bad).unwrap_err().to_string();
         assert!(e.contains("bad.toml") && e.contains("variant[0].reward_stage"), "{e}");
         let bad = write(&dir, "bad2.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\noverrides = { ppo = { gamma = 2.0 } }\n");
         let s = SweepFile::load(&bad).unwrap();
-        let e = format!("{:#}", resolve(&s, &bad, &s.variants[0], 0, 1).unwrap_err());
+        let e = format!("{:#}", resolve(&s, &bad, &s.variants[0], 0, 1, &[]).unwrap_err());
         assert!(e.contains("ppo.gamma") && e.contains("variant `x`"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
@@ -698,7 +766,7 @@ mod tests {
              [eval]\nmodels = [\"c1\"]\nepisodes = 1\n\
              [[variant]]\nname = \"a\"\nreward_stage = 2\n[[variant]]\nname = \"e\"\nmethod = \"expert\"\n",
         );
-        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false };
+        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false, sets: Default::default() };
         run(args()).unwrap();
         let results = dir.join("o/results.csv");
         let first = std::fs::read_to_string(&results).unwrap();

@@ -14,7 +14,7 @@ use anyhow::{Context, bail};
 use clap::Args;
 use colonav::checkpoint::{Checkpoint, CheckpointDir};
 use colonav::config::ExperimentConfig;
-use colonav::config::{Engine, Isolation, TransportKind};
+use colonav::config::Engine;
 use colonav::datagen::write_atomic;
 use colonav::nav::OBS_DIM;
 use colonav::ppo::PpoLearner;
@@ -57,8 +57,16 @@ pub struct TrainArgs {
     max_updates: Option<u64>,
     /// Continue from a checkpoint: a path, a run or checkpoint directory, or
     /// `latest` / `best` (in this run's checkpoints/).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "init_from")]
     resume: Option<String>,
+    /// Start a new run from a checkpoint's policy weights and normalisers
+    /// (a `.cnav` file, or a run or checkpoint directory: its newest);
+    /// optimiser, counters and envs start fresh, any config with the same
+    /// network shape is allowed. `run.json` records the source.
+    #[arg(long, value_name = "CHECKPOINT")]
+    init_from: Option<PathBuf>,
+    #[command(flatten)]
+    sets: super::SetArgs,
     /// Seed (overrides the config's seed).
     #[arg(long)]
     seed: Option<u64>,
@@ -85,35 +93,47 @@ pub fn current_commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// The config file with the `--set`s and then the layout and engine flags
+/// applied as overrides of the same kind (so one validation sees the final
+/// layout, and an error names the flag that caused it).
 fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
-    let mut cfg = ExperimentConfig::load(&a.config)?;
+    use colonav::config::{Override, overrides};
+    let mut sets = a.sets.set.clone();
+    let flag = |key: &str, value: toml::Value, text: String| Override { key: key.into(), value, text };
     if let Some(s) = a.seed {
-        cfg.seed = s;
+        sets.push(flag("seed", toml::Value::Integer(s as i64), format!("--seed {s}")));
     }
     if let Some(n) = a.envs {
-        cfg.train.envs = n;
+        sets.push(flag("train.envs", toml::Value::Integer(n as i64), format!("--envs {n}")));
     }
     if a.env_actors.is_some() || a.envs_per_actor.is_some() {
-        let k = a.env_actors.unwrap_or(cfg.runtime.env_actors);
-        let m = a.envs_per_actor.unwrap_or_else(|| cfg.train.envs / cfg.runtime.env_actors.max(1));
-        cfg.runtime.env_actors = k;
-        cfg.train.envs = k * m;
+        // The layout so far: the file with the overrides before these flags.
+        let text = std::fs::read_to_string(&a.config).with_context(|| format!("{}: cannot read config file", a.config.display()))?;
+        let mut table: toml::Table = text.parse().unwrap_or_default();
+        let _ = overrides::apply_overrides(&mut table, &sets, &colonav::config::OVERRIDE_RULES, Path::new(""));
+        let defaults = ExperimentConfig::default();
+        let int = |key: &str, default: usize| overrides::get(&table, key).and_then(|v| v.as_integer()).map_or(default, |v| v.max(0) as usize);
+        let k_now = int("runtime.env_actors", defaults.runtime.env_actors).max(1);
+        let k = a.env_actors.unwrap_or(k_now);
+        let m = a.envs_per_actor.unwrap_or_else(|| int("train.envs", defaults.train.envs) / k_now);
+        let text = match (a.env_actors, a.envs_per_actor) {
+            (Some(k), Some(m)) => format!("--env-actors {k} --envs-per-actor {m}"),
+            (Some(k), None) => format!("--env-actors {k}"),
+            _ => format!("--envs-per-actor {m}"),
+        };
+        sets.push(flag("runtime.env_actors", toml::Value::Integer(k as i64), text.clone()));
+        sets.push(flag("train.envs", toml::Value::Integer((k * m) as i64), text));
     }
-    match a.isolation.as_deref() {
-        Some("process") => cfg.runtime.isolation = Isolation::Process,
-        Some("thread") => cfg.runtime.isolation = Isolation::Thread,
-        _ => {}
+    if let Some(i) = &a.isolation {
+        sets.push(flag("runtime.isolation", i.clone().into(), format!("--isolation {i}")));
     }
-    match a.transport.as_deref() {
-        Some("iceoryx2") => cfg.runtime.transport = TransportKind::Iceoryx2,
-        Some("crossbeam") => cfg.runtime.transport = TransportKind::Crossbeam,
-        _ => {}
+    if let Some(t) = &a.transport {
+        sets.push(flag("runtime.transport", t.clone().into(), format!("--transport {t}")));
     }
     if a.deterministic {
-        cfg.runtime.engine = Engine::Sync;
+        sets.push(flag("runtime.engine", "sync".into(), "--deterministic".into()));
     }
-    cfg.validate().map_err(|(field, msg)| anyhow::anyhow!("command-line override: field `{field}`: {msg}"))?;
-    Ok(cfg)
+    Ok(ExperimentConfig::load_with(&a.config, &sets)?)
 }
 
 /// Runs (or resumes) training until `max_updates`, `train.total_steps` or Ctrl-C,
@@ -134,10 +154,12 @@ fn parse_fault(s: &str) -> anyhow::Result<Fault> {
     Ok(Fault { actor, rollout })
 }
 
-/// Whether two config texts differ outside `[runtime]` (which may change on resume).
+/// Whether two config texts differ outside `[runtime]` and `train.video_every`
+/// (which may change on resume: neither changes what is trained).
 fn differs_beyond_runtime(ckpt_toml: &str, cfg: &ExperimentConfig) -> anyhow::Result<Option<String>> {
     let mut old = ExperimentConfig::from_toml_str(ckpt_toml, Path::new("checkpoint config"))?;
     old.runtime = cfg.runtime.clone();
+    old.train.video_every = cfg.train.video_every;
     let (a, b) = (old.to_toml_string(), cfg.to_toml_string());
     Ok((a != b).then(|| colonav::train::config_differences(&a, &b)))
 }
@@ -153,6 +175,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let out = std::path::absolute(&out).unwrap_or(out);
     let ckpts = CheckpointDir::new(out.join("checkpoints"), cfg.train.keep_checkpoints)?;
     let n = cfg.train.envs;
+    let init = a.init_from.as_deref().map(InitSource::load).transpose()?;
     let start = match &a.resume {
         Some(r) => {
             let path = ckpts.resolve(r)?;
@@ -167,17 +190,16 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             RunStart { learner, counters, snapshots: Some(snaps) }
         }
         None => {
-            if ckpts.latest()?.is_some() {
-                bail!(
-                    "{} already holds checkpoints; pass --resume latest to continue it or --out to start a new run",
-                    ckpts.path().display()
-                );
+            refuse_existing(&ckpts)?;
+            let mut learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
+            if let Some(src) = &init {
+                let state = colonav::ppo::warm_start(learner.state(), &src.ckpt.learner).map_err(|e| src.error(e))?;
+                learner = PpoLearner::from_state(&cfg.ppo, n, state)?;
             }
-            let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
             RunStart { learner, counters: Default::default(), snapshots: None }
         }
     };
-    write_run_files(&out, &cfg, "actors")?;
+    write_run_files(&out, &cfg, "actors", init.as_ref(), a.resume.is_some())?;
     let per_update = (n * cfg.ppo.horizon) as u64;
     let total_updates = a.max_updates.unwrap_or(cfg.train.total_steps.div_ceil(per_update));
     let start_updates = start.learner.updates();
@@ -212,6 +234,7 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let out = a.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&cfg.name));
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create run directory {}", out.display()))?;
     let ckpts = CheckpointDir::new(out.join("checkpoints"), cfg.train.keep_checkpoints)?;
+    let init = a.init_from.as_deref().map(InitSource::load).transpose()?;
 
     let mut trainer = match &a.resume {
         Some(r) => {
@@ -220,21 +243,24 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             if ckpt.blob(learner::ENGINE_BLOB).is_some() {
                 bail!("cannot resume from {}: it was written by the actor runtime; resume it without --deterministic", path.display());
             }
-            let t = SyncTrainer::resume(&cfg, ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
+            // `train.video_every` may change on resume: compare under the checkpoint's.
+            let mut same = cfg.clone();
+            if let Ok(theirs) = ExperimentConfig::from_toml_str(&ckpt.config_toml, &path) {
+                same.train.video_every = theirs.train.video_every;
+            }
+            let t = SyncTrainer::resume(&same, ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
             eprintln!("resumed {} at update {} ({} env steps)", path.display(), t.updates(), t.counters().env_steps);
             t
         }
         None => {
-            if ckpts.latest()?.is_some() {
-                bail!(
-                    "{} already holds checkpoints; pass --resume latest to continue it or --out to start a new run",
-                    ckpts.path().display()
-                );
+            refuse_existing(&ckpts)?;
+            match &init {
+                Some(src) => SyncTrainer::warm_start(&cfg, &src.ckpt.learner).map_err(|e| src.error(e))?,
+                None => SyncTrainer::new(&cfg)?,
             }
-            SyncTrainer::new(&cfg)?
         }
     };
-    write_run_files(&out, &cfg, "sync")?;
+    write_run_files(&out, &cfg, "sync", init.as_ref(), a.resume.is_some())?;
 
     let stop = Arc::new(AtomicBool::new(false));
     {
@@ -255,8 +281,12 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let start_steps = trainer.counters().env_steps;
     let mut best = f64::NEG_INFINITY;
     let mut last: Option<IterationStats> = None;
+    let videos = VideoThread::start(&cfg, &out);
     while trainer.updates() < total_updates && !stop.load(Ordering::SeqCst) {
         let it = trainer.iteration()?;
+        if let Some(v) = &videos {
+            v.offer(&trainer, it.updates);
+        }
         let sps = (it.env_steps - start_steps) as f64 / started.elapsed().as_secs_f64();
         csv.write(&it, sps)?;
         bar.set_position(it.updates);
@@ -284,6 +314,9 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         last = Some(it);
     }
     let path = ckpts.save(&trainer.checkpoint(), false)?;
+    if let Some(v) = videos {
+        v.finish();
+    }
     bar.finish_and_clear();
     if stop.load(Ordering::SeqCst) {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
@@ -303,11 +336,113 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// `config.toml` (resolved) and `run.json` (seed, commit, config hash).
-fn write_run_files(out: &Path, cfg: &ExperimentConfig, engine: &str) -> anyhow::Result<()> {
+/// `train.video_every` for the synchronous trainer: a background thread
+/// records the offered policies (one at a time; an offer while it is busy is
+/// skipped), so training is neither slowed by nor dependent on it.
+struct VideoThread {
+    tx: std::sync::mpsc::SyncSender<(u64, colonav::ppo::PolicyWeights)>,
+    handle: std::thread::JoinHandle<()>,
+    every: u64,
+}
+
+impl VideoThread {
+    fn start(cfg: &ExperimentConfig, run_dir: &Path) -> Option<Self> {
+        if cfg.train.video_every == 0 {
+            return None;
+        }
+        let (tx, rx) = std::sync::mpsc::sync_channel::<(u64, colonav::ppo::PolicyWeights)>(1);
+        let every = cfg.train.video_every;
+        let (cfg, dir) = (cfg.clone(), run_dir.to_path_buf());
+        let handle = std::thread::Builder::new()
+            .name("video".into())
+            .spawn(move || {
+                for (updates, w) in rx {
+                    let path = crate::video::update_video_path(&dir, updates);
+                    let r = colonav::ppo::Policy::new(w)
+                        .map_err(anyhow::Error::from)
+                        .and_then(|mut p| crate::video::record_episode(&cfg, &mut p, crate::video::training_video_seed(&cfg), &path));
+                    if let Err(e) = r {
+                        eprintln!("video of update {updates} failed, no more videos in this run: {e:#}");
+                        break;
+                    }
+                }
+            })
+            .ok()?;
+        Some(Self { tx, handle, every })
+    }
+
+    fn offer(&self, trainer: &SyncTrainer, updates: u64) {
+        if updates % self.every == 0 {
+            let _ = self.tx.try_send((updates, trainer.learner().policy_weights()));
+        }
+    }
+
+    /// Waits for the video in progress (and a queued one).
+    fn finish(self) {
+        drop(self.tx);
+        let _ = self.handle.join();
+    }
+}
+
+/// A new run refuses a directory that already holds checkpoints.
+fn refuse_existing(ckpts: &CheckpointDir) -> anyhow::Result<()> {
+    if ckpts.latest()?.is_some() {
+        bail!("{} already holds checkpoints; pass --resume latest to continue it or --out to start a new run", ckpts.path().display());
+    }
+    Ok(())
+}
+
+/// The checkpoint a warm start (`--init-from`) takes its policy from.
+struct InitSource {
+    path: PathBuf,
+    ckpt: Checkpoint,
+}
+
+impl InitSource {
+    fn load(given: &Path) -> anyhow::Result<Self> {
+        let path = super::eval::resolve_checkpoint(given).with_context(|| format!("--init-from {}", given.display()))?;
+        let ckpt = Checkpoint::load(&path)?;
+        Ok(Self { path: std::path::absolute(&path).unwrap_or(path), ckpt })
+    }
+
+    /// One line: which source does not fit, and why.
+    fn error(&self, e: impl std::fmt::Display) -> anyhow::Error {
+        let e = e.to_string();
+        let e = e.strip_prefix("checkpoint does not fit this run: ").unwrap_or(&e).to_string();
+        anyhow::anyhow!("cannot initialise from {}: {e}", self.path.display())
+    }
+
+    /// What `run.json` records of it.
+    fn record(&self) -> serde_json::Value {
+        let bytes = std::fs::metadata(&self.path).map_or(0, |m| m.len());
+        let s = self.ckpt.summary(&self.path, bytes);
+        serde_json::json!({
+            "checkpoint": self.path,
+            "config_hash": format!("{:016x}", s.config_hash),
+            "updates": s.updates,
+            "env_steps": s.env_steps,
+            "weights_hash": format!("{:016x}", s.weights_hash),
+            "normalizer_hash": format!("{:016x}", s.normalizer_hash),
+        })
+    }
+}
+
+/// `config.toml` (resolved) and `run.json` (seed, commit, config hash, and the
+/// warm-start source: given now, or kept from the run's earlier `run.json`
+/// when it resumes).
+fn write_run_files(out: &Path, cfg: &ExperimentConfig, engine: &str, init: Option<&InitSource>, resumed: bool) -> anyhow::Result<()> {
     let toml = cfg.to_toml_string();
     write_atomic(&out.join("config.toml"), toml.as_bytes())?;
-    let run = serde_json::json!({
+    let init_from = match init {
+        Some(src) => src.record(),
+        None if resumed => std::fs::read_to_string(out.join("run.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v.get("init_from").cloned())
+            .unwrap_or(serde_json::Value::Null),
+        None => serde_json::Value::Null,
+    };
+    let mut run = serde_json::json!({
         "name": cfg.name,
         "seed": cfg.seed,
         "commit": current_commit(),
@@ -316,7 +451,9 @@ fn write_run_files(out: &Path, cfg: &ExperimentConfig, engine: &str) -> anyhow::
         "env_actors": cfg.runtime.env_actors,
         "isolation": cfg.runtime.isolation,
     });
+    if !init_from.is_null() {
+        run["init_from"] = init_from;
+    }
     write_atomic(&out.join("run.json"), serde_json::to_string_pretty(&run)?.as_bytes())?;
     Ok(())
 }
-

@@ -18,6 +18,7 @@ pub mod metrics_csv;
 pub mod perception;
 pub mod supervisor;
 pub mod transport;
+pub mod video;
 pub mod wire;
 
 use std::path::PathBuf;

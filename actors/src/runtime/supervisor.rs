@@ -162,6 +162,23 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
         )?
     };
     await_ready(&ready_rx, ActorId::Learner, &learner_handle)?;
+    // `train.video_every`: the video actor (weights in, GIF files out).
+    let video_handle = if plan.cfg.train.video_every > 0 {
+        let (plan, t, ready) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone());
+        let h = spawn(
+            "video",
+            Box::new(move || {
+                let ep = t.endpoint(ActorId::Video)?;
+                super::video::run(&plan, &*ep, &mut || {
+                    let _ = ready.send(ActorId::Video);
+                })
+            }),
+        )?;
+        await_ready(&ready_rx, ActorId::Video, &h)?;
+        Some(h)
+    } else {
+        None
+    };
 
     let ep = transport.endpoint(ActorId::Supervisor)?;
     let mut control = ep.publisher(Topic::Control, 16)?;
@@ -296,6 +313,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     control.send_bytes(&[Control::Stop.to_byte()])?;
     let inference_result = inference_handle.join();
     let logger_result = logger_handle.join();
+    let video_result = video_handle.map(JoinHandle::join);
     for (k, h) in envs.into_iter().enumerate() {
         match h {
             EnvHandle::Thread(h) => match h.join() {
@@ -316,6 +334,9 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     joined("learner", learner_result)?;
     joined("inference", inference_result)?;
     joined("logger", logger_result)?;
+    if let Some(r) = video_result {
+        joined("video", r)?;
+    }
     let outcome = out_rx.try_recv().context("the learner ended without a result")?;
     let log = log_rx.try_recv().unwrap_or_default();
     Ok(RunSummary { outcome, log, restarts, wall_s: started.elapsed().as_secs_f64() })

@@ -33,6 +33,8 @@ pub enum ActorId {
     Learner,
     /// The logger actor.
     Logger,
+    /// The video actor (`train.video_every`).
+    Video,
     /// Env actor `k`.
     Env(u32),
 }
@@ -44,6 +46,7 @@ impl fmt::Display for ActorId {
             ActorId::Inference => f.write_str("inference"),
             ActorId::Learner => f.write_str("learner"),
             ActorId::Logger => f.write_str("logger"),
+            ActorId::Video => f.write_str("video"),
             ActorId::Env(k) => write!(f, "env{k}"),
         }
     }
