@@ -731,6 +731,27 @@ mod tests {
     }
 
     #[test]
+    fn eval_models_take_every_colon_form_relative_to_the_sweep_file() {
+        let dir = std::env::temp_dir().join(format!("colonav-sweep-models-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let head = "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"a\"\n";
+        let file = write(&dir, "s.toml", &format!("{head}[eval]\nmodels = [\"C2\", \"colons/bent.toml\", \"meshes/wall.ply\"]\n"));
+        let s = SweepFile::load(&file).unwrap();
+        let m = eval_models(&s, &file);
+        let labels: Vec<&str> = m.iter().map(|(l, _)| l.as_str()).collect();
+        assert_eq!(labels, ["c2", "bent", "wall"]);
+        assert_eq!(m[1].1, ColonSpec::Config(dir.join("colons/bent.toml")));
+        assert_eq!(m[2].1, ColonSpec::Mesh(dir.join("meshes/wall.ply")));
+        let bad = write(&dir, "bad.toml", &format!("{head}[eval]\nmodels = [\"c1\", \"wall.obj\", \"x/wall.stl\"]\n"));
+        let e = SweepFile::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("eval.models[2]") && e.contains("same name `wall`"), "{e}");
+        let bad = write(&dir, "bad2.toml", &format!("{head}[eval]\nmodels = [\"c9\"]\n"));
+        let e = SweepFile::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("eval.models[0]") && e.contains("c0, c1, c2"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn the_config_hash_follows_the_weight_bytes_not_their_path() {
         let dir = std::env::temp_dir().join(format!("colonav-sweep-hash-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
