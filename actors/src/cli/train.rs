@@ -93,6 +93,17 @@ pub fn current_commit() -> String {
         .unwrap_or_else(|| "unknown".into())
 }
 
+/// Whether the working tree has uncommitted changes to tracked files
+/// (`git status --porcelain --untracked-files=no` non-empty); `None` outside git.
+pub fn tree_dirty() -> Option<bool> {
+    std::process::Command::new("git")
+        .args(["status", "--porcelain", "--untracked-files=no"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())
+        .map(|o| !o.stdout.is_empty())
+}
+
 /// The config file with the `--set`s and then the layout and engine flags
 /// applied as overrides of the same kind (so one validation sees the final
 /// layout, and an error names the flag that caused it).
