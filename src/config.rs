@@ -687,7 +687,7 @@ impl ExperimentConfig {
     pub fn resolve_minibatch(&mut self) {
         if let Some(k) = self.ppo.num_minibatches {
             let batch = self.train.envs * self.ppo.horizon;
-            if k > 0 && batch % k == 0 {
+            if k > 0 && batch > 0 && batch % k == 0 {
                 self.ppo.minibatch_size = batch / k;
             }
         }
@@ -799,14 +799,16 @@ impl ExperimentConfig {
     }
 }
 
-/// Condenses toml's multi-line report (`TOML parse error at line L, column C`,
-/// a source excerpt, then the reason) into `reason (line L, column C)`.
+/// Condenses toml's multi-line report into one line: from text,
+/// `TOML parse error at line L, column C`, a source excerpt, then the reason
+/// → `reason (line L, column C)`; from a table (a config with `--set`
+/// overrides, which has no source position), the reason then `in `key``
+/// → `reason` (the caller names the field).
 fn toml_message(s: &str) -> String {
     let lines: Vec<&str> = s.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-    let reason = lines.last().copied().unwrap_or("");
     match lines.first().and_then(|l| l.strip_prefix("TOML parse error at ")) {
-        Some(at) if lines.len() > 1 => format!("{reason} ({at})"),
-        _ => reason.to_string(),
+        Some(at) if lines.len() > 1 => format!("{} ({at})", lines[lines.len() - 1]),
+        _ => lines.iter().take_while(|l| !(l.starts_with("in `") && l.ends_with('`'))).copied().collect::<Vec<_>>().join(" "),
     }
 }
 
@@ -993,10 +995,14 @@ mod tests {
         let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["ppo.gamma=2"])).unwrap_err();
         assert_eq!(e.field, "ppo.gamma");
         assert_eq!(e.to_string(), "configs/test.toml: field `ppo.gamma`: = 2 is outside [0, 1] (from --set ppo.gamma=2)");
+        // The same field and reason as the same mistake in the file, plus the --set.
+        let in_file = ExperimentConfig::from_toml_str("[ppo]\ngama = 0.5\n", file).unwrap_err();
         let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["ppo.gama=0.5"])).unwrap_err();
-        assert!(e.field == "ppo" && e.message.contains("unknown field `gama`") && e.message.contains("--set ppo.gama=0.5"), "{e}");
+        assert_eq!(e.field, in_file.field);
+        assert!(e.field == "ppo.gama" && e.message.starts_with("unknown field `gama`, expected one of") && e.message.ends_with("(from --set ppo.gama=0.5)"), "{e}");
         let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["robot.segments=many"])).unwrap_err();
         assert_eq!(e.field, "robot.segments");
+        assert!(e.message.starts_with("invalid type: string \"many\", expected") && e.message.ends_with("(from --set robot.segments=many)"), "{e}");
         assert!(!e.to_string().contains('\n'), "one line: {e}");
         let e = ExperimentConfig::from_toml_str_with(base, file, &sets(&["seed.x=1"])).unwrap_err();
         assert_eq!(e.field, "seed");

@@ -303,11 +303,16 @@ fn set_overrides_reach_the_resolved_config_and_their_errors_are_one_line() {
     let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
     assert!(resolved.contains("gamma = 0.97") && resolved.contains("horizon_steps = 35"), "{resolved}");
     // A bad key or value: the same one line as in the file, naming the --set.
-    for (set, field) in [("ppo.gamma=1.5", "ppo.gamma"), ("ppo.gama=0.5", "gama"), ("camera.width=wide", "camera.width")] {
+    for (set, field, why) in [
+        ("ppo.gamma=1.5", "field `ppo.gamma`", "is outside [0, 1]"),
+        ("ppo.gama=0.5", "field `ppo.gama`", "unknown field `gama`"),
+        ("camera.width=wide", "field `camera.width`", "invalid type: string \"wide\""),
+        ("seed.x=1", "field `seed`", "not a table"),
+    ] {
         let o = colonav(&["train", c, "--deterministic", "--quiet", "--out", d.join("never").to_str().unwrap(), "--set", set]);
         assert_eq!(o.status.code(), Some(1), "{set}");
         let e = stderr(&o);
-        assert!(e.contains("tiny.toml") && e.contains(field) && e.contains(&format!("--set {set}")), "{set}: {e}");
+        assert!(e.contains("tiny.toml") && e.contains(field) && e.contains(why) && e.contains(&format!("(from --set {set})")), "{set}: {e}");
         assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
     }
     let o = colonav(&["train", c, "--set", "gamma"]);
@@ -356,6 +361,24 @@ fn any_env_layout_works_with_a_minibatch_count_and_a_bad_one_is_one_line() {
     let e = stderr(&o);
     assert!(e.contains("ppo.num_minibatches") && e.contains("= 5") && e.contains("48"), "{e}");
     assert_eq!(e.trim().lines().count(), 1, "{e}");
+    // `--envs N --env-actors K` shares N envs out among K actors; K must divide N.
+    let out = d.join("shared");
+    let o = colonav(&["train", c, "--envs", "8", "--env-actors", "2", "--set", "ppo.num_minibatches=1", "--max-updates", "0", "--quiet", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(resolved.contains("envs = 8") && resolved.contains("env_actors = 2") && resolved.contains("minibatch_size = 128"), "{resolved}");
+    for (args, want) in [
+        (&["--envs", "5", "--env-actors", "2"][..], "field `runtime.env_actors`: = 2 must divide train.envs = 5"),
+        (&["--env-actors", "0"][..], "(from --env-actors 0)"),
+        (&["--env-actors", "65", "--envs-per-actor", "1"][..], "field `runtime.env_actors`: = 65 is outside [1, 64]"),
+    ] {
+        let mut argv = vec!["train", c, "--set", "ppo.num_minibatches=1", "--quiet", "--out", d.join("never").to_str().unwrap()];
+        argv.extend_from_slice(args);
+        let o = colonav(&argv);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let e = stderr(&o);
+        assert!(e.contains(want) && !e.contains("minibatch") && e.trim().lines().count() == 1, "{args:?}: {e}");
+    }
     // The shipped quickstart scales without editing: 2 × 4 resolves.
     let o = colonav(&["train", configs_dir().join("quickstart.toml").to_str().unwrap(), "--env-actors", "2", "--envs-per-actor", "4", "--max-updates", "0", "--quiet", "--out", d.join("q").to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -440,16 +463,22 @@ fn eval_video_has_one_frame_per_step_as_gif_and_mp4() {
     assert_eq!(frames, steps, "one frame per step of episode 0");
     // 24×24 camera, panels scaled ×10: RGB | depth | overlay.
     assert_eq!(size, (3 * 240, 240));
+    // An independent decoder (ffmpeg's) reads both files whole: codec, size, frame count, rate (1 / robot.dt_s).
+    let probe = |file: &Path| {
+        let o = Command::new("ffprobe")
+            .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+            .args(["-show_entries", "stream=codec_name,width,height,nb_read_frames,avg_frame_rate", "-of", "csv=p=0"])
+            .arg(file)
+            .output()
+            .expect("ffprobe (scripts/setup.sh installs ffmpeg)");
+        assert!(o.status.success() && o.stderr.is_empty(), "ffprobe {}: {}", file.display(), String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).trim().to_string()
+    };
+    assert_eq!(probe(&gif), format!("gif,720,240,10/1,{steps}"), "codec,width,height,rate,frames of {}", gif.display());
     let mp4 = d.join("v/episode.mp4");
     let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", mp4.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let probe = Command::new("ffprobe")
-        .args(["-v", "error", "-count_frames", "-select_streams", "v:0", "-show_entries", "stream=nb_read_frames,width,height", "-of", "csv=p=0"])
-        .arg(&mp4)
-        .output()
-        .expect("ffprobe (scripts/setup.sh installs ffmpeg)");
-    let text = String::from_utf8_lossy(&probe.stdout).trim().to_string();
-    assert_eq!(text, format!("720,240,{steps}"), "width,height,frames of {}", mp4.display());
+    assert_eq!(probe(&mp4), format!("h264,720,240,10/1,{steps}"), "codec,width,height,rate,frames of {}", mp4.display());
     let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", d.join("v.avi").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains(".gif or .mp4"), "{}", stderr(&o));
@@ -483,6 +512,8 @@ fn every_command_names_a_colon_the_same_way() {
     let o = colonav(&["export-model", "c1", "--out", mesh.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let builtin_cfg = configs_dir().join("colon_builtin.toml");
+    let tiny = d.join("tiny.toml");
+    fs::write(&tiny, TINY_TRAIN).unwrap();
     for model in ["c1", builtin_cfg.to_str().unwrap(), mesh.to_str().unwrap()] {
         let png = d.join("r.png");
         let o = colonav(&["render", "--model", model, "--width", "16", "--height", "16", "--out", png.to_str().unwrap()]);
@@ -491,6 +522,12 @@ fn every_command_names_a_colon_the_same_way() {
         assert!(o.status.success(), "inspect-model {model}: {}", stderr(&o));
         let o = colonav(&["datagen", "--model", model, "--count", "1", "--width", "16", "--height", "16", "--out", d.join(format!("set-{}", model.len())).to_str().unwrap()]);
         assert!(o.status.success(), "datagen {model}: {}", stderr(&o));
+        let run = d.join(format!("run-{}", model.len()));
+        let o = colonav(&["train", tiny.to_str().unwrap(), "--model", model, "--deterministic", "--quiet", "--max-updates", "0", "--out", run.to_str().unwrap()]);
+        assert!(o.status.success(), "train {model}: {}", stderr(&o));
+        let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
+        let want = if model.ends_with(".stl") { format!("path = \"{model}\"") } else { "model = \"c1\"".to_string() };
+        assert!(resolved.contains(&want), "train --model {model}: {resolved}");
     }
     let o = colonav(&["render", "--model", "c1", "--unit-mm", "10", "--out", d.join("x.png").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));

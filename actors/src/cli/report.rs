@@ -714,11 +714,27 @@ mod tests {
         let sweep = dir.join("sweep");
         std::fs::create_dir_all(sweep.join("centerlines")).unwrap();
         std::fs::write(sweep.join("centerlines/c1.csv"), "x,y,z\n0,0,0\n0,10,100\n5,20,200\n").unwrap();
+        let episode = colonav::eval::EpisodeMetrics {
+            steps: 2,
+            duration_s: 0.1,
+            success: false,
+            d_geo: Some(1.0),
+            d_geo_true: Some(1.0),
+            s_nav: 0.5,
+            s_nav_literal: 0.5,
+            s_nav_excess: 0.5,
+            jerk_mm_s3: None,
+            collision_steps: 0,
+            collision_events: 0,
+            path_length_mm: 120.0,
+            centerline_covered_mm: 100.0,
+            progress: 0.5,
+        };
         let vars: Vec<(String, String)> = (0..15).map(|i| (format!("v{i}"), format!("a long method label {i}"))).collect();
         for (v, _) in &vars {
             let run = sweep.join("runs").join(v).join("seed-1");
             std::fs::create_dir_all(&run).unwrap();
-            let e = serde_json::json!({"model": "c1", "summary": colonav::eval::summarize(&[]), "episodes": [], "trajectories": [[[0.0, 1.0, 2.0], [1.0, 11.0, 120.0]]]});
+            let e = serde_json::json!({"model": "c1", "summary": colonav::eval::summarize(&[episode]), "episodes": [episode], "trajectories": [[[0.0, 1.0, 2.0], [1.0, 11.0, 120.0]]]});
             std::fs::write(run.join("eval-c1.json"), e.to_string()).unwrap();
         }
         let l = trajectory_plot(&dir.join("t.png"), &sweep, "c1", &vars).unwrap().unwrap();

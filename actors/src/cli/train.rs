@@ -30,16 +30,20 @@ use crate::runtime::{RunPlan, learner};
 pub struct TrainArgs {
     /// Experiment config (TOML).
     config: PathBuf,
+    // The colon to train on (overrides the config's [colon], after `--set`).
+    #[command(flatten)]
+    colon: super::colon::ColonArgs,
     /// Run the synchronous single-threaded trainer (bitwise reproducible)
     /// instead of the actor runtime.
     #[arg(long)]
     deterministic: bool,
-    /// Env actors (overrides runtime.env_actors; train.envs becomes
-    /// env-actors × envs-per-actor).
+    /// Env actors (overrides runtime.env_actors). train.envs becomes
+    /// env-actors × envs-per-actor, where envs-per-actor is the flag's, else
+    /// the config's; with --envs, the envs are shared out among the actors.
     #[arg(long)]
     env_actors: Option<usize>,
     /// Envs per env actor (with --env-actors, or with the config's runtime.env_actors).
-    #[arg(long)]
+    #[arg(long, conflicts_with = "envs")]
     envs_per_actor: Option<usize>,
     /// Run env actors as threads or as child processes (overrides runtime.isolation).
     #[arg(long, value_parser = ["thread", "process"])]
@@ -117,7 +121,10 @@ fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
     if let Some(n) = a.envs {
         sets.push(flag("train.envs", toml::Value::Integer(n as i64), format!("--envs {n}")));
     }
-    if a.env_actors.is_some() || a.envs_per_actor.is_some() {
+    if let (Some(n), Some(k), None) = (a.envs, a.env_actors, a.envs_per_actor) {
+        // `--envs N --env-actors K`: N envs over K actors (K must divide N).
+        sets.push(flag("runtime.env_actors", toml::Value::Integer(k as i64), format!("--envs {n} --env-actors {k}")));
+    } else if a.env_actors.is_some() || a.envs_per_actor.is_some() {
         // The layout so far: the file with the overrides before these flags.
         let text = std::fs::read_to_string(&a.config).with_context(|| format!("{}: cannot read config file", a.config.display()))?;
         let mut table: toml::Table = text.parse().unwrap_or_default();
@@ -144,7 +151,12 @@ fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
     if a.deterministic {
         sets.push(flag("runtime.engine", "sync".into(), "--deterministic".into()));
     }
-    Ok(ExperimentConfig::load_with(&a.config, &sets)?)
+    let mut cfg = ExperimentConfig::load_with(&a.config, &sets)?;
+    a.colon.apply(&mut cfg)?;
+    if a.colon.model.is_some() {
+        cfg.validate().map_err(|(field, msg)| anyhow::anyhow!("{}: field `{field}`: {msg} (from --model)", a.config.display()))?;
+    }
+    Ok(cfg)
 }
 
 /// Runs (or resumes) training until `max_updates`, `train.total_steps` or Ctrl-C,
