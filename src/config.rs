@@ -686,7 +686,8 @@ impl ExperimentConfig {
     /// `train.envs` or `ppo.horizon` of a loaded config; loading calls it.
     pub fn resolve_minibatch(&mut self) {
         if let Some(k) = self.ppo.num_minibatches {
-            let batch = self.train.envs * self.ppo.horizon;
+            // Unvalidated values may be huge: an overflow leaves the size to `validate`.
+            let batch = self.train.envs.checked_mul(self.ppo.horizon).unwrap_or(0);
             if k > 0 && batch > 0 && batch % k == 0 {
                 self.ppo.minibatch_size = batch / k;
             }
@@ -1039,8 +1040,10 @@ mod tests {
         assert_eq!(e.field, "ppo.num_minibatches");
         assert!(e.message.contains("give one"), "{e}");
         // `--set` of one spelling replaces the other.
-        let c = ExperimentConfig::from_toml_str_with("[ppo]\nminibatch_size = 64\n", Path::new("q.toml"), &sets(&["ppo.num_minibatches=4"])).unwrap();
-        assert_eq!(c.ppo.minibatch_size, 64);
+        let c = ExperimentConfig::from_toml_str_with("[ppo]\nminibatch_size = 64\n", Path::new("q.toml"), &sets(&["ppo.num_minibatches=8"])).unwrap();
+        let batch = c.train.envs * c.ppo.horizon;
+        assert_eq!((c.ppo.num_minibatches, c.ppo.minibatch_size), (Some(8), batch / 8));
+        assert_ne!(batch / 8, 64, "the count, not the file's size, decides");
         let e = parse("[train]\nenvs = 8\n[ppo]\nhorizon = 32\nminibatch_size = 512\n").unwrap_err();
         assert!(e.field == "ppo.minibatch_size" && e.message.contains("ppo.num_minibatches"), "{e}");
     }

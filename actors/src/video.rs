@@ -279,10 +279,14 @@ pub struct Recorded {
 /// Records episode 0 of `colonav::train::evaluate_with(cfg, 1, seed, ..)`
 /// (the policy's mean action) into `path`: one frame per step.
 pub fn record_episode(cfg: &ExperimentConfig, policy: &mut Policy, seed: u64, path: &Path) -> anyhow::Result<Recorded> {
+    // The same packed engine, precision and head size as the navigation
+    // itself (`colonav::perception::DepthNet`): the middle panel is the depth
+    // the target came from.
     let net = match (cfg.nav.depth_source, &cfg.nav.depth_weights) {
-        (DepthSource::Model, Some(w)) => Some(DepthModel::load(w)?),
+        (DepthSource::Model, Some(w)) => Some(colonav::perception::DepthNet::new(&DepthModel::load(w)?, &cfg.nav)?),
         _ => None,
     };
+    let mut ws = colonav::depth::engine::Workspace::default();
     let (w, h) = (cfg.camera.width as usize, cfg.camera.height as usize);
     let s = panel_scale(w, h);
     let mut writer = VideoWriter::create(path, 3 * w * s, h * s, cfg.robot.dt_s)?;
@@ -293,8 +297,8 @@ pub fn record_episode(cfg: &ExperimentConfig, policy: &mut Policy, seed: u64, pa
         let (rgb, depth) = task.frame();
         let depth_rgb = match &net {
             Some(net) => {
-                net.predict_batch(&[rgb], w, h, &mut pred);
-                colorize(&pred, net.model.cfg.output == OutputKind::Depth)
+                net.engine.predict(&[rgb], w, h, &mut pred, &mut ws);
+                colorize(&pred, net.output == OutputKind::Depth)
             }
             None => colorize(depth, true),
         };

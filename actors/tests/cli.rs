@@ -367,12 +367,13 @@ fn any_env_layout_works_with_a_minibatch_count_and_a_bad_one_is_one_line() {
     assert!(o.status.success(), "{}", stderr(&o));
     let resolved = fs::read_to_string(out.join("config.toml")).unwrap();
     assert!(resolved.contains("envs = 8") && resolved.contains("env_actors = 2") && resolved.contains("minibatch_size = 128"), "{resolved}");
+    let never = d.join("never");
     for (args, want) in [
         (&["--envs", "5", "--env-actors", "2"][..], "field `runtime.env_actors`: = 2 must divide train.envs = 5"),
         (&["--env-actors", "0"][..], "(from --env-actors 0)"),
         (&["--env-actors", "65", "--envs-per-actor", "1"][..], "field `runtime.env_actors`: = 65 is outside [1, 64]"),
     ] {
-        let mut argv = vec!["train", c, "--set", "ppo.num_minibatches=1", "--quiet", "--out", d.join("never").to_str().unwrap()];
+        let mut argv = vec!["train", c, "--set", "ppo.num_minibatches=1", "--quiet", "--out", never.to_str().unwrap()];
         argv.extend_from_slice(args);
         let o = colonav(&argv);
         assert_eq!(o.status.code(), Some(1), "{args:?}");
@@ -501,7 +502,8 @@ fn video_every_records_training_episodes_into_the_run_directory() {
         if engine == "sync" {
             assert!(gif_frames(&run.join("videos/update-0000001.gif")).0 > 0);
         }
-        assert!(!fs::read_to_string(run.join("config.toml")).unwrap().is_empty());
+        let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
+        assert!(resolved.contains("video_every = 1"), "{engine}: the resolved config shows the --set: {resolved}");
     }
 }
 

@@ -43,10 +43,18 @@ impl FromStr for Override {
         }
         let key = key.split('.').map(str::trim).collect::<Vec<_>>().join(".");
         let raw = raw.trim();
+        if raw.contains(['\n', '\r']) {
+            return Err(format!("`{}`: the value must be on one line", s.escape_debug()));
+        }
+        // One TOML value and nothing else: "8#x" would read as 8 and a comment,
+        // so a `#` outside a quoted string makes the whole text a bare string
+        // (which then fails validation where a number is expected).
         let value = format!("v = {raw}")
             .parse::<toml::Table>()
             .ok()
+            .filter(|t| t.len() == 1)
             .and_then(|mut t| t.remove("v"))
+            .filter(|v| !raw.contains('#') || matches!(v, toml::Value::String(_)))
             .unwrap_or_else(|| toml::Value::String(raw.to_string()));
         Ok(Self { key, value, text: format!("--set {s}") })
     }
@@ -77,6 +85,21 @@ pub fn apply_overrides(table: &mut toml::Table, sets: &[Override], rules: &Overr
 /// Sets the dotted `key` of `table` to `value` (creating missing tables) and
 /// drops the alternatives of `key` (see [`OverrideRules::alternatives`]).
 pub fn set(table: &mut toml::Table, key: &str, value: toml::Value, rules: &OverrideRules<'_>) -> Result<(), (String, String)> {
+    // A key *below* an alternative that is absent (`colon.procedural.seed`
+    // while the file names `colon.model`) would swap the setting for a default
+    // one without saying so: set the whole alternative instead.
+    for group in rules.alternatives {
+        if let Some(mine) = group.iter().find(|a| key.starts_with(&format!("{a}."))) {
+            if !contains(table, mine) {
+                if let Some(other) = group.iter().find(|a| *a != mine && contains(table, a)) {
+                    return Err((
+                        key.to_string(),
+                        format!("the config sets `{other}`, not `{mine}`: give `{mine}` whole (e.g. --set '{mine}={{ ... }}') to replace it"),
+                    ));
+                }
+            }
+        }
+    }
     drop_alternatives(table, key, rules);
     let parts: Vec<&str> = key.split('.').collect();
     let (last, parents) = parts.split_last().expect("a key has at least one part");
@@ -237,9 +260,26 @@ mod tests {
         assert_eq!(o("ppo.hidden=[64, 32]").value, toml::Value::Array(vec![64.into(), 32.into()]));
         assert_eq!(o("x=a=b").value, toml::Value::String("a=b".into()), "splits at the first =");
         assert_eq!(o(" ppo . gamma =1").key, "ppo.gamma");
-        for bad in ["gamma", "=1", "ppo..gamma=1", ".x=1"] {
+        // Nothing after the value: a comment or a second key makes it a bare string.
+        assert_eq!(o("train.envs=8#x").value, toml::Value::String("8#x".into()));
+        assert_eq!(o("train.envs=8 # x").value, toml::Value::String("8 # x".into()));
+        assert_eq!(o("name=\"a#b\"").value, toml::Value::String("a#b".into()));
+        for bad in ["gamma", "=1", "ppo..gamma=1", ".x=1", "seed=1\nname = \"x\""] {
             assert!(bad.parse::<Override>().is_err(), "{bad}");
         }
+    }
+
+    #[test]
+    fn a_key_below_an_absent_alternative_is_refused_not_swapped_in() {
+        let mut t: toml::Table = "[colon]\nmodel = \"c1\"\n".parse().unwrap();
+        let e = apply_overrides(&mut t, &[o("colon.procedural.seed=3")], &RULES, Path::new("/w")).unwrap_err();
+        assert_eq!(e.0, "colon.procedural.seed");
+        assert!(e.1.contains("sets `colon.model`, not `colon.procedural`"), "{}", e.1);
+        assert_eq!(get(&t, "colon.model"), Some(&toml::Value::String("c1".into())), "the config is left as it was");
+        // The whole table replaces the model; below it, keys then set as usual.
+        apply_overrides(&mut t, &[o("colon.procedural={ seed = 3 }"), o("colon.procedural.seed=4")], &RULES, Path::new("/w")).unwrap();
+        assert!(!contains(&t, "colon.model"));
+        assert_eq!(get(&t, "colon.procedural.seed"), Some(&toml::Value::Integer(4)));
     }
 
     #[test]

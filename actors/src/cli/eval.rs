@@ -67,6 +67,10 @@ pub struct EvalArgs {
 
 /// Runs deterministic episodes and prints D_geo, S_nav, J, success and collisions.
 pub fn run(a: EvalArgs) -> anyhow::Result<()> {
+    // A bad --video name is refused before any episode runs.
+    if let Some(file) = &a.video {
+        crate::video::VideoFormat::of(file)?;
+    }
     let Some(checkpoint) = a.checkpoint.clone() else {
         return run_expert(&a);
     };

@@ -140,7 +140,8 @@ fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
             _ => format!("--envs-per-actor {m}"),
         };
         sets.push(flag("runtime.env_actors", toml::Value::Integer(k as i64), text.clone()));
-        sets.push(flag("train.envs", toml::Value::Integer((k * m) as i64), text));
+        let envs = k.checked_mul(m).and_then(|n| i64::try_from(n).ok()).with_context(|| format!("{text}: {k} × {m} envs is too many"))?;
+        sets.push(flag("train.envs", toml::Value::Integer(envs), text));
     }
     if let Some(i) = &a.isolation {
         sets.push(flag("runtime.isolation", i.clone().into(), format!("--isolation {i}")));

@@ -39,7 +39,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
             newest = Some(msg);
         }
         if let Some(msg) = newest.filter(|_| !failed) {
-            let version = u64::from_le_bytes(msg[..8].try_into().context("weights message too short")?);
+            let version = u64::from_le_bytes(msg.get(..8).and_then(|b| b.try_into().ok()).context("weights message too short")?);
             if version >= next_due {
                 let w = PolicyWeights::from_bytes(&msg[8..]).map_err(|e| anyhow::anyhow!("video: weights v{version}: {e}"))?;
                 match policy.as_mut() {
