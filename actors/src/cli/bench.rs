@@ -47,12 +47,19 @@ pub struct BenchArgs {
     #[arg(long)]
     only: Option<String>,
     /// Instead: a soak run of this many minutes (2 env actor processes),
-    /// logging memory every 10 s to memory.csv in --soak-dir.
+    /// with faults, logging memory every 10 s to memory.csv in --soak-dir
+    /// (see `colonav::cli::soak`).
     #[arg(long)]
     soak_minutes: Option<f64>,
     /// Run directory of the soak run.
     #[arg(long, default_value = "runs/soak")]
     soak_dir: PathBuf,
+    /// Soak: SIGKILL one env actor process (in turn) this often, s (0: never).
+    #[arg(long, default_value_t = 300.0)]
+    soak_kill_every_s: f64,
+    /// Soak: SIGUSR1 (a checkpoint) to the run this often, s (0: never).
+    #[arg(long, default_value_t = 60.0)]
+    soak_checkpoint_every_s: f64,
     /// Also run the `sync` and actor variants with learned depth from these
     /// DepthColNet weights (`nav.depth_source = "model"`), in the same invocation.
     #[arg(long)]
@@ -63,43 +70,6 @@ pub struct BenchArgs {
     /// `nav.depth_head_size` of the learned-depth rows (default: the model's input side).
     #[arg(long)]
     depth_head_size: Option<usize>,
-}
-
-/// The soak run: trains until the time is up, then reports memory at the start and end.
-fn soak(base: &ExperimentConfig, minutes: f64, dir: &std::path::Path, m: usize) -> anyhow::Result<()> {
-    let mut cfg = base.clone();
-    cfg.runtime.env_actors = 2;
-    cfg.runtime.isolation = Isolation::Process;
-    cfg.train.envs = 2 * m;
-    fix_minibatch(&mut cfg);
-    let _ = std::fs::remove_dir_all(dir);
-    std::fs::create_dir_all(dir)?;
-    colonav::checkpoint::write_atomic(&dir.join("config.toml"), cfg.to_toml_string().as_bytes())?;
-    let ckpts = CheckpointDir::new(dir.join("checkpoints"), 2)?;
-    let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, cfg.train.envs, derive_seed(cfg.seed, "learner", 0))?;
-    let plan = RunPlan::new(cfg, dir.to_path_buf(), 0, u64::MAX / 2);
-    let mem = dir.join("memory.csv");
-    std::fs::write(&mem, "seconds,supervisor_rss_mib,env_actors_rss_mib\n")?;
-    let opts = SupervisorOptions {
-        quiet: true,
-        stop_after: Some(std::time::Duration::from_secs_f64(minutes * 60.0)),
-        memory_log: Some(mem.clone()),
-        ..Default::default()
-    };
-    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), snapshots: None }, ckpts, opts)?;
-    let text = std::fs::read_to_string(&mem)?;
-    let rows: Vec<&str> = text.lines().skip(1).collect();
-    println!(
-        "soak: {:.1} min, {} updates, {} env steps, {:.0} steps/s; memory (supervisor, env actors MiB) first {} last {}; log {}",
-        s.wall_s / 60.0,
-        s.outcome.updates,
-        s.outcome.counters.env_steps,
-        s.log.sps,
-        rows.first().unwrap_or(&"-"),
-        rows.last().unwrap_or(&"-"),
-        mem.display()
-    );
-    Ok(())
 }
 
 /// Percentile `q` in [0, 1] of `xs` (µs), 0 if empty.
@@ -138,8 +108,26 @@ struct Row {
 /// Runs the benchmark; see the module docs.
 pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let base = ExperimentConfig::load(&a.config)?;
-    if let Some(min) = a.soak_minutes {
-        return soak(&base, min, &a.soak_dir, a.envs_per_actor);
+    if let Some(minutes) = a.soak_minutes {
+        if !(minutes.is_finite() && minutes > 0.0) {
+            anyhow::bail!("--soak-minutes {minutes}: must be a positive number of minutes");
+        }
+        for (flag, v) in [("--soak-kill-every-s", a.soak_kill_every_s), ("--soak-checkpoint-every-s", a.soak_checkpoint_every_s)] {
+            if !v.is_finite() || v < 0.0 {
+                anyhow::bail!("{flag} {v}: must be a number of seconds ≥ 0 (0: never)");
+            }
+        }
+        let secs = |s: f64| (s > 0.0).then(|| std::time::Duration::from_secs_f64(s));
+        return super::soak::run(
+            &base,
+            &super::soak::SoakOptions {
+                minutes,
+                dir: a.soak_dir.clone(),
+                envs_per_actor: a.envs_per_actor,
+                kill_every: secs(a.soak_kill_every_s),
+                checkpoint_every: secs(a.soak_checkpoint_every_s),
+            },
+        );
     }
     let want = |v: &str| wanted(a.only.as_deref(), v);
     let mut rows = Vec::new();
@@ -268,7 +256,7 @@ fn empty_row() -> Row {
 /// changes: the size as loaded (a `ppo.num_minibatches` config's derived size
 /// is taken as explicit, so every bench layout updates as before), else its
 /// largest divisor below.
-fn fix_minibatch(cfg: &mut ExperimentConfig) {
+pub(super) fn fix_minibatch(cfg: &mut ExperimentConfig) {
     cfg.ppo.num_minibatches = None;
     let batch = cfg.train.envs * cfg.ppo.horizon;
     if batch % cfg.ppo.minibatch_size != 0 {
@@ -381,7 +369,7 @@ fn actors_run(cfg: &ExperimentConfig, updates: u64) -> anyhow::Result<RunSummary
     let ckpts = CheckpointDir::new(dir.join("checkpoints"), 1)?;
     let learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, cfg.train.envs, derive_seed(cfg.seed, "learner", 0))?;
     let plan = RunPlan::new(cfg.clone(), dir.clone(), 0, updates);
-    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), snapshots: None }, ckpts, SupervisorOptions {
+    let s = supervisor::run(plan, RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None }, ckpts, SupervisorOptions {
         quiet: true,
         ..Default::default()
     })

@@ -331,11 +331,11 @@ fn rect_of<DB: DrawingBackend, CT: plotters::coord::CoordTranslate>(area: &Drawi
     Rect { x0: x.start, y0: y.start, x1: x.end, y1: y.end }
 }
 
-fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+pub(super) fn pe<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow::anyhow!("plot: {e:?}")
 }
 
-fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
+pub(super) fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
     let candidates: Vec<PathBuf> = match path {
         Some(p) => vec![p.to_path_buf()],
         None => [
@@ -362,7 +362,7 @@ fn load_font(path: Option<&Path>) -> anyhow::Result<()> {
 }
 
 /// Encodes an RGB8 buffer as PNG and writes it atomically.
-fn save_png(path: &Path, buf: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
+pub(super) fn save_png(path: &Path, buf: &[u8], w: u32, h: u32) -> anyhow::Result<()> {
     let mut bytes = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut bytes, w, h);
