@@ -9,6 +9,7 @@ pub mod import;
 pub mod preview;
 pub mod mesh;
 pub mod robot;
+pub mod suite;
 pub mod texture;
 pub mod world;
 
