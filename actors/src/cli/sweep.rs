@@ -805,7 +805,7 @@ mod tests {
             let s = SweepFile::load(p)?;
             for (i, v) in s.variants.iter().enumerate() {
                 for &seed in &s.seeds {
-                    resolve(&s, p, v, i, seed)?;
+                    resolve(&s, p, v, i, seed, &[])?;
                 }
             }
             Ok(())
