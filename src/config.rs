@@ -21,6 +21,7 @@ pub use runtime::{Engine, Isolation, RuntimeConfig, TransportKind};
 pub const OVERRIDE_RULES: overrides::OverrideRules<'static> = overrides::OverrideRules {
     alternatives: &[&["ppo.minibatch_size", "ppo.num_minibatches"], &["colon.model", "colon.procedural", "colon.mesh"]],
     paths: &["colon.mesh.path", "colon.mesh.centerline", "nav.depth_weights"],
+    defining: &["colon.mesh.path"],
 };
 
 /// A config that cannot be used, with the file and field it concerns.

@@ -68,6 +68,12 @@ pub struct OverrideRules<'a> {
     pub alternatives: &'a [&'a [&'a str]],
     /// Dotted keys holding file paths (a string or an array of strings).
     pub paths: &'a [&'a str],
+    /// Keys below an alternative that define it on their own (its only
+    /// required field, e.g. `colon.mesh.path`): setting one replaces the
+    /// other alternatives. Any other key below an alternative the table
+    /// does not hold is refused, since it would swap in that alternative
+    /// with defaults for everything else.
+    pub defining: &'a [&'a str],
 }
 
 /// Applies `sets` in order to `table`; relative paths (per `rules.paths`) are
@@ -90,7 +96,7 @@ pub fn set(table: &mut toml::Table, key: &str, value: toml::Value, rules: &Overr
     // one without saying so: set the whole alternative instead.
     for group in rules.alternatives {
         if let Some(mine) = group.iter().find(|a| key.starts_with(&format!("{a}."))) {
-            if !contains(table, mine) {
+            if !contains(table, mine) && !rules.defining.contains(&key) {
                 if let Some(other) = group.iter().find(|a| *a != mine && contains(table, a)) {
                     return Err((
                         key.to_string(),
@@ -248,6 +254,7 @@ mod tests {
     const RULES: OverrideRules<'static> = OverrideRules {
         alternatives: &[&["ppo.minibatch_size", "ppo.num_minibatches"], &["colon.model", "colon.procedural", "colon.mesh"]],
         paths: &["colon.mesh.path", "nav.depth_weights", "data.train"],
+        defining: &["colon.mesh.path"],
     };
 
     #[test]

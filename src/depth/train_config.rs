@@ -84,6 +84,7 @@ impl DepthTrainConfig {
         const RULES: overrides::OverrideRules<'static> = overrides::OverrideRules {
             alternatives: &[&["model_preset", "model"]],
             paths: &["data.train", "data.val", "train.init_weights", "train.out_dir"],
+            defining: &[],
         };
         let blamed = |field: &str, message: String| match overrides::blame(sets, field) {
             Some(o) => format!("{message} (from {})", o.text),
