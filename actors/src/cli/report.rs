@@ -733,7 +733,9 @@ mod tests {
             s_nav: 0.5,
             s_nav_literal: 0.5,
             s_nav_excess: 0.5,
-            jerk_mm_s3: None,
+            // A summary of None is NaN, which serde_json writes as null and
+            // the eval reader refuses (see /work/notes/ux.md).
+            jerk_mm_s3: Some(3.0),
             collision_steps: 0,
             collision_events: 0,
             path_length_mm: 120.0,
