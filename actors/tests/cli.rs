@@ -312,7 +312,7 @@ fn bad_mesh_is_one_clear_line_naming_the_file() {
     // A name that is no model, config or mesh is a usage error, as for `--model`.
     let o = colonav(&["inspect-model", "c7"]);
     assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("neither a built-in name"), "{}", stderr(&o));
+    assert!(stderr(&o).contains("unknown colon model `c7`; expected one of c0, c1, c2"), "{}", stderr(&o));
 }
 
 fn hash_line(ckpt: &Path, key: &str) -> String {

@@ -30,14 +30,17 @@ impl std::str::FromStr for ColonSpec {
     /// A built-in name, else a path classified by its extension (the file is
     /// read later, where a missing file is one clear line).
     fn from_str(s: &str) -> Result<Self, Self::Err> {
-        if let Ok(name) = s.parse::<ColonModelName>() {
-            return Ok(ColonSpec::Builtin(name));
-        }
+        let unknown_name = match s.parse::<ColonModelName>() {
+            Ok(name) => return Ok(ColonSpec::Builtin(name)),
+            Err(e) => e,
+        };
         let path = PathBuf::from(s);
         match path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).as_deref() {
             Some("toml") => Ok(ColonSpec::Config(path)),
             Some("obj" | "stl" | "ply") => Ok(ColonSpec::Mesh(path)),
-            _ => Err(format!("`{s}` is neither {FORMS}")),
+            // No extension: the domain's sentence last (the Python binding says the same).
+            None => Err(format!("not a config (.toml) or mesh file (.obj, .stl, .ply): {unknown_name}")),
+            Some(_) => Err(format!("`{s}` is neither {FORMS}")),
         }
     }
 }
