@@ -261,6 +261,7 @@ pub struct EpisodeMetrics {
     /// `N_step`.
     pub steps: usize,
     /// Episode duration `t_N − t_1`, s.
+    #[serde(deserialize_with = "nan_from_null")]
     pub duration_s: f64,
     /// Reached the end of the colon.
     pub success: bool,
@@ -270,10 +271,13 @@ pub struct EpisodeMetrics {
     #[serde(default)]
     pub d_geo_true: Option<f64>,
     /// Headline `S_nav` by [`EvalConfig::s_nav_path`].
+    #[serde(deserialize_with = "nan_from_null")]
     pub s_nav: f64,
     /// `S_nav` as printed in the paper.
+    #[serde(deserialize_with = "nan_from_null")]
     pub s_nav_literal: f64,
     /// `S_nav` with the excess-path term.
+    #[serde(deserialize_with = "nan_from_null")]
     pub s_nav_excess: f64,
     /// Jerk index `J`, mm/s³ (`None` with fewer than 4 steps).
     pub jerk_mm_s3: Option<f64>,
@@ -282,10 +286,13 @@ pub struct EpisodeMetrics {
     /// Number of contact onsets.
     pub collision_events: usize,
     /// `D_p`, mm.
+    #[serde(deserialize_with = "nan_from_null")]
     pub path_length_mm: f64,
     /// `ΔS`, mm.
+    #[serde(deserialize_with = "nan_from_null")]
     pub centerline_covered_mm: f64,
     /// `max s / L_c`.
+    #[serde(deserialize_with = "nan_from_null")]
     pub progress: f64,
 }
 
@@ -321,6 +328,13 @@ pub fn episode_metrics(rec: &EpisodeRecord, cfg: &EvalConfig) -> EpisodeMetrics 
     }
 }
 
+/// Reads a JSON number, or `null` as NaN: JSON has no NaN, so serde_json
+/// writes a NaN `f64` (the summary of no values) as `null`; without this an
+/// evaluation file with such a summary could not be read back.
+fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// Mean ± standard deviation of a metric over episodes. `std` is the
 /// population standard deviation `√(Σ(x − mean)²/n)` (numpy's default);
 /// `n` counts the finite values used (others are skipped); `mean = std = NaN`
@@ -328,8 +342,10 @@ pub fn episode_metrics(rec: &EpisodeRecord, cfg: &EvalConfig) -> EpisodeMetrics 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MetricSummary {
     /// Mean.
+    #[serde(deserialize_with = "nan_from_null")]
     pub mean: f64,
     /// Population standard deviation.
+    #[serde(deserialize_with = "nan_from_null")]
     pub std: f64,
     /// Number of values.
     pub n: usize,
@@ -425,6 +441,17 @@ pub fn summarize(m: &[EpisodeMetrics]) -> EvalSummary {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_nan_summary_written_as_null_reads_back_as_nan() {
+        let s = MetricSummary::missing();
+        let json = serde_json::to_string(&s).unwrap();
+        assert_eq!(json, r#"{"mean":null,"std":null,"n":0}"#);
+        let back: MetricSummary = serde_json::from_str(&json).unwrap();
+        assert!(back.mean.is_nan() && back.std.is_nan() && back.n == 0);
+        let finite: MetricSummary = serde_json::from_str(r#"{"mean":1.5,"std":0.25,"n":2}"#).unwrap();
+        assert_eq!(finite, MetricSummary { mean: 1.5, std: 0.25, n: 2 });
+    }
+
     use super::*;
 
     /// A step at time `t` with the tip at `p` on a straight centerline along
