@@ -21,6 +21,7 @@ pub mod supervisor;
 pub mod tensorboard;
 pub mod train_log;
 pub mod transport;
+pub mod video;
 pub mod wire;
 
 use std::path::PathBuf;
