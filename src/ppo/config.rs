@@ -86,6 +86,15 @@ pub struct PpoConfig {
     pub lr_schedule: LrSchedule,
     /// Target KL(π_new ‖ π_old) of the adaptive schedule; RL-Games: 0.008. In (0, 1].
     pub kl_threshold: f32,
+    /// Upper clamp of the adaptive schedule, `lr ← min(lr·1.5, lr_max)`;
+    /// RL-Games: 1e-2 (`AdaptiveScheduler.max_lr`, [`crate::ppo::MAX_LR`]).
+    /// With the paper's 300-per-step `r_succ` the adaptive rule climbs to
+    /// 1e-2 and the policy's entropy collapses (experiments/long_run);
+    /// a lower clamp keeps the rule without that. In [learning_rate, 0.01].
+    /// Left out of the resolved config while at 1e-2, so configs that do not
+    /// set it hash as before.
+    #[serde(skip_serializing_if = "is_default_lr_max")]
+    pub lr_max: f32,
     /// Discount factor γ; paper: 0.99. In [0, 1].
     pub gamma: f32,
     /// GAE parameter λ (RL-Games' `tau`); paper: 0.95. In [0, 1].
@@ -146,6 +155,10 @@ pub struct PpoConfig {
     pub debug_flip_advantage: bool,
 }
 
+fn is_default_lr_max(v: &f32) -> bool {
+    *v == crate::ppo::MAX_LR
+}
+
 impl Default for PpoConfig {
     fn default() -> Self {
         Self {
@@ -155,6 +168,7 @@ impl Default for PpoConfig {
             learning_rate: 3e-4,
             lr_schedule: LrSchedule::Adaptive,
             kl_threshold: 0.008,
+            lr_max: crate::ppo::MAX_LR,
             gamma: 0.99,
             gae_lambda: 0.95,
             clip_eps: 0.2,
@@ -192,6 +206,10 @@ impl PpoConfig {
         }
         check_range("ppo.learning_rate", self.learning_rate, 0.0, 0.01, false)?;
         check_range("ppo.kl_threshold", self.kl_threshold, 0.0, 1.0, false)?;
+        check_range("ppo.lr_max", self.lr_max, 0.0, 0.01, false)?;
+        if self.lr_max < self.learning_rate {
+            return Err(("ppo.lr_max".into(), format!("= {} is below ppo.learning_rate = {}", self.lr_max, self.learning_rate)));
+        }
         check_range("ppo.gamma", self.gamma, 0.0, 1.0, true)?;
         check_range("ppo.gae_lambda", self.gae_lambda, 0.0, 1.0, true)?;
         check_range("ppo.clip_eps", self.clip_eps, 0.0, 1.0, false)?;
@@ -235,6 +253,16 @@ mod tests {
 
         let c = PpoConfig { hidden: vec![128, 0], ..PpoConfig::default() };
         assert_eq!(c.validate().unwrap_err().0, "ppo.hidden[1]");
+
+        let c = PpoConfig { lr_max: 1e-4, ..PpoConfig::default() };
+        let (field, msg) = c.validate().unwrap_err();
+        assert_eq!(field, "ppo.lr_max");
+        assert!(msg.contains("below ppo.learning_rate"), "{msg}");
+        let c = PpoConfig { lr_max: 1e-3, ..PpoConfig::default() };
+        assert!(c.validate().is_ok());
+        let text = toml::to_string(&PpoConfig::default()).unwrap();
+        assert!(!text.contains("lr_max"), "the default clamp stays out of resolved configs (their hash is unchanged)");
+        assert!(toml::to_string(&c).unwrap().contains("lr_max = 0.001"));
 
         let c = PpoConfig { hidden: vec![], ..PpoConfig::default() };
         assert_eq!(c.validate().unwrap_err().0, "ppo.hidden");

@@ -29,12 +29,12 @@ pub const SOFT_BOUND: f32 = 1.1;
 pub const GRAD_CHUNK: usize = 2048;
 
 /// RL-Games' adaptive rule: `kl > 2·target ⇒ max(lr/1.5, 1e-6)`;
-/// `kl < target/2 ⇒ min(lr·1.5, 1e-2)`; otherwise `lr`.
-pub fn adaptive_lr(lr: f32, kl: f32, kl_target: f32) -> f32 {
+/// `kl < target/2 ⇒ min(lr·1.5, lr_max)` (RL-Games: `lr_max = 1e-2`); otherwise `lr`.
+pub fn adaptive_lr(lr: f32, kl: f32, kl_target: f32, lr_max: f32) -> f32 {
     if kl > 2.0 * kl_target {
         (lr / 1.5).max(MIN_LR)
     } else if kl < 0.5 * kl_target {
-        (lr * 1.5).min(MAX_LR)
+        (lr * 1.5).min(lr_max)
     } else {
         lr
     }
@@ -455,7 +455,7 @@ impl PpoLearner {
                 sums.clip_frac += s.clip_frac;
                 sums.grad_norm += s.grad_norm;
                 if cfg.lr_schedule == LrSchedule::Adaptive {
-                    self.state.lr = adaptive_lr(self.state.lr, s.kl, cfg.kl_threshold);
+                    self.state.lr = adaptive_lr(self.state.lr, s.kl, cfg.kl_threshold, cfg.lr_max);
                 }
             }
         }

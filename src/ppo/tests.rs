@@ -156,13 +156,15 @@ fn updates_are_bitwise_deterministic() {
 #[test]
 fn adaptive_lr_follows_the_rl_games_rule() {
     let t = 0.008;
-    assert_eq!(adaptive_lr(1e-3, 0.017, t), 1e-3 / 1.5);
-    assert_eq!(adaptive_lr(1e-3, 0.003, t), 1e-3 * 1.5);
-    assert_eq!(adaptive_lr(1e-3, 0.008, t), 1e-3);
-    assert_eq!(adaptive_lr(1e-3, 0.016, t), 1e-3, "boundary 2·target keeps lr");
-    assert_eq!(adaptive_lr(1e-3, 0.004, t), 1e-3, "boundary target/2 keeps lr");
-    assert_eq!(adaptive_lr(1.2e-6, 1.0, t), MIN_LR);
-    assert_eq!(adaptive_lr(9e-3, 0.0, t), MAX_LR);
+    assert_eq!(adaptive_lr(1e-3, 0.017, t, MAX_LR), 1e-3 / 1.5);
+    assert_eq!(adaptive_lr(1e-3, 0.003, t, MAX_LR), 1e-3 * 1.5);
+    assert_eq!(adaptive_lr(1e-3, 0.008, t, MAX_LR), 1e-3);
+    assert_eq!(adaptive_lr(1e-3, 0.016, t, MAX_LR), 1e-3, "boundary 2·target keeps lr");
+    assert_eq!(adaptive_lr(1e-3, 0.004, t, MAX_LR), 1e-3, "boundary target/2 keeps lr");
+    assert_eq!(adaptive_lr(1.2e-6, 1.0, t, MAX_LR), MIN_LR);
+    assert_eq!(adaptive_lr(9e-3, 0.0, t, MAX_LR), MAX_LR);
+    assert_eq!(adaptive_lr(9e-4, 0.0, t, 1e-3), 1e-3, "ppo.lr_max clamps the rise");
+    assert_eq!(adaptive_lr(6e-4, 0.0, t, 1e-3), 6e-4 * 1.5, "below the clamp the rule is unchanged");
 }
 
 #[test]
