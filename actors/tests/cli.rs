@@ -1,24 +1,12 @@
 //! End-to-end checks of the `colonav` binary: bad input gives one clear line
 //! and a documented exit code; datagen is deterministic and resumable.
 
+mod common;
+
+use common::{colonav, scratch, stderr};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
-
-fn colonav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_colonav")).args(args).output().expect("run colonav")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("colonav-cli-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&d);
-    fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 #[test]
 fn unknown_model_is_a_usage_error_listing_the_choices() {

@@ -9,33 +9,14 @@
 
 mod common;
 
+use common::{colonav, colonav_cmd, scratch, stderr};
+
 use std::collections::BTreeMap;
 use std::fs;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn colonav_cmd(args: &[&str]) -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_colonav"));
-    c.args(args);
-    c
-}
-
-fn colonav(args: &[&str]) -> Output {
-    colonav_cmd(args).output().expect("run colonav")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("colonav-logs-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&d);
-    fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// 4 envs of 32×32, horizon 16: an update every 64 env steps.
 const TINY: &str = r#"

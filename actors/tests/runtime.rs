@@ -6,25 +6,12 @@
 
 mod common;
 
+use common::{colonav, scratch, stderr};
+
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
-
-fn colonav(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_colonav")).args(args).output().expect("run colonav")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("colonav-rt-{name}-{}", std::process::id()));
-    let _ = fs::remove_dir_all(&d);
-    fs::create_dir_all(&d).unwrap();
-    d
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 /// 4 envs of 32×32, horizon 16: an update every 64 steps.
 const TINY: &str = r#"

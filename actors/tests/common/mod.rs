@@ -3,8 +3,34 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Output};
 use std::sync::Mutex;
+
+/// A `colonav` command (the binary this test build made) with `args`.
+pub fn colonav_cmd(args: &[&str]) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_colonav"));
+    c.args(args);
+    c
+}
+
+/// Runs `colonav args…` to completion.
+pub fn colonav(args: &[&str]) -> Output {
+    colonav_cmd(args).output().expect("run colonav")
+}
+
+/// A fresh, empty scratch directory for one test, named after the test
+/// binary, the test and this process (parallel test binaries never share one).
+pub fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("colonav-{}-{name}-{}", env!("CARGO_CRATE_NAME"), std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A command's standard error as text.
+pub fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
 
 fn repo() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).parent().expect("actors/ is in the workspace").to_path_buf()
