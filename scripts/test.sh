@@ -14,6 +14,12 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
+# The tests' Python venv (PyPI downloads) is made while cargo compiles; the
+# tests that need it wait for it (scripts/python-venv.sh locks). Its output
+# goes to target/py-venv.log; a failure shows again when a test asks for it.
+target="${CARGO_TARGET_DIR:-$PWD/target}"
+mkdir -p "$target"
+bash scripts/python-venv.sh > /dev/null 2> "$target/py-venv.log" &
 checks=()
 for pkg in colonav '"colonav-actors"' '"colonav-python"'; do
     checks+=(--config "profile.bench.package.$pkg.debug-assertions=true" --config "profile.bench.package.$pkg.overflow-checks=true")
