@@ -13,7 +13,7 @@ req=python/requirements-test.txt
 want=$(sha256sum "$req" | cut -d' ' -f1)
 mkdir -p "$target"
 exec 9> "$target/py-venv.lock"
-flock 9
+if command -v flock > /dev/null; then flock 9; fi  # util-linux; without it, calls do not take turns
 if [ ! -x "$venv/bin/python" ] || [ "$(cat "$venv/.requirements.sha256" 2>/dev/null)" != "$want" ]; then
     echo "python-venv: installing $req into $venv" >&2
     rm -rf "$venv"

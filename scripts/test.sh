@@ -20,6 +20,8 @@ bash scripts/setup.sh
 target="${CARGO_TARGET_DIR:-$PWD/target}"
 mkdir -p "$target"
 bash scripts/python-venv.sh > /dev/null 2> "$target/py-venv.log" &
+venv_pid=$!
+trap 'kill $venv_pid 2> /dev/null || true' EXIT  # a failed build or Ctrl-C stops the pip install too
 checks=()
 for pkg in colonav '"colonav-actors"' '"colonav-python"'; do
     checks+=(--config "profile.bench.package.$pkg.debug-assertions=true" --config "profile.bench.package.$pkg.overflow-checks=true")

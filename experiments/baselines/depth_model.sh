@@ -15,12 +15,13 @@
 #   bash experiments/baselines/depth_model.sh [path/to/colonav]
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
+# A binary given by a relative path is taken from the caller's directory.
+[ $# -gt 0 ] && BIN="$(realpath "$1")"
 cd "$ROOT"
-if [ $# -eq 0 ]; then cargo build --release -p colonav-actors --locked --quiet; fi
-BIN="${1:-target/release/colonav}"
+if [ $# -eq 0 ]; then cargo build --release -p colonav-actors --locked --quiet; BIN=target/release/colonav; fi
 LOG=runs/depth/depth_model.log
 mkdir -p data/depth runs/depth
-echo "# $(date -u +%FT%TZ) depth_model.sh, commit $(git rev-parse HEAD 2>/dev/null || echo unknown), load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$LOG"
+echo "# $(date -u +%FT%TZ) depth_model.sh, checkout at commit $(git rev-parse HEAD 2>/dev/null || echo unknown), binary $BIN ($("$BIN" --version)), load $(cut -d' ' -f1-3 /proc/loadavg)" >> "$LOG"
 stage() { # name command...: runs it, appends its wall time
   local name=$1; shift
   local t0=$SECONDS

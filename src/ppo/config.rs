@@ -59,7 +59,7 @@ impl Activation {
 pub enum LrSchedule {
     /// RL-Games' `AdaptiveScheduler` ("legacy" schedule type, its default): after
     /// every minibatch, `kl > 2·kl_threshold ⇒ lr ← max(lr/1.5, 1e-6)`,
-    /// `kl < kl_threshold/2 ⇒ lr ← min(lr·1.5, 1e-2)`.
+    /// `kl < kl_threshold/2 ⇒ lr ← min(lr·1.5, ppo.lr_max)` (default 1e-2).
     Adaptive,
     /// Constant learning rate.
     Fixed,
@@ -90,7 +90,8 @@ pub struct PpoConfig {
     /// RL-Games: 1e-2 (`AdaptiveScheduler.max_lr`, [`crate::ppo::MAX_LR`]).
     /// With the paper's 300-per-step `r_succ` the adaptive rule climbs to
     /// 1e-2 and the policy's entropy collapses (experiments/long_run);
-    /// a lower clamp keeps the rule without that. In [learning_rate, 0.01].
+    /// a lower clamp keeps the rule without that. In [learning_rate, 0.01]
+    /// (checked whatever the schedule; unused by `fixed`).
     /// Left out of the resolved config while at 1e-2, so configs that do not
     /// set it hash as before.
     #[serde(skip_serializing_if = "is_default_lr_max")]

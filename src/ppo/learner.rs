@@ -20,7 +20,7 @@ use super::RolloutBuffer;
 
 /// Lower clamp of the adaptive learning rate (RL-Games `AdaptiveScheduler.min_lr`).
 pub const MIN_LR: f32 = 1e-6;
-/// Upper clamp of the adaptive learning rate (RL-Games `AdaptiveScheduler.max_lr`).
+/// Default upper clamp of the adaptive learning rate, `ppo.lr_max` (RL-Games `AdaptiveScheduler.max_lr`).
 pub const MAX_LR: f32 = 1e-2;
 /// Soft bound of RL-Games' bounds loss on the Gaussian mean.
 pub const SOFT_BOUND: f32 = 1.1;
