@@ -351,19 +351,25 @@ fn a_full_disk_costs_the_logs_but_not_the_run() {
     // The size of a checkpoint of this run.
     let probe = d.join("probe");
     train(&cfg, &probe, &["--transport", "crossbeam", "--max-updates", "4"]);
-    // Room for every checkpoint (they vary by ~25 % with the envs' trails),
-    // far less than the frames the MCAP log would get.
-    let limit = checkpoint_size(&probe) * 4;
+    // RLIMIT_FSIZE limits each file: room for any one checkpoint (they vary
+    // by ~25 % with the envs' trails), far less than the frames the MCAP log gets.
+    let limit = checkpoint_size(&probe) * 2;
     let out = d.join("run");
     // Frames fill the MCAP log past the limit long before the last update.
-    let o = colonav_limited(&train_args(&cfg, &out, &["--transport", "crossbeam", "--max-updates", "16"]), limit);
+    let o = colonav_limited(&train_args(&cfg, &out, &["--transport", "crossbeam", "--max-updates", "48"]), limit);
     let e = stderr(&o);
     assert!(o.status.success(), "the run goes on without its log: {e}");
     let warn: Vec<&str> = e.lines().filter(|l| l.contains("run.mcap")).collect();
     assert_eq!(warn.len(), 1, "one line about the MCAP file: {e}");
-    assert!(warn[0].contains("File too large") && warn[0].contains("training goes on"), "{e}");
-    assert!(String::from_utf8_lossy(&o.stdout).contains("16 updates"));
-    assert_eq!(csv_rows(&out).len(), 16, "metrics.csv is small and complete");
+    // Chunks are written whole at least once a second: a run that takes
+    // longer (48 updates: ~3 s idle) meets the limit while training, one
+    // that finishes within the first second with the file's closing write. Either
+    // way one line says so and the run is not affected.
+    let mid_run = warn[0].contains("training goes on");
+    let at_close = warn[0].contains("cannot finish the MCAP file");
+    assert!(warn[0].contains("File too large") && (mid_run || at_close), "{e}");
+    assert!(String::from_utf8_lossy(&o.stdout).contains("48 updates"));
+    assert_eq!(csv_rows(&out).len(), 48, "metrics.csv is small and complete");
     inspect_all(&out);
     let py = python();
     let (counts, updates, indexed, _) = read_mcap(&py, &out.join("run.mcap"), false);
