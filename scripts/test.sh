@@ -6,11 +6,12 @@
 # gymnasium, Stable-Baselines3 and torch from PyPI (scripts/python-venv.sh).
 #
 # One build serves both README commands: the tests run in cargo's `bench`
-# profile, which inherits `release` and shares its directory, so every
-# dependency `scripts/quickstart.sh` compiled (`cargo run --release`) is
-# reused and only our two crates are compiled again — with debug assertions
-# and overflow checks on, for the tests. They are set here rather than in
-# Cargo.toml so that `cargo bench` keeps measuring release code.
+# profile (what `cargo test --release` uses), which inherits `release` and
+# shares its directory, so everything `scripts/quickstart.sh` compiled
+# (`cargo run --release`: the dependencies, the `colonav` library and the
+# `colonav` binary) is reused as it is and only the test targets are
+# compiled. So the suite tests the very binary the main job runs. Plain
+# `cargo test` (the dev profile) adds debug assertions and overflow checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh
@@ -22,8 +23,4 @@ mkdir -p "$target"
 bash scripts/python-venv.sh > /dev/null 2> "$target/py-venv.log" &
 venv_pid=$!
 trap 'kill $venv_pid 2> /dev/null || true' EXIT  # a failed build or Ctrl-C stops the pip install too
-checks=()
-for pkg in colonav '"colonav-actors"' '"colonav-python"'; do
-    checks+=(--config "profile.bench.package.$pkg.debug-assertions=true" --config "profile.bench.package.$pkg.overflow-checks=true")
-done
-cargo test --workspace --locked --profile bench "${checks[@]}" "$@"
+cargo test --workspace --locked --profile bench "$@"

@@ -777,7 +777,7 @@ fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, 
 }
 
 #[cfg(test)]
-#[path = "../../../tests/mutate/mod.rs"]
+#[path = "../../../tests/integration/mutate/mod.rs"]
 mod mutate;
 
 #[cfg(test)]

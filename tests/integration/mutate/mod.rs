@@ -1,4 +1,4 @@
-//! Mutations of valid files for the fuzz tests (`tests/fuzz_files.rs`, and
+//! Mutations of valid files for the fuzz tests (`tests/integration/fuzz_files.rs`, and
 //! the sweep-file test of `colonav-actors`): a bounded, seeded mutation loop
 //! on the stable toolchain.
 //!

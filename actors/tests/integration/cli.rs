@@ -1,9 +1,9 @@
 //! End-to-end checks of the `colonav` binary: bad input gives one clear line
 //! and a documented exit code; datagen is deterministic and resumable.
 
-mod common;
 
-use common::{colonav, scratch, stderr};
+
+use crate::common::{colonav, scratch, stderr};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -166,11 +166,28 @@ fn weights_hash(ckpt: &Path) -> String {
     text.lines().find(|l| l.starts_with("weights hash")).expect("weights hash line").to_string()
 }
 
+/// `dir/tiny.toml` holding [`TINY_TRAIN`].
+fn tiny_config(dir: &Path) -> PathBuf {
+    let cfg = dir.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    cfg
+}
+
+/// `dir/name`: a synchronous (`--deterministic`) run of [`TINY_TRAIN`] for
+/// `updates` updates; the test fails with colonav's stderr if training does.
+fn tiny_run(dir: &Path, name: &str, updates: u32) -> PathBuf {
+    let cfg = tiny_config(dir);
+    let out = dir.join(name);
+    let n = updates.to_string();
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", &n, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
 #[test]
 fn train_resume_in_a_fresh_process_matches_an_uninterrupted_run() {
     let d = scratch("train");
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let cfg = tiny_config(&d);
     let train = |out: &str, extra: &[&str]| {
         let out = d.join(out);
         let mut args = vec!["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--out", out.to_str().unwrap()];
@@ -199,11 +216,8 @@ fn train_resume_in_a_fresh_process_matches_an_uninterrupted_run() {
 #[test]
 fn corrupt_or_truncated_checkpoint_is_one_clear_error() {
     let d = scratch("badckpt");
+    let out = tiny_run(&d, "run", 1);
     let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
-    let out = d.join("run");
-    let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", "1", "--out", out.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
     let good = out.join("checkpoints/ckpt-0000000001.cnav");
     let bytes = fs::read(&good).unwrap();
     let truncated = d.join("truncated.cnav");
@@ -313,8 +327,7 @@ fn hash_line(ckpt: &Path, key: &str) -> String {
 #[test]
 fn set_overrides_reach_the_resolved_config_and_their_errors_are_one_line() {
     let d = scratch("set");
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let cfg = tiny_config(&d);
     let c = cfg.to_str().unwrap();
     let run = d.join("run");
     let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "1", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.97", "--set", "reward.horizon_steps=35"]);
@@ -357,8 +370,7 @@ fn set_overrides_reach_the_resolved_config_and_their_errors_are_one_line() {
 #[test]
 fn any_env_layout_works_with_a_minibatch_count_and_a_bad_one_is_one_line() {
     let d = scratch("layout");
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let cfg = tiny_config(&d);
     let c = cfg.to_str().unwrap();
     // An explicit minibatch size that does not divide the new batch: one line, pointing to the count.
     let o = colonav(&["train", c, "--deterministic", "--quiet", "--envs", "3", "--out", d.join("a").to_str().unwrap()]);
@@ -408,8 +420,7 @@ fn any_env_layout_works_with_a_minibatch_count_and_a_bad_one_is_one_line() {
 #[test]
 fn init_from_takes_weights_and_normalisers_and_refuses_another_network() {
     let d = scratch("init-from");
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let cfg = tiny_config(&d);
     let c = cfg.to_str().unwrap();
     let src = d.join("src");
     let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--out", src.to_str().unwrap()]);
@@ -468,11 +479,7 @@ fn gif_frames(path: &Path) -> (usize, (u16, u16)) {
 #[test]
 fn eval_video_has_one_frame_per_step_as_gif_and_mp4() {
     let d = scratch("video");
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
-    let run = d.join("run");
-    let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", "1", "--out", run.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    let run = tiny_run(&d, "run", 1);
     let jsonl = d.join("ep.jsonl");
     let gif = d.join("v/episode.gif");
     let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", gif.to_str().unwrap(), "--out", jsonl.to_str().unwrap()]);
@@ -507,8 +514,7 @@ fn eval_video_has_one_frame_per_step_as_gif_and_mp4() {
 #[test]
 fn video_every_records_training_episodes_into_the_run_directory() {
     let d = scratch("video-every");
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
+    let cfg = tiny_config(&d);
     for (engine, extra) in [("sync", vec!["--deterministic"]), ("actors", vec!["--transport", "crossbeam"])] {
         let run = d.join(engine);
         let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--max-updates", "2", "--set", "train.video_every=1", "--out", run.to_str().unwrap()];
@@ -533,8 +539,7 @@ fn every_command_names_a_colon_the_same_way() {
     let o = colonav(&["export-model", "c1", "--out", mesh.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let builtin_cfg = configs_dir().join("colon_builtin.toml");
-    let tiny = d.join("tiny.toml");
-    fs::write(&tiny, TINY_TRAIN).unwrap();
+    let tiny = tiny_config(&d);
     for model in ["c1", builtin_cfg.to_str().unwrap(), mesh.to_str().unwrap()] {
         let png = d.join("r.png");
         let o = colonav(&["render", "--model", model, "--width", "16", "--height", "16", "--out", png.to_str().unwrap()]);

@@ -7,9 +7,9 @@
 //! run, and a checkpoint that cannot be written stops the run with one line
 //! and keeps the last good one.
 
-mod common;
 
-use common::{colonav, colonav_cmd, scratch, stderr};
+
+use crate::common::{colonav, colonav_cmd, scratch, stderr};
 
 use std::collections::BTreeMap;
 use std::fs;
@@ -98,7 +98,7 @@ fn latest_checkpoint(out: &Path) -> u64 {
 
 /// The test venv's Python (the reference readers are part of what is tested: no skipping).
 fn python() -> PathBuf {
-    common::python_tools().unwrap_or_else(|why| panic!("the Python readers are needed: {why}"))
+    crate::common::python_tools().unwrap_or_else(|why| panic!("the Python readers are needed: {why}"))
 }
 
 /// `read_mcap.py`'s report: topic → count, and the `updates` / `indexed` / `scene` lines.
@@ -107,7 +107,7 @@ fn read_mcap(py: &Path, file: &Path, require_index: bool) -> (BTreeMap<String, u
     if require_index {
         args.push("--require-index");
     }
-    let report = common::run_py(py, "read_mcap.py", &args);
+    let report = crate::common::run_py(py, "read_mcap.py", &args);
     let mut counts = BTreeMap::new();
     let (mut updates, mut indexed, mut scene) = (Vec::new(), false, Vec::new());
     for line in report.lines() {
@@ -128,7 +128,7 @@ type TbScalars = BTreeMap<String, Vec<(u64, f64)>>;
 
 /// `read_tb.py`: every scalar tag with its (step, value) events, every image tag with (step, width, height).
 fn read_tb(py: &Path, dir: &Path) -> (TbScalars, BTreeMap<String, Vec<(u64, u64, u64)>>) {
-    let v: serde_json::Value = serde_json::from_str(&common::run_py(py, "read_tb.py", &[dir.to_str().unwrap()])).unwrap();
+    let v: serde_json::Value = serde_json::from_str(&crate::common::run_py(py, "read_tb.py", &[dir.to_str().unwrap()])).unwrap();
     let scalars = v["scalars"]
         .as_object()
         .unwrap()

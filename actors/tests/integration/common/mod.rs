@@ -21,6 +21,12 @@ pub fn colonav(args: &[&str]) -> Output {
 /// A fresh, empty scratch directory for one test, named after the test
 /// binary, the test and this process (parallel test binaries never share one).
 pub fn scratch(name: &str) -> PathBuf {
+    // All modules' tests share one binary (and so one prefix): two tests
+    // asking for the same name would share (and delete) a directory.
+    static TAKEN: Mutex<Vec<String>> = Mutex::new(Vec::new());
+    let mut taken = TAKEN.lock().unwrap_or_else(|p| p.into_inner());
+    assert!(!taken.iter().any(|t| t == name), "scratch({name:?}) is used by two tests: give each its own name");
+    taken.push(name.to_owned());
     let d = std::env::temp_dir().join(format!("colonav-{}-{name}-{}", env!("CARGO_CRATE_NAME"), std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
@@ -68,7 +74,7 @@ pub fn python_tools() -> Result<PathBuf, String> {
 
 /// A test script next to the tests.
 pub fn script(name: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests").join(name)
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/integration").join(name)
 }
 
 /// Runs a test script with the tools' Python; panics with its output on failure.

@@ -11,7 +11,7 @@
 //! Each test prints its case count, time and the largest allocation ratio it
 //! saw (`cargo test --test fuzz_files -- --nocapture`).
 
-mod mutate;
+
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -24,7 +24,7 @@ use glam::Vec3;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
-use mutate::Mutation;
+use crate::mutate::Mutation;
 
 /// Counts the bytes this thread has allocated and their high-water mark.
 struct CountingAlloc;

@@ -4,9 +4,9 @@
 //! without losing learner state, Ctrl-C leaves a resumable checkpoint and a
 //! valid MCAP file that the Python `mcap` reader understands.
 
-mod common;
 
-use common::{colonav, scratch, stderr};
+
+use crate::common::{colonav, scratch, stderr};
 
 use std::fs;
 use std::path::{Path, PathBuf};
@@ -61,7 +61,7 @@ fn hashes(ckpt: &Path) -> String {
 
 #[test]
 fn a_run_is_the_same_whatever_its_layout() {
-    let d = scratch("layout");
+    let d = scratch("layout-16-envs");
     let cfg = tiny_config(&d);
     let layouts: [(&str, &[&str]); 4] = [
         ("one-actor", &["--env-actors", "1", "--envs-per-actor", "4"]),
@@ -201,12 +201,12 @@ fn ctrl_c_leaves_a_resumable_checkpoint_and_a_valid_mcap_file() {
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains("resumed"), "{}", stderr(&o));
 
-    let py = common::python_tools().unwrap_or_else(|why| panic!("the Python mcap reader is needed: {why}"));
+    let py = crate::common::python_tools().unwrap_or_else(|why| panic!("the Python mcap reader is needed: {why}"));
     // The interrupted start's log, and the resumed start's in its own file,
     // both finished (indexed).
     assert!(out.join("run.2.mcap").is_file());
     for log in ["run.mcap", "run.2.mcap"] {
-    let report = common::run_py(&py, "read_mcap.py", &[out.join(log).to_str().unwrap(), "--require-index"]);
+    let report = crate::common::run_py(&py, "read_mcap.py", &[out.join(log).to_str().unwrap(), "--require-index"]);
     for (topic, schema) in [
         ("/camera/rgb", "foxglove.RawImage"),
         ("/camera/depth", "foxglove.RawImage"),
@@ -271,7 +271,7 @@ fn the_inference_actor_can_take_depth_from_a_network() {
 
 #[test]
 fn kill_9_of_the_whole_run_then_resume_latest_continues() {
-    let d = scratch("kill9");
+    let d = scratch("kill9-whole-run");
     let cfg = tiny_config(&d);
     let out = d.join("run");
     let mut child = Command::new(env!("CARGO_BIN_EXE_colonav"))

@@ -1,0 +1,9 @@
+//! The runtime's integration tests, through the `colonav` binary, as one
+//! test binary (each module one subject; the test harness runs the modules'
+//! tests in parallel with each other).
+//! One module: `cargo test -p colonav-actors --test integration logs::`.
+
+mod cli;
+mod common;
+mod logs;
+mod runtime;
