@@ -10,8 +10,10 @@
 # shares its directory, so everything `scripts/quickstart.sh` compiled
 # (`cargo run --release`: the dependencies, the `colonav` library and the
 # `colonav` binary) is reused as it is and only the test targets are
-# compiled. So the suite tests the very binary the main job runs. Plain
-# `cargo test` (the dev profile) adds debug assertions and overflow checks.
+# compiled. So the suite tests the very binary the main job runs. The
+# preconditions of unsafe code (the depth engine's SIMD kernels) are
+# `assert!`s, checked in every build; plain `cargo test` (the dev profile)
+# adds the remaining debug assertions and overflow checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bash scripts/setup.sh

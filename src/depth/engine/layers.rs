@@ -157,7 +157,7 @@ impl Conv {
     /// with `x' = max(x, 0)` when `relu_input`; stored or (`accumulate`) added.
     #[allow(clippy::too_many_arguments)]
     pub fn forward(&self, isa: Isa, x: &[f32], b: usize, h: usize, w: usize, relu_input: bool, act: Act, accumulate: bool, y: &mut [f32], s: &mut ConvScratch) {
-        debug_assert_eq!(isa, self.isa, "a conv runs with the kernels it was packed for");
+        assert_eq!(isa, self.isa, "a conv runs with the kernels it was packed for");
         let ep = Epilogue { bias: Some(&self.b), act, scale: None, accumulate };
         let g = self.geom(h, w);
         if self.k == 1 && self.stride == 1 && self.pad == 0 && !relu_input {
@@ -190,7 +190,7 @@ impl Conv {
     fn implicit(&self, isa: Isa, x: &[f32], b: usize, h: usize, w: usize, relu: bool, ep: &Epilogue, y: &mut [f32], s: &mut ConvScratch) {
         let (p, k) = (self.pad, self.k);
         let (hp, wp) = (h + 2 * p, w + 2 * p);
-        debug_assert!(k == 2 * p + 1, "same-size convolution");
+        assert!(k == 2 * p + 1, "same-size convolution");
         let stacked = h * w < STACK_BELOW;
         let amx = self.w.has_tiles();
         let c = self.cin;

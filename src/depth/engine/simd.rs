@@ -18,7 +18,7 @@ use super::math;
 #[target_feature(enable = "avx512f,fma")]
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn layer_norm(x: &[f32], sx: usize, rows: usize, d: usize, gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32], sy: usize) {
-    debug_assert!(d % 16 == 0);
+    assert!(d % 16 == 0, "layer_norm: d is a multiple of 16");
     let inv_d = 1.0 / d as f32;
     for r in 0..rows {
         let xr = &x[r * sx..r * sx + d];
@@ -84,7 +84,7 @@ pub unsafe fn attention(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize,
 unsafe fn attention_nv<const NV: usize, const DV: usize>(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize, out: &mut [f32], kt: &mut Vec<f32>) {
     let dh = d / heads;
     let tp = 16 * NV;
-    debug_assert!(dh == 16 * DV && t <= tp);
+    assert!(dh == 16 * DV && t <= tp, "attention: head width and token count fit the kernel");
     let scale = 1.0 / (dh as f32).sqrt();
     super::ops::grow(kt, dh * tp);
     let row = 3 * d;
@@ -265,7 +265,7 @@ unsafe fn attention_any(qkv: &[f32], b: usize, t: usize, d: usize, heads: usize,
 #[target_feature(enable = "avx512f,fma")]
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn bilinear(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: &[super::ops::Tap], tx: &[super::ops::Tap], y: &mut [f32]) {
-    debug_assert!(c % 16 == 0);
+    assert!(c % 16 == 0, "bilinear: c is a multiple of 16");
     let (h1, w1) = (ty.len(), tx.len());
     assert!(x.len() >= b * h0 * w0 * c && y.len() >= b * h1 * w1 * c);
     let xp = x.as_ptr();
@@ -303,7 +303,7 @@ pub unsafe fn bilinear(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,fma")]
 pub unsafe fn project_relu(x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]) {
-    debug_assert!(c % 16 == 0 && x.len() >= y.len() * c && w.len() >= c);
+    assert!(c % 16 == 0 && x.len() >= y.len() * c && w.len() >= c);
     let nv = c / 16;
     for (o, px) in y.iter_mut().zip(x.chunks_exact(c)) {
         let mut s = _mm512_setzero_ps();
@@ -324,7 +324,7 @@ pub unsafe fn project_relu(x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]
 #[target_feature(enable = "avx512f,avx512bf16,avx512bw,avx512vl")]
 #[allow(clippy::too_many_arguments)]
 pub unsafe fn pad_map_bf16(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [u16]) {
-    debug_assert!(c % 16 == 0);
+    assert!(c % 16 == 0, "pad_map_bf16: c is a multiple of 16");
     let (hp, wp) = (h + 2 * p, w + 2 * p);
     assert!(x.len() >= b * h * w * c && out.len() >= b * hp * wp * c);
     let zero = _mm512_setzero_ps();
