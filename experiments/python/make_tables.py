@@ -14,7 +14,11 @@ import statistics
 import sys
 from pathlib import Path
 
-METHODS = [("colonav", "`colonav train` (actor runtime, D2RL PPO in burn)"), ("sb3", "SB3 PPO on `colonav.sb3.VecEnv`")]
+METHODS = [
+    ("colonav", "`colonav train --deterministic` (synchronous trainer, 1 stepping thread)"),
+    ("actors", "`colonav train` (actor engine, 2 env actors)"),
+    ("sb3", "SB3 PPO on `colonav.sb3.VecEnv` (2 stepping threads)"),
+]
 
 
 def mean_std(xs: list[float], fmt: str = "{:.2f}") -> str:
@@ -46,6 +50,8 @@ def main(results: Path) -> None:
     print("| method | wall-clock s (process) | env steps/s (training) | train success (last 100 ep.) | train progress | C0 success | C0 progress | C0 D_geo | C0 S_nav | C0 J | C1 success | C1 progress | C1 D_geo | C1 S_nav | C1 J |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key, label in METHODS:
+        if not (results / f"{key}-{seeds[0]}").is_dir():
+            continue  # a method this run did not train
         cols: dict[str, list[float]] = {}
         add = lambda k, v: cols.setdefault(k, []).append(float(v))  # noqa: E731
         for s in seeds:
@@ -58,9 +64,9 @@ def main(results: Path) -> None:
                 t = json.loads((d / "train.json").read_text())
                 add("sps", t["steps_per_s"])
             else:
-                # `colonav train` prints "… M env steps in X s (Y steps/s); …".
-                m = re.search(r"env steps in [\d.]+ s \(([\d.]+) steps/s\)", (d / "train.log").read_text())
-                add("sps", m.group(1) if m else "nan")
+                # `colonav train` ends with "N updates, M env steps in X s…".
+                m = re.search(r"(\d+) env steps in ([\d.]+) s", (d / "train.log").read_text())
+                add("sps", int(m.group(1)) / float(m.group(2)) if m else "nan")
             for m in ("c0", "c1"):
                 e = eval_means(d / f"eval_{m}.jsonl")
                 for k, v in e.items():
