@@ -3,13 +3,15 @@
 //!
 //! Each measured iteration is one `PpoLearner::update` with `mini_epochs = 1` and
 //! `minibatch = batch`: one gradient step over the whole batch plus the per-update
-//! work (normalisers, GAE). Throughput is reported in samples (transitions) per second.
+//! work (normalisers, GAE, shuffle and gather, diagnostics). Throughput is reported in
+//! samples (transitions) per second. `colonav bench CONFIG --only ppo` times the same
+//! (and prints JSON); `experiments/perf/bench_ppo_torch.py` is the PyTorch side.
 //!
-//! Run: `cargo bench -p colonav --bench ppo`.
+//! Run: `RAYON_NUM_THREADS=2 cargo bench -p colonav --bench ppo`.
 
 use std::time::Duration;
 
-use colonav::ppo::{ActOut, PpoConfig, PpoLearner, RolloutBuffer};
+use colonav::ppo::{ActOut, PpoConfig, PpoLearner, synthetic_rollout};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -18,31 +20,13 @@ const OBS: usize = 4;
 const ACT: usize = 3;
 const HORIZON: usize = 16;
 
-/// A full synthetic rollout of `n_envs` envs acted on by the learner's own policy.
-fn rollout(learner: &PpoLearner, rng: &mut ChaCha8Rng) -> RolloutBuffer {
-    let n = learner.n_envs();
-    let mut policy = learner.policy();
-    let mut buf = learner.new_buffer();
-    let mut out = ActOut::default();
-    for t in 0..HORIZON {
-        let obs: Vec<f32> = (0..n * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
-        policy.act(&obs, rng, &mut out).unwrap();
-        let rewards: Vec<f32> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
-        let terminated: Vec<bool> = (0..n).map(|e| (e + t) % 97 == 0).collect();
-        let truncated: Vec<bool> = (0..n).map(|e| (e + t) % 61 == 0).collect();
-        buf.push(&obs, &out, &rewards, &terminated, &truncated, &out.values.clone()).unwrap();
-    }
-    buf.set_last_values(&vec![0.0; n]).unwrap();
-    buf
-}
-
 fn bench_update(c: &mut Criterion) {
     let mut group = c.benchmark_group("ppo_update");
     group.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
     for &mb in &[1024usize, 4096, 16384, 65536] {
         let cfg = PpoConfig { horizon: HORIZON, minibatch_size: mb, mini_epochs: 1, ..PpoConfig::default() };
         let mut learner = PpoLearner::new(&cfg, OBS, ACT, mb / HORIZON, 0).unwrap();
-        let buf = rollout(&learner, &mut ChaCha8Rng::seed_from_u64(1));
+        let buf = synthetic_rollout(&learner, 1);
         group.throughput(Throughput::Elements(mb as u64));
         group.bench_with_input(BenchmarkId::new("minibatch", mb), &mb, |b, _| {
             b.iter(|| learner.update(&buf).unwrap());

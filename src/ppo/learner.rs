@@ -3,7 +3,6 @@
 
 use std::time::Instant;
 
-use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
 use rand::seq::SliceRandom;
 use rand_chacha::ChaCha8Rng;
@@ -13,7 +12,11 @@ use super::adam::{Adam, clip_grad_norm};
 use super::config::{LrSchedule, PpoConfig};
 use super::error::PpoError;
 use super::gae::compute_gae;
-use super::network::{HALF_LN_2PI, NetShape, forward, gaussian_entropy, gaussian_kl, param_tensors};
+use super::kernels::Isa;
+use super::loss::{PpoLoss, PpoRows, bc_tile, ppo_tile};
+use super::mlp::Net;
+use super::network::{NetShape, gaussian_entropy};
+use super::reduce::{Partial, sum_over_rows};
 use super::normalizer::RunningMeanStd;
 use super::policy::{Policy, PolicyWeights};
 use super::RolloutBuffer;
@@ -24,9 +27,6 @@ pub const MIN_LR: f32 = 1e-6;
 pub const MAX_LR: f32 = 1e-2;
 /// Soft bound of RL-Games' bounds loss on the Gaussian mean.
 pub const SOFT_BOUND: f32 = 1.1;
-/// Rows per forward/backward pass inside a minibatch (see `PpoLearner::step`): keeps
-/// the `[rows, 128]` activations cache-resident; does not change the loss.
-pub const GRAD_CHUNK: usize = 2048;
 
 /// RL-Games' adaptive rule: `kl > 2·target ⇒ max(lr/1.5, 1e-6)`;
 /// `kl < target/2 ⇒ min(lr·1.5, 1e-2)`; otherwise `lr`.
@@ -187,8 +187,7 @@ pub struct PpoLearner {
     cfg: PpoConfig,
     n_envs: usize,
     state: LearnerState,
-    device: Device,
-    constants: Device,
+    isa: Isa,
     extra: ExtraStats,
 }
 
@@ -234,9 +233,7 @@ impl PpoLearner {
                 format!("[{}], [{}]", state.obs_rms.dim(), state.value_rms.dim()),
             ));
         }
-        let constants = Device::flex();
-        let device = constants.clone().autodiff();
-        Ok(Self { cfg: cfg.clone(), n_envs, state, device, constants, extra: ExtraStats::default() })
+        Ok(Self { cfg: cfg.clone(), n_envs, state, isa: Isa::detect(), extra: ExtraStats::default() })
     }
 
     fn check(cfg: &PpoConfig, shape: &NetShape, n_envs: usize) -> Result<(), PpoError> {
@@ -489,126 +486,56 @@ impl PpoLearner {
 
     /// One gradient step on one minibatch; returns its diagnostics.
     ///
-    /// The minibatch loss is a mean over its `m` rows, so it is evaluated in row chunks of
-    /// [`GRAD_CHUNK`] as `Σ_chunks (Σ_rows ℓ)/m` with the gradients summed: the same
-    /// gradient (up to float summation order) with every intermediate tensor small
-    /// enough to stay in cache. Data-independent terms (entropy) enter once.
+    /// The hand-written forward and backward pass ([`super::mlp`]) runs on tiles of
+    /// rows; the loss gradient of each row ([`super::loss`]) seeds its backward pass,
+    /// and the per-row gradients are summed over the minibatch in a fixed tree
+    /// ([`super::reduce`]), so the step is bitwise the same on any number of threads.
+    /// Data-independent terms (entropy) enter once.
     fn step(&mut self, mb: &Minibatch, cfg: &PpoConfig, bc: Option<(&BcRows, f32)>) -> (UpdateStats, f32) {
         let shape = &self.state.shape;
         let (m, o, a) = (mb.len, shape.obs_dim, shape.act_dim);
-        let specs = shape.param_specs();
-        let params: Vec<Tensor<2>> =
-            param_tensors(shape, &self.state.params, &self.device).into_iter().map(|p| p.require_grad()).collect();
-        let log_std = params[specs.len() - 1].clone();
-        let old_log_std = &self.state.params[shape.log_std_offset()..];
-        let inv_m = 1.0 / m as f32;
-        let mut flat_grads = vec![0.0f32; self.state.params.len()];
-        let (mut pg_loss_sum, mut v_loss_sum) = (0.0f64, 0.0f64);
-        let (mut approx_kl, mut clip_frac, mut kl, mut b_loss) = (0.0f64, 0.0f64, 0.0f64, 0.0f64);
-        let mut bc_value = 0.0f32;
-
-        for start in (0..m).step_by(GRAD_CHUNK) {
-            let c = GRAD_CHUNK.min(m - start);
-            let dev = &self.constants;
-            let rows = |v: &[f32], w: usize| {
-                Tensor::<2>::from_data(TensorData::new(v[start * w..(start + c) * w].to_vec(), [c, w]), dev)
-            };
-            let mb_obs = rows(&mb.obs, o);
-            let mb_actions = rows(&mb.actions, a);
-            let mb_logprobs = rows(&mb.log_probs, 1);
-            let mb_neg_advantages = rows(&mb.neg_advantages, 1);
-            let mb_returns = rows(&mb.returns, 1);
-            let mb_values = rows(&mb.values, 1);
-
-            // Forward: [μ | v̂] = net(x̂).
-            let out = forward(shape, &params, mb_obs);
-            let mu = out.clone().narrow(1, 0, a);
-            let newvalue = out.narrow(1, a, 1);
-
-            // log π(a|s) = −½ Σ ((a − μ)/σ)² − Σ log σ − (A/2) ln 2π.
-            let z = (mb_actions - mu.clone()) * log_std.clone().neg().exp();
-            let newlogprob = z.square().sum_dim(1).mul_scalar(-0.5)
-                - log_std.clone().sum_dim(1).add_scalar(a as f32 * HALF_LN_2PI);
-
-            // ρ = π/π_old; pg_loss = mean(max(−Â·ρ, −Â·clip(ρ, 1−ε, 1+ε))).
-            let logratio = newlogprob - mb_logprobs;
-            let ratio = logratio.clone().exp();
-            let pg_loss1 = mb_neg_advantages.clone() * ratio.clone();
-            let pg_loss2 = mb_neg_advantages * ratio.clone().clamp(1.0 - cfg.clip_eps, 1.0 + cfg.clip_eps);
-            let pg_loss = pg_loss1.max_pair(pg_loss2).sum().mul_scalar(inv_m);
-
-            // v_loss = mean(max((v − R̂)², (V̂ + clip(v − V̂, ±ε) − R̂)²)).
-            let v_loss = if cfg.clip_value {
-                let v_loss_unclipped = (newvalue.clone() - mb_returns.clone()).square();
-                let v_clipped = mb_values.clone() + (newvalue - mb_values).clamp(-cfg.clip_eps, cfg.clip_eps);
-                let v_loss_clipped = (v_clipped - mb_returns).square();
-                v_loss_unclipped.max_pair(v_loss_clipped).sum().mul_scalar(inv_m)
-            } else {
-                (newvalue - mb_returns).square().sum().mul_scalar(inv_m)
-            };
-
-            // loss = pg_loss + ½·c_v·v_loss − c_e·H + c_b·b_loss.
-            let mut loss = pg_loss.clone() + v_loss.clone().mul_scalar(0.5 * cfg.critic_coef);
-            if cfg.entropy_coef > 0.0 && start == 0 {
-                // H = Σ log σ + A·(½ + ½ ln 2π), independent of the data.
-                let entropy = log_std.clone().sum().add_scalar(a as f32 * (0.5 + HALF_LN_2PI));
-                loss = loss - entropy.mul_scalar(cfg.entropy_coef);
-            }
-            if cfg.bounds_loss_coef > 0.0 {
-                // b_loss = mean Σ_a relu(|μ_a| − 1.1)².
-                let b_loss = (mu.clone().abs() - SOFT_BOUND).clamp_min(0.0).square().sum().mul_scalar(inv_m);
-                loss = loss + b_loss.mul_scalar(cfg.bounds_loss_coef);
-            }
-
-            if let (Some((rows, coef)), 0) = (bc, start) {
-                // HI-PPO: β·mean Σ_a (μ_a(x̂_demo) − a*_a)², once per minibatch.
-                let bc_loss = bc_loss(shape, &params, rows, &self.constants);
-                bc_value = bc_loss.clone().into_scalar::<f32>();
-                loss = loss + bc_loss.mul_scalar(coef);
-            }
-
-            let grads = loss.backward();
-            for (p, s) in params.iter().zip(&specs) {
-                if let Some(g) = p.grad(&grads) {
-                    let g = g.into_data();
-                    let g = g.as_slice::<f32>().expect("f32 gradients");
-                    for (acc, &gi) in flat_grads[s.range()].iter_mut().zip(g) {
-                        *acc += gi;
-                    }
-                }
-            }
-
-            // Diagnostics beside the loss, from the pre-step forward pass.
-            pg_loss_sum += pg_loss.into_scalar::<f32>() as f64;
-            v_loss_sum += v_loss.into_scalar::<f32>() as f64;
-            let ratio_d = ratio.into_data();
-            let ratio_v = ratio_d.as_slice::<f32>().expect("f32");
-            let logratio_d = logratio.into_data();
-            let logratio_v = logratio_d.as_slice::<f32>().expect("f32");
-            let mu_d = mu.into_data();
-            let mu_v = mu_d.as_slice::<f32>().expect("f32");
-            for i in 0..c {
-                let r = start + i;
-                approx_kl += ((ratio_v[i] - 1.0) - logratio_v[i]) as f64;
-                clip_frac += ((ratio_v[i] - 1.0).abs() > cfg.clip_eps) as u8 as f64;
-                let mu_i = &mu_v[i * a..(i + 1) * a];
-                kl += gaussian_kl(mu_i, old_log_std, &mb.mus[r * a..(r + 1) * a], &mb.log_stds[r * a..(r + 1) * a])
-                    as f64;
-                b_loss += mu_i.iter().map(|&x| (x.abs() - SOFT_BOUND).max(0.0).powi(2)).sum::<f32>() as f64;
-            }
+        let ls = shape.log_std_offset();
+        let isa = self.isa;
+        let net = Net::with_backward(isa, shape, &self.state.params);
+        let loss = PpoLoss::new(cfg, &self.state.params[ls..], m);
+        let rows = PpoRows {
+            actions: &mb.actions,
+            log_probs: &mb.log_probs,
+            neg_advantages: &mb.neg_advantages,
+            returns: &mb.returns,
+            values: &mb.values,
+            mus: &mb.mus,
+            log_stds: &mb.log_stds,
+        };
+        let Partial { mut grads, sums } = sum_over_rows(m, self.state.params.len(), &|start, t, tape, p| {
+            let x = &mb.obs[start * o..(start + t) * o];
+            net.forward(x, t, tape);
+            ppo_tile(isa, &loss, &tape.y, &mut tape.dy, &rows, start, t, &mut p.grads[ls..], &mut p.sums);
+            net.backward(x, t, tape, &mut p.grads);
+        });
+        if cfg.entropy_coef > 0.0 {
+            // −c_e·H, H = Σ log σ + A·(½ + ½ ln 2π): ∂/∂ log σ_a = −c_e.
+            grads[ls..].iter_mut().for_each(|g| *g -= cfg.entropy_coef);
         }
+        let mut bc_value = 0.0f32;
+        if let Some((rows, coef)) = bc {
+            // HI-PPO: β·mean Σ_a (μ_a(x̂_demo) − a*_a)², once per minibatch.
+            let bc = bc_gradient(&net, rows, coef);
+            bc_value = bc.sums.bc as f32 / rows.len as f32;
+            grads.iter_mut().zip(&bc.grads).for_each(|(g, b)| *g += b);
+        }
+
+        let grad_norm = clip_grad_norm(&mut grads, cfg.max_grad_norm);
+        self.state.adam.step(&mut self.state.params, &grads, self.state.lr);
+
         let mf = m as f64;
-
-        let grad_norm = clip_grad_norm(&mut flat_grads, cfg.max_grad_norm);
-        self.state.adam.step(&mut self.state.params, &flat_grads, self.state.lr);
-
         let stats = UpdateStats {
-            pg_loss: pg_loss_sum as f32,
-            v_loss: v_loss_sum as f32,
-            bounds_loss: (b_loss / mf) as f32,
-            kl: (kl / mf) as f32,
-            approx_kl: (approx_kl / mf) as f32,
-            clip_frac: (clip_frac / mf) as f32,
+            pg_loss: (sums.pg / mf) as f32,
+            v_loss: (sums.v / mf) as f32,
+            bounds_loss: (sums.bounds / mf) as f32,
+            kl: (sums.kl / mf) as f32,
+            approx_kl: (sums.approx_kl / mf) as f32,
+            clip_frac: (sums.clipped / mf) as f32,
             grad_norm,
             ..UpdateStats::default()
         };
@@ -648,28 +575,16 @@ impl PpoLearner {
         let mut inds: Vec<usize> = (0..n).collect();
         let mut rows = BcRows::default();
         let mut last = f32::NAN;
-        let specs = self.state.shape.param_specs();
         for _ in 0..epochs {
             inds.shuffle(&mut rng);
             let (mut sum, mut count) = (0.0f64, 0usize);
             for chunk in inds.chunks(minibatch.max(1)) {
                 rows.gather(chunk, &x, actions, o, a);
-                let params: Vec<Tensor<2>> = param_tensors(&self.state.shape, &self.state.params, &self.device)
-                    .into_iter()
-                    .map(|p| p.require_grad())
-                    .collect();
-                let loss = bc_loss(&self.state.shape, &params, &rows, &self.constants);
-                let grads = loss.backward();
-                let mut flat = vec![0.0f32; self.state.params.len()];
-                for (p, s) in params.iter().zip(&specs) {
-                    if let Some(g) = p.grad(&grads) {
-                        let g = g.into_data();
-                        flat[s.range()].copy_from_slice(g.as_slice::<f32>().expect("f32 gradients"));
-                    }
-                }
-                clip_grad_norm(&mut flat, self.cfg.max_grad_norm);
-                adam.step(&mut self.state.params, &flat, lr);
-                sum += loss.into_scalar::<f32>() as f64;
+                let net = Net::with_backward(self.isa, &self.state.shape, &self.state.params);
+                let Partial { mut grads, sums } = bc_gradient(&net, &rows, 1.0);
+                clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
+                adam.step(&mut self.state.params, &grads, lr);
+                sum += sums.bc / rows.len as f64;
                 count += 1;
             }
             last = (sum / count as f64) as f32;
@@ -808,11 +723,15 @@ impl BcRows {
     }
 }
 
-/// `L_BC = mean_rows Σ_a (μ_a(x̂) − a*_a)²` of the actor mean on `rows` (a scalar tensor).
-fn bc_loss(shape: &NetShape, params: &[Tensor<2>], rows: &BcRows, constants: &Device) -> Tensor<1> {
-    let (o, a) = (shape.obs_dim, shape.act_dim);
-    let x = Tensor::<2>::from_data(TensorData::new(rows.obs.clone(), [rows.len, o]), constants);
-    let target = Tensor::<2>::from_data(TensorData::new(rows.actions.clone(), [rows.len, a]), constants);
-    let mu = forward(shape, params, x).narrow(1, 0, a);
-    (mu - target).square().sum().mul_scalar(1.0 / rows.len as f32)
+/// Gradient of `L_BC = (coef/n) Σ_rows Σ_a (μ_a(x̂) − a*_a)²` on the `n` demonstration
+/// `rows` (`sums.bc` = `Σ_rows Σ_a (μ_a − a*_a)²`).
+fn bc_gradient(net: &Net<'_>, rows: &BcRows, coef: f32) -> Partial {
+    let (o, a) = (net.obs_dim(), net.out_dim() - 1);
+    let scale = coef / rows.len as f32;
+    sum_over_rows(rows.len, net.num_params(), &|start, t, tape, p| {
+        let x = &rows.obs[start * o..(start + t) * o];
+        net.forward(x, t, tape);
+        bc_tile(net.isa(), &tape.y, &mut tape.dy, &rows.actions, a, scale, start, t, &mut p.sums);
+        net.backward(x, t, tape, &mut p.grads);
+    })
 }

@@ -5,10 +5,14 @@
 //! → the caller records steps in a [`RolloutBuffer`] `[horizon, n_envs]` →
 //! [`PpoLearner::update`] → new [`PolicyWeights`] (version + 1).
 //!
-//! Burn (`flex` CPU backend + autodiff) computes the forward pass and the
-//! gradients; the optimiser ([`Adam`]), normalisers, GAE and all diagnostics are
-//! plain Rust over flat vectors, which keeps the learner state trivially
-//! serialisable ([`crate::checkpoint`]) and bitwise reproducible.
+//! The network is small and fixed, so its forward and backward passes are written
+//! out by hand (`mlp`, `loss`) over one flat parameter vector, on SIMD kernels
+//! (`kernels`: AVX-512 / AVX2 + FMA chosen at run time, portable fallback) and
+//! summed over the minibatch in a fixed order on rayon's threads (`reduce`); the
+//! optimiser ([`Adam`]), normalisers, GAE and diagnostics are plain Rust over flat
+//! vectors. The learner state is trivially serialisable ([`crate::checkpoint`]) and
+//! bitwise reproducible, on any number of threads. (burn's autodiff of the same
+//! network is the reference the gradient tests compare with.)
 
 #![warn(missing_docs)]
 
@@ -18,11 +22,18 @@ mod buffer;
 mod config;
 mod error;
 mod gae;
+mod kernels;
 mod learner;
+mod loss;
+mod mlp;
 mod network;
 mod normalizer;
 mod policy;
+mod reduce;
+mod synthetic;
 
+#[cfg(test)]
+mod reference;
 #[cfg(test)]
 pub(crate) mod tests;
 
@@ -32,9 +43,10 @@ pub use config::{Activation, LrSchedule, PpoConfig};
 pub use error::PpoError;
 pub use gae::compute_gae;
 pub use learner::{
-    ExtraStats, GRAD_CHUNK, LearnerState, MAX_LR, MIN_LR, PpoLearner, RngState, SOFT_BOUND, UpdateExtras, UpdateStats, adaptive_lr,
+    ExtraStats, LearnerState, MAX_LR, MIN_LR, PpoLearner, RngState, SOFT_BOUND, UpdateExtras, UpdateStats, adaptive_lr,
     explained_variance,
 };
 pub use network::{HALF_LN_2PI, NetShape, ParamSpec, gaussian_entropy, gaussian_kl, gaussian_log_prob};
 pub use normalizer::{INITIAL_COUNT, NORM_EPS, RunningMeanStd};
+pub use synthetic::synthetic_rollout;
 pub use policy::{ActOut, Policy, PolicyWeights, WEIGHTS_FORMAT_VERSION, WEIGHTS_MAGIC};

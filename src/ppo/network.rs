@@ -17,6 +17,7 @@
 //! with zero biases, and `log σ = init_log_std`, all drawn from a seeded ChaCha
 //! generator so runs are bitwise reproducible.
 
+#[cfg(test)]
 use burn::tensor::{Device, Tensor, TensorData, activation};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -135,7 +136,9 @@ impl NetShape {
 }
 
 /// Builds the parameter tensors from the flat vector on `device` (as constants;
-/// the learner marks them `require_grad`).
+/// the gradient tests mark them `require_grad`). burn is the reference
+/// implementation of the network: [`super::mlp`] computes the same by hand.
+#[cfg(test)]
 pub(crate) fn param_tensors(shape: &NetShape, flat: &[f32], device: &Device) -> Vec<Tensor<2>> {
     shape
         .param_specs()
@@ -144,11 +147,12 @@ pub(crate) fn param_tensors(shape: &NetShape, flat: &[f32], device: &Device) -> 
         .collect()
 }
 
-/// The trunk non-linearity. ELU is computed as `r + exp(x − r) − 1` with `r = relu(x)`
+/// The trunk non-linearity (reference). ELU is computed as `r + exp(x − r) − 1` with `r = relu(x)`
 /// (so `x − r = min(x, 0)`), which equals `x` for `x > 0` and `exp(x) − 1` otherwise,
 /// using only branch-free ops: burn's `activation::elu` (`mask_where`) and `clamp`
 /// (`mask_fill`) are branchy scalar loops on the flex backend, forward and backward,
 /// and were the largest cost of the update.
+#[cfg(test)]
 fn apply_activation(a: Activation, x: Tensor<2>) -> Tensor<2> {
     match a {
         Activation::Elu => {
@@ -161,8 +165,10 @@ fn apply_activation(a: Activation, x: Tensor<2>) -> Tensor<2> {
 }
 
 /// The forward pass (module docs) on normalised observations `x: [batch, obs_dim]`,
-/// returning the head output `[batch, act_dim + 1]` = `[μ | v̂]`.
+/// returning the head output `[batch, act_dim + 1]` = `[μ | v̂]`, in burn (the
+/// reference of [`super::mlp::Net::forward`]).
 /// `params` are the tensors of [`param_tensors`] in [`NetShape::param_specs`] order.
+#[cfg(test)]
 pub(crate) fn forward(shape: &NetShape, params: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
     let n_hidden = shape.hidden.len();
     let mut z = x.clone();

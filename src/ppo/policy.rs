@@ -1,13 +1,15 @@
 //! Inference: versioned policy-weight snapshots and the batched policy forward pass.
 
-use burn::tensor::{Device, Tensor, TensorData};
 use rand::Rng;
 use rand_distr::StandardNormal;
 
 use super::codec::{Reader, Writer};
 use super::config::Activation;
 use super::error::PpoError;
-use super::network::{NetShape, forward, gaussian_log_prob, param_tensors};
+use super::kernels::Isa;
+use super::mlp::Net;
+use super::network::{NetShape, gaussian_log_prob};
+use super::reduce::for_each_tile;
 use super::normalizer::RunningMeanStd;
 
 /// Magic bytes of an encoded [`PolicyWeights`].
@@ -177,28 +179,33 @@ pub struct ActOut {
     pub log_std: Vec<f32>,
 }
 
+/// Rows from which [`Policy`] runs its forward pass on several threads.
+pub(crate) const PARALLEL_ROWS: usize = 1024;
+
 /// The policy for acting: normalise, one forward pass for all envs, sample.
 ///
 /// `x̂ = clip((x − μ_obs)/√(σ²_obs + ε), ±obs_clip)`; `[μ | v̂] = net(x̂)`;
 /// `a = μ + σ·ξ, ξ ~ N(0, I)`; `V = μ_ret + v̂·√(σ²_ret + ε)`.
+///
+/// Invariant: each row's outputs depend only on that row's observation (and the
+/// weights), never on the other rows of the batch or on the thread count
+/// ([`super::mlp`]); the actor runtime's layout-independence relies on it.
 #[derive(Debug)]
 pub struct Policy {
     weights: PolicyWeights,
-    device: Device,
-    params: Vec<Tensor<2>>,
+    isa: Isa,
     obs_shift: Vec<f32>,
     obs_scale: Vec<f32>,
     x: Vec<f32>,
+    y: Vec<f32>,
 }
 
 impl Policy {
-    /// A policy acting with `weights` on the CPU (`flex`) device.
+    /// A policy acting with `weights` on the CPU.
     pub fn new(weights: PolicyWeights) -> Result<Self, PpoError> {
         weights.check()?;
-        let device = Device::flex();
-        let params = param_tensors(&weights.shape, &weights.params, &device);
         let (obs_shift, obs_scale) = weights.obs_rms.affine();
-        Ok(Self { weights, device, params, obs_shift, obs_scale, x: Vec::new() })
+        Ok(Self { weights, isa: Isa::detect(), obs_shift, obs_scale, x: Vec::new(), y: Vec::new() })
     }
 
     /// Replaces the weights with a newer snapshot of the same architecture.
@@ -211,7 +218,6 @@ impl Policy {
                 format!("{:?}", weights.shape),
             ));
         }
-        self.params = param_tensors(&weights.shape, &weights.params, &self.device);
         (self.obs_shift, self.obs_scale) = weights.obs_rms.affine();
         self.weights = weights.clone();
         Ok(())
@@ -237,12 +243,13 @@ impl Policy {
         self.run(obs, out)?;
         let a = self.weights.shape.act_dim;
         let log_std = &out.log_std;
+        let std: Vec<f32> = log_std.iter().map(|l| l.exp()).collect();
         for (e, lp) in out.log_probs.iter_mut().enumerate() {
             let mu = &out.mus[e * a..(e + 1) * a];
             let act = &mut out.actions[e * a..(e + 1) * a];
             for i in 0..a {
                 let xi: f32 = rng.sample(StandardNormal);
-                act[i] = mu[i] + log_std[i].exp() * xi;
+                act[i] = mu[i] + std[i] * xi;
             }
             *lp = gaussian_log_prob(act, mu, log_std);
         }
@@ -294,10 +301,15 @@ impl Policy {
         if n == 0 {
             return Ok(());
         }
-        let x = Tensor::<2>::from_data(TensorData::new(self.x.clone(), [n, o]), &self.device);
-        let y = forward(&w.shape, &self.params, x);
-        let y = y.into_data();
-        let y = y.as_slice::<f32>().expect("flex float tensors are f32");
+        let net = Net::new(self.isa, &w.shape, &w.params);
+        let width = a + 1;
+        self.y.resize(n * width, 0.0);
+        let x = &self.x;
+        for_each_tile(n, width, &mut self.y, PARALLEL_ROWS, &|start, t, tape, rows| {
+            net.forward(&x[start * o..(start + t) * o], t, tape);
+            rows.copy_from_slice(&tape.y[..t * width]);
+        });
+        let y = &self.y;
         for e in 0..n {
             let row = &y[e * (a + 1)..(e + 1) * (a + 1)];
             out.mus[e * a..(e + 1) * a].copy_from_slice(&row[..a]);

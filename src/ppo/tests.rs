@@ -322,3 +322,70 @@ fn bc_term_pulls_the_actor_mean_toward_the_demonstrations() {
     assert!(b[0] > p[0] + 0.1 && b[1] < p[1] - 0.1, "plain {p:?} bc {b:?}");
     assert!(bc.extra_stats().bc_loss.is_finite() && bc.extra_stats().bc_loss > 0.0);
 }
+
+/// `f` run inside a rayon pool of `threads` threads.
+fn on_threads<T: Send>(threads: usize, f: impl FnOnce() -> T + Send) -> T {
+    rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap().install(f)
+}
+
+#[test]
+fn policy_rows_are_bitwise_independent_of_the_batch_and_the_thread_count() {
+    // The actor runtime's layout independence (actors/tests/runtime.rs) relies on it.
+    let learner = PpoLearner::new(&PpoConfig::default(), 4, 3, 16, 2).unwrap();
+    let mut w = learner.policy_weights();
+    w.obs_rms.mean = vec![0.1, -0.2, 0.0, 0.3];
+    w.obs_rms.var = vec![0.5, 2.0, 1.0, 0.25];
+    let n = 2 * super::policy::PARALLEL_ROWS + 37;
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let obs: Vec<f32> = (0..n * 4).map(|_| rng.random_range(-3.0..3.0)).collect();
+    let run = |threads: usize, obs: &[f32]| {
+        on_threads(threads, || {
+            let mut p = Policy::new(w.clone()).unwrap();
+            let mut out = ActOut::default();
+            p.act_deterministic(obs, &mut out).unwrap();
+            out
+        })
+    };
+    let all = run(1, &obs);
+    let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for threads in [2, 3] {
+        let o = run(threads, &obs);
+        assert_eq!(bits(&o.mus), bits(&all.mus), "{threads} threads");
+        assert_eq!(bits(&o.values), bits(&all.values), "{threads} threads");
+    }
+    // Sub-batches of every size class, at offsets that cut the kernels' tiles and blocks.
+    for &(start, len) in &[(0, 1), (5, 1), (3, 7), (10, 16), (95, 2), (100, 97), (200, 256), (1, 1500)] {
+        let o = run(2, &obs[start * 4..(start + len) * 4]);
+        assert_eq!(bits(&o.mus), bits(&all.mus[start * 3..(start + len) * 3]), "rows {start}..+{len}");
+        assert_eq!(bits(&o.values), bits(&all.values[start..start + len]), "rows {start}..+{len}");
+    }
+}
+
+#[test]
+fn updates_are_bitwise_independent_of_the_thread_count() {
+    // 64 envs × 32 steps, one 2048-row minibatch: 22 leaves summed in the fixed tree.
+    let cfg = PpoConfig { minibatch_size: 2048, mini_epochs: 2, ..toy_config() };
+    let run = |threads: usize| {
+        on_threads(threads, || {
+            let mut learner = PpoLearner::new(&cfg, 2, 2, TOY_ENVS, 5).unwrap();
+            let mut env_rng = ChaCha8Rng::seed_from_u64(6);
+            let mut act_rng = ChaCha8Rng::seed_from_u64(7);
+            let mut env = PointEnv::new(TOY_ENVS, &mut env_rng);
+            let mut buf = learner.new_buffer();
+            let mut stats = Vec::new();
+            for _ in 0..2 {
+                let mut policy = learner.policy();
+                collect(&mut policy, &mut env, &mut buf, &mut env_rng, &mut act_rng);
+                let mut s = learner.update(&buf).unwrap();
+                s.wall_s = 0.0;
+                s.samples_per_s = 0.0;
+                stats.push(s);
+            }
+            (learner.state(), stats)
+        })
+    };
+    let one = run(1);
+    for threads in [2, 4] {
+        assert_eq!(run(threads), one, "{threads} threads");
+    }
+}

@@ -42,9 +42,14 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2).
+    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2), or
+    /// `ppo` alone: the PPO update and policy forward of the config's network
+    /// (`experiments/perf/bench_ppo_torch.py` is its PyTorch side).
     #[arg(long)]
     only: Option<String>,
+    /// Seconds per case of `--only ppo`.
+    #[arg(long, default_value_t = 3.0)]
+    seconds: f64,
     /// Instead: a soak run of this many minutes (2 env actor processes),
     /// logging memory every 10 s to memory.csv in --soak-dir.
     #[arg(long)]
@@ -127,6 +132,15 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         return soak(&base, min, &a.soak_dir, a.envs_per_actor);
     }
     let want = |v: &str| a.only.as_deref().is_none_or(|o| o.split(',').any(|x| x.trim() == v));
+    if a.only.as_deref().is_some_and(|o| o.split(',').any(|x| x.trim() == "ppo")) {
+        anyhow::ensure!(a.only.as_deref().map(str::trim) == Some("ppo"), "--only ppo runs alone (got --only {})", a.only.unwrap_or_default());
+        let rows = super::bench_ppo::run(&base.ppo, a.seconds)?;
+        println!("{}", super::bench_ppo::markdown(&rows));
+        if let Some(p) = &a.json {
+            colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&rows)?.as_bytes())?;
+        }
+        return Ok(());
+    }
     let mut rows = Vec::new();
     let m = a.envs_per_actor;
     let horizon = base.ppo.horizon;

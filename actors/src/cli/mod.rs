@@ -3,6 +3,7 @@
 
 mod actor;
 mod bench;
+mod bench_ppo;
 mod datagen;
 mod depth;
 mod eval;
