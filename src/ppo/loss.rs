@@ -134,6 +134,8 @@ fn ppo_rows(
     let eps = loss.clip_eps;
     let mut z = [0.0f32; 16];
     assert!(a <= z.len(), "at most 16 action dimensions");
+    // ½e^{−2 log σ_old} of the previous row's log σ_old (rows of one rollout share it).
+    let mut half_inv_var_old = [(f32::NAN, 0.0f32); 16];
     for r in 0..t {
         let g = start + r;
         let (yr, dyr) = (&y[r * w..(r + 1) * w], &mut dy[r * w..(r + 1) * w]);
@@ -168,8 +170,11 @@ fn ppo_rows(
             dyr[i] = d;
             // KL(π_θ ‖ π_old) = Σ log(σ_old/σ) + (σ² + (μ − μ_old)²)/(2σ_old²) − ½.
             let ls_old = rows.log_stds[g * a + i];
+            if half_inv_var_old[i].0.to_bits() != ls_old.to_bits() {
+                half_inv_var_old[i] = (ls_old, 0.5 * exp(-2.0 * ls_old));
+            }
             let dm = mu - rows.mus[g * a + i];
-            kl += ls_old - loss.log_std[i] + (loss.var[i] + dm * dm) * (0.5 * exp(-2.0 * ls_old)) - 0.5;
+            kl += ls_old - loss.log_std[i] + (loss.var[i] + dm * dm) * half_inv_var_old[i].1 - 0.5;
         }
         sums.kl += kl as f64;
         sums.bounds += bounds as f64;
