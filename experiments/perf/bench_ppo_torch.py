@@ -9,7 +9,8 @@ with the `actor_critic` network, `separate = false`, `d2rl = true`):
   initialised like `NetShape::init_params` (PyTorch `Linear` bound 1/sqrt(fan_in)
   uniform weights, zero biases, log_std 0);
 - loss per minibatch: clipped surrogate (eps 0.2) + 0.5 * critic_coef (4) * clipped
-  value loss + bounds_loss_coef (1e-4) * mean sum relu(|mu| - 1.1)^2 (entropy_coef 0);
+  value loss - entropy_coef (0) * entropy + bounds_loss_coef (1e-4) * mean sum
+  relu(|mu| - 1.1)^2 (`PpoConfig::default()`, which configs/quickstart.toml keeps);
 - grad-norm clip 1.0, `torch.optim.Adam(lr, eps=1e-8)`, rl_games' adaptive lr from the
   analytic KL of the minibatch.
 
@@ -27,7 +28,12 @@ the initial policy) is built once, outside the timing.
 Timing: 3 warm-up iterations, then iterations until `--seconds` have passed; the
 figure is `minibatch / median(iteration time)` samples/s (mean beside it).
 
-Run: python experiments/perf/bench_ppo_torch.py --threads 2 [--json OUT]
+Run: python experiments/perf/bench_ppo_torch.py --threads 2 [--seconds S] [--json OUT]
+(`experiments/perf/run.sh` runs it back to back with `colonav bench --only ppo` and
+summarises both). Needs only torch: run.sh's venv (`target/parity-venv`, CPU torch
+from download.pytorch.org/whl/cpu, else PyPI's), or any `pip install torch`.
+Prints a markdown table with the load average; `--json` writes the rows, the
+commit and the load average at start and end.
 """
 import argparse
 import json
@@ -35,7 +41,6 @@ import math
 import os
 import statistics
 import subprocess
-import sys
 import time
 
 import torch
@@ -45,6 +50,7 @@ OBS, ACT, HORIZON = 4, 3, 16
 HIDDEN = (128, 64)
 LR, KL_TARGET, MIN_LR, MAX_LR = 3e-4, 0.008, 1e-6, 1e-2
 GAMMA, LAMBDA, CLIP, CRITIC, BOUNDS, SOFT_BOUND, MAX_GRAD, OBS_CLIP = 0.99, 0.95, 0.2, 4.0, 1e-4, 1.1, 1.0, 5.0
+ENTROPY = 0.0  # `ppo.entropy_coef` (the default; the term stays in the graph like rl_games')
 MINIBATCHES = (1024, 4096, 16384, 65536)
 
 
@@ -164,7 +170,8 @@ class Learner:
         v_clipped = v_n + (v - v_n).clamp(-CLIP, CLIP)
         v_loss = torch.max((v - r_n) ** 2, (v_clipped - r_n) ** 2).mean()
         b_loss = ((mu.abs() - SOFT_BOUND).clamp_min(0) ** 2).sum(1).mean()
-        loss = pg_loss + 0.5 * CRITIC * v_loss + BOUNDS * b_loss
+        entropy = (log_std + 0.5 + 0.5 * math.log(2 * math.pi)).sum()
+        loss = pg_loss + 0.5 * CRITIC * v_loss - ENTROPY * entropy + BOUNDS * b_loss
         self.opt.zero_grad(set_to_none=True)
         loss.backward()
         grad_norm = torch.nn.utils.clip_grad_norm_(model.parameters(), MAX_GRAD)
@@ -186,20 +193,24 @@ class Learner:
                     clip_frac=clip_frac, grad_norm=float(grad_norm), ev=float(ev))
 
 
-def loadavg():
-    return list(os.getloadavg())
-
-
-def uptime():
+def commit():
     try:
-        return subprocess.run(["uptime"], capture_output=True, text=True).stdout.strip()
+        return subprocess.run(["git", "rev-parse", "--short=12", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+    except Exception:
+        return "unknown"
+
+
+def load_average():
+    try:
+        return " ".join(open("/proc/loadavg").read().split()[:3])
     except OSError:
-        return "load average: " + ", ".join(f"{x:.2f}" for x in loadavg())
+        return "?"
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (also OMP/MKL)")
+    ap.add_argument("--threads", type=int, default=2, help="torch.set_num_threads (set OMP/MKL_NUM_THREADS alike)")
     ap.add_argument("--seconds", type=float, default=3.0, help="measurement time per minibatch size")
     ap.add_argument("--minibatch", type=int, nargs="*", default=list(MINIBATCHES))
     ap.add_argument("--json", help="write the rows as JSON here")
@@ -210,7 +221,11 @@ def main():
     except RuntimeError:
         pass
     torch.manual_seed(0)
-    print(f"# PyTorch {torch.__version__}, {torch.get_num_threads()} threads; {uptime()}", file=sys.stderr)
+    start_load = load_average()
+    print(f"load average: {start_load}  torch {torch.__version__}  threads {torch.get_num_threads()}")
+    print()
+    print("| bench | rows | threads | samples/s (median) | samples/s (mean) | iterations | load avg 1/5/15 |")
+    print("|---|---|---|---|---|---|---|")
     rows = []
     for mb in args.minibatch:
         learner = Learner(mb // HORIZON)
@@ -223,15 +238,23 @@ def main():
             learner.update(buf)
             times.append(time.perf_counter() - t0)
         med, mean = statistics.median(times), statistics.fmean(times)
+        load = load_average()
         row = dict(side="pytorch", bench="ppo_update", minibatch=mb, threads=torch.get_num_threads(),
                    samples_per_s=mb / med, samples_per_s_mean=mb / mean, iterations=len(times),
-                   median_s=med, loadavg=loadavg(), torch=torch.__version__)
+                   median_s=med, load_average=load)
         rows.append(row)
-        print(json.dumps(row), flush=True)
+        print(f"| ppo_update | {mb} | {row['threads']} | {mb / med:.0f} | {mb / mean:.0f} | {len(times)} | "
+              f"{load.replace(' ', ' / ')} |", flush=True)
+    print()
+    print(f"load average: {load_average()}")
     if args.json:
         tmp = args.json + ".tmp"
         with open(tmp, "w") as f:
-            json.dump(rows, f, indent=1)
+            json.dump({"commit": commit(), "load_average_start": start_load, "load_average_end": load_average(),
+                       "threads": args.threads, "torch": torch.__version__,
+                       "network": {"obs_dim": OBS, "act_dim": ACT, "hidden": list(HIDDEN), "d2rl": True,
+                                   "activation": "elu"},
+                       "rows": rows}, f, indent=1)
         os.replace(tmp, args.json)
 
 

@@ -169,22 +169,22 @@ fn portable_gemm(m: usize, n: usize, k: usize, a: Strided<'_>, b: &[f32], ldb: u
     }
 }
 
-/// Expands `$call::<MR, NV>` for the runtime `(mr, nv)`, `mr ∈ 1..=6`, `nv ∈ 1..=$max_nv`.
+/// Expands `$f::<MR, NV>($arg)` for the runtime `(mr, nv)`, `mr ∈ 1..=6`, `nv` one of the listed.
 #[cfg(target_arch = "x86_64")]
 macro_rules! dispatch_block {
-    ($mr:expr, $nv:expr, $f:ident, ($($arg:expr),*), [$($nvs:literal),*]) => {
+    ($mr:expr, $nv:expr, $f:ident, $arg:expr, [$($nvs:literal),*]) => {
         match $mr {
-            6 => dispatch_block!(@nv 6, $nv, $f, ($($arg),*), [$($nvs),*]),
-            5 => dispatch_block!(@nv 5, $nv, $f, ($($arg),*), [$($nvs),*]),
-            4 => dispatch_block!(@nv 4, $nv, $f, ($($arg),*), [$($nvs),*]),
-            3 => dispatch_block!(@nv 3, $nv, $f, ($($arg),*), [$($nvs),*]),
-            2 => dispatch_block!(@nv 2, $nv, $f, ($($arg),*), [$($nvs),*]),
-            _ => dispatch_block!(@nv 1, $nv, $f, ($($arg),*), [$($nvs),*]),
+            6 => dispatch_block!(@nv 6, $nv, $f, $arg, [$($nvs),*]),
+            5 => dispatch_block!(@nv 5, $nv, $f, $arg, [$($nvs),*]),
+            4 => dispatch_block!(@nv 4, $nv, $f, $arg, [$($nvs),*]),
+            3 => dispatch_block!(@nv 3, $nv, $f, $arg, [$($nvs),*]),
+            2 => dispatch_block!(@nv 2, $nv, $f, $arg, [$($nvs),*]),
+            _ => dispatch_block!(@nv 1, $nv, $f, $arg, [$($nvs),*]),
         }
     };
-    (@nv $mr:literal, $nv:expr, $f:ident, ($($arg:expr),*), [$($nvs:literal),*]) => {
+    (@nv $mr:literal, $nv:expr, $f:ident, $arg:expr, [$($nvs:literal),*]) => {
         match $nv {
-            $($nvs => $f::<$mr, $nvs>($($arg),*),)*
+            $($nvs => $f::<$mr, $nvs>($arg),)*
             _ => unreachable!(),
         }
     };
@@ -238,7 +238,7 @@ mod avx512 {
                         kind,
                         bias: bias_j,
                     };
-                    dispatch_block!(mr, nv, block, (&args), [1, 2, 3, 4]);
+                    dispatch_block!(mr, nv, block, &args, [1, 2, 3, 4]);
                 }
                 i0 += mr;
             }
@@ -366,7 +366,7 @@ mod avx2 {
                         kind,
                         bias: bias_j,
                     };
-                    dispatch_block!(mr, nv, block, (&args), [1, 2]);
+                    dispatch_block!(mr, nv, block, &args, [1, 2]);
                 }
                 i0 += mr;
             }

@@ -493,7 +493,7 @@ impl PpoLearner {
     /// Data-independent terms (entropy) enter once.
     fn step(&mut self, mb: &Minibatch, cfg: &PpoConfig, bc: Option<(&BcRows, f32)>) -> (UpdateStats, f32) {
         let shape = &self.state.shape;
-        let (m, o, a) = (mb.len, shape.obs_dim, shape.act_dim);
+        let (m, o) = (mb.len, shape.obs_dim);
         let ls = shape.log_std_offset();
         let isa = self.isa;
         let net = Net::with_backward(isa, shape, &self.state.params);

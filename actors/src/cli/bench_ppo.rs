@@ -44,15 +44,8 @@ pub struct PpoRow {
     pub iterations: usize,
     /// Median iteration time, s.
     pub median_s: f64,
-    /// `/proc/loadavg` (1, 5, 15 min) after the case.
-    pub loadavg: [f64; 3],
-}
-
-/// The load average (1, 5, 15 min), zeros if unreadable.
-pub fn loadavg() -> [f64; 3] {
-    let text = std::fs::read_to_string("/proc/loadavg").unwrap_or_default();
-    let mut it = text.split_whitespace().map(|v| v.parse().unwrap_or(0.0));
-    [it.next().unwrap_or(0.0), it.next().unwrap_or(0.0), it.next().unwrap_or(0.0)]
+    /// The 1/5/15-minute load average after the case.
+    pub load_average: String,
 }
 
 fn time(bench: &'static str, rows: usize, seconds: f64, mut f: impl FnMut()) -> PpoRow {
@@ -79,11 +72,11 @@ fn time(bench: &'static str, rows: usize, seconds: f64, mut f: impl FnMut()) -> 
         samples_per_s_mean: rows as f64 / mean,
         iterations: n,
         median_s: median,
-        loadavg: loadavg(),
+        load_average: crate::cli::load_average(),
     }
 }
 
-/// Runs both benchmarks for the network of `base` (module docs), printing one JSON line per case.
+/// Runs both benchmarks for the network of `base` (module docs), printing one JSON line per case to stderr.
 pub fn run(base: &PpoConfig, seconds: f64) -> anyhow::Result<Vec<PpoRow>> {
     const OBS: usize = colonav::nav::OBS_DIM;
     const ACT: usize = colonav::train::ACT_DIM;
@@ -118,8 +111,14 @@ pub fn markdown(rows: &[PpoRow]) -> String {
     let mut s = String::from("| bench | rows | threads | samples/s (median) | samples/s (mean) | iterations | load avg 1/5/15 |\n|---|---|---|---|---|---|---|\n");
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.0} | {:.0} | {} | {:.2} / {:.2} / {:.2} |\n",
-            r.bench, r.minibatch, r.threads, r.samples_per_s, r.samples_per_s_mean, r.iterations, r.loadavg[0], r.loadavg[1], r.loadavg[2]
+            "| {} | {} | {} | {:.0} | {:.0} | {} | {} |\n",
+            r.bench,
+            r.minibatch,
+            r.threads,
+            r.samples_per_s,
+            r.samples_per_s_mean,
+            r.iterations,
+            r.load_average.replace(' ', " / ")
         ));
     }
     s
