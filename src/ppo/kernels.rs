@@ -470,7 +470,12 @@ pub(crate) fn exp(x: f32) -> f32 {
     } else {
         x
     };
-    let n = (xc * LOG2E).round_ties_even();
+    // n = round_ties_even(x·log₂e) by the 1.5·2²³ shift (|x·log₂e| < 2²²: the addition
+    // rounds to an integer, ties to even); the shifted value's low bits are n itself,
+    // so 2ⁿ is built with integer ops only (a saturating `as i32` does not vectorise).
+    const SHIFT: f32 = 12_582_912.0;
+    let j = (xc * LOG2E + SHIFT).min(SHIFT + 127.0);
+    let n = j - SHIFT;
     let r = n.mul_add(-LN2_HI, xc);
     let r = n.mul_add(-LN2_LO, r);
     let mut p = 1.987_569_1e-4f32;
@@ -480,8 +485,9 @@ pub(crate) fn exp(x: f32) -> f32 {
     p = p.mul_add(r, 1.666_666_5e-1);
     p = p.mul_add(r, 5.000_000_1e-1);
     let y = p.mul_add(r * r, r) + 1.0;
-    // n ∈ [−126, 127] (NaN → 0), so the biased exponent is a normal one.
-    let scale = f32::from_bits(((n as i32 + 127) as u32) << 23);
+    // n ∈ [−126, 127], so n + 127 ∈ [1, 254] is a normal biased exponent; the bits of
+    // j are those of 1.5·2²³ plus n, whose high bits the shift by 23 drops.
+    let scale = f32::from_bits(j.to_bits().wrapping_add(127) << 23);
     y * scale
 }
 

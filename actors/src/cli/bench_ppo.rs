@@ -91,7 +91,7 @@ pub fn run(base: &PpoConfig, seconds: f64) -> anyhow::Result<Vec<PpoRow>> {
         eprintln!("{}", serde_json::to_string(&row)?);
         rows.push(row);
     }
-    let learner = PpoLearner::new(&PpoConfig { horizon: 16, ..base.clone() }, OBS, ACT, 16, 0)?;
+    let learner = PpoLearner::new(&PpoConfig { horizon: 16, minibatch_size: 256, ..base.clone() }, OBS, ACT, 16, 0)?;
     for n in ACT_ROWS {
         let mut policy = learner.policy();
         let mut rng = ChaCha8Rng::seed_from_u64(2);
