@@ -6,23 +6,23 @@
 //! Units: positions, lengths and radii in mm, times in s, jerk in mm/s³;
 //! `D_geo`, `S_nav`, rates and progress are dimensionless.
 //!
-//! # `S_nav`: the literal formula and the default variant
+//! # `S_nav`: the literal formula (the headline) and our variant
 //!
-//! Literal: `S_nav = 1 − (0.6·N_col/N_step + 0.4·D_p/L_c)`, `D_p` the robot's
-//! path length, `L_c` the centerline length. Any run that traverses the colon
-//! has `D_p ≥ L_c`, so the literal score is **≤ 0.6** for every successful
-//! run, which contradicts the paper's reported 0.94 ± 0.03. The path term can
-//! only reach such values as a measure of *excess* path, which is how the text
-//! reads ("trajectory optimality"). Variant [`SnavPath::Excess`] (default):
-//! `S_nav = 1 − (0.6·N_col/N_step + 0.4·e)`,
+//! Literal, the paper's printed formula and the headline of every table:
+//! `S_nav = 1 − (0.6·N_col/N_step + 0.4·D_p/L_c)`, `D_p` the robot's path
+//! length, `L_c` the centerline length ([`EpisodeMetrics::s_nav_literal`]).
+//! It assumes episodes that cover a part of the colon: a run that traverses
+//! it has `D_p ≈ L_c` and scores at most ≈ 0.6, one that stops early scores
+//! higher on the path term (`configs/paper.toml` states the episode protocol
+//! the paper's values imply). Ours, labelled as such where shown: the excess
+//! path [`SnavPath::Excess`], `S_nav = 1 − (0.6·N_col/N_step + 0.4·e)`,
 //! `e = clamp((D_p − ΔS)/ΔS, 0, 1)`, where `ΔS = max_i s_i − s_1` is the
-//! centerline distance actually covered (so a run that stops early is judged
-//! on the part it drove, and a run without progress, `ΔS ≤ 1e-6 mm`, gets the
-//! worst `e = 1`). For a complete traversal (`ΔS = L_c`), `e = (D_p − L_c)/L_c`
-//! and literal = variant − 0.4 exactly: both rank such runs identically.
-//! Both values are always reported ([`EpisodeMetrics::s_nav_literal`],
-//! [`EpisodeMetrics::s_nav_excess`]); [`EvalConfig::s_nav_path`] picks the
-//! headline [`EpisodeMetrics::s_nav`].
+//! centerline distance actually covered (a run without progress,
+//! `ΔS ≤ 1e-6 mm`, gets the worst `e = 1`). For a complete traversal
+//! (`ΔS = L_c`), `e = (D_p − L_c)/L_c` and literal = variant − 0.4 exactly:
+//! both rank such runs identically. Both values are always reported
+//! ([`EpisodeMetrics::s_nav_excess`]); [`EvalConfig::s_nav_path`] picks
+//! what [`EpisodeMetrics::s_nav`] holds.
 //!
 //! # `N_col`
 //!
@@ -261,6 +261,7 @@ pub struct EpisodeMetrics {
     /// `N_step`.
     pub steps: usize,
     /// Episode duration `t_N − t_1`, s.
+    #[serde(deserialize_with = "nan_from_null")]
     pub duration_s: f64,
     /// Reached the end of the colon.
     pub success: bool,
@@ -270,10 +271,13 @@ pub struct EpisodeMetrics {
     #[serde(default)]
     pub d_geo_true: Option<f64>,
     /// Headline `S_nav` by [`EvalConfig::s_nav_path`].
+    #[serde(deserialize_with = "nan_from_null")]
     pub s_nav: f64,
     /// `S_nav` as printed in the paper.
+    #[serde(deserialize_with = "nan_from_null")]
     pub s_nav_literal: f64,
     /// `S_nav` with the excess-path term.
+    #[serde(deserialize_with = "nan_from_null")]
     pub s_nav_excess: f64,
     /// Jerk index `J`, mm/s³ (`None` with fewer than 4 steps).
     pub jerk_mm_s3: Option<f64>,
@@ -282,10 +286,13 @@ pub struct EpisodeMetrics {
     /// Number of contact onsets.
     pub collision_events: usize,
     /// `D_p`, mm.
+    #[serde(deserialize_with = "nan_from_null")]
     pub path_length_mm: f64,
     /// `ΔS`, mm.
+    #[serde(deserialize_with = "nan_from_null")]
     pub centerline_covered_mm: f64,
     /// `max s / L_c`.
+    #[serde(deserialize_with = "nan_from_null")]
     pub progress: f64,
 }
 
@@ -321,6 +328,13 @@ pub fn episode_metrics(rec: &EpisodeRecord, cfg: &EvalConfig) -> EpisodeMetrics 
     }
 }
 
+/// Reads a JSON number, or `null` as NaN: JSON has no NaN, so serde_json
+/// writes a NaN `f64` (the summary of no values) as `null`; without this an
+/// evaluation file with such a summary could not be read back.
+fn nan_from_null<'de, D: serde::Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
+}
+
 /// Mean ± standard deviation of a metric over episodes. `std` is the
 /// population standard deviation `√(Σ(x − mean)²/n)` (numpy's default);
 /// `n` counts the finite values used (others are skipped); `mean = std = NaN`
@@ -328,8 +342,10 @@ pub fn episode_metrics(rec: &EpisodeRecord, cfg: &EvalConfig) -> EpisodeMetrics 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct MetricSummary {
     /// Mean.
+    #[serde(deserialize_with = "nan_from_null")]
     pub mean: f64,
     /// Population standard deviation.
+    #[serde(deserialize_with = "nan_from_null")]
     pub std: f64,
     /// Number of values.
     pub n: usize,
@@ -396,7 +412,7 @@ impl std::fmt::Display for EvalSummary {
         writeln!(f, "episodes            {}", self.episodes)?;
         writeln!(f, "success rate        {}", self.success_rate)?;
         writeln!(f, "D_geo (↓)           {}   (of the ground-truth-depth target: {})", self.d_geo, self.d_geo_true)?;
-        writeln!(f, "S_nav (↑)           {}   (literal paper formula: {})", self.s_nav, self.s_nav_literal)?;
+        writeln!(f, "S_nav (↑)           {}   (paper's formula; ours, excess path: {})", self.s_nav_literal, self.s_nav_excess)?;
         writeln!(f, "J (↓, mm/s³)        {}", self.jerk_mm_s3)?;
         writeln!(f, "collision steps     {}", self.collision_steps)?;
         writeln!(f, "path length (mm)    {}", self.path_length_mm)?;
@@ -425,6 +441,17 @@ pub fn summarize(m: &[EpisodeMetrics]) -> EvalSummary {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_nan_summary_written_as_null_reads_back_as_nan() {
+        let s = MetricSummary::missing();
+        let json = serde_json::to_string(&s).unwrap();
+        assert_eq!(json, r#"{"mean":null,"std":null,"n":0}"#);
+        let back: MetricSummary = serde_json::from_str(&json).unwrap();
+        assert!(back.mean.is_nan() && back.std.is_nan() && back.n == 0);
+        let finite: MetricSummary = serde_json::from_str(r#"{"mean":1.5,"std":0.25,"n":2}"#).unwrap();
+        assert_eq!(finite, MetricSummary { mean: 1.5, std: 0.25, n: 2 });
+    }
+
     use super::*;
 
     /// A step at time `t` with the tip at `p` on a straight centerline along

@@ -31,6 +31,7 @@ mod normalizer;
 mod policy;
 mod reduce;
 mod synthetic;
+mod warm_start;
 
 #[cfg(test)]
 mod reference;
@@ -50,3 +51,4 @@ pub use network::{HALF_LN_2PI, NetShape, ParamSpec, gaussian_entropy, gaussian_k
 pub use normalizer::{INITIAL_COUNT, NORM_EPS, RunningMeanStd};
 pub use synthetic::synthetic_rollout;
 pub use policy::{ActOut, Policy, PolicyWeights, WEIGHTS_FORMAT_VERSION, WEIGHTS_MAGIC};
+pub use warm_start::{ShapeMismatch, warm_start};

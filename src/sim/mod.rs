@@ -4,10 +4,12 @@ pub mod camera;
 pub mod centerline;
 pub mod colon;
 pub mod env;
+pub mod family;
 pub mod import;
 pub mod preview;
 pub mod mesh;
 pub mod robot;
+pub mod suite;
 pub mod texture;
 pub mod world;
 

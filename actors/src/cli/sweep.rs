@@ -26,14 +26,17 @@ use anyhow::{Context, bail};
 use clap::Args;
 use colonav::baselines::expert::Expert;
 use colonav::checkpoint::{Checkpoint, CheckpointDir, write_atomic};
-use colonav::config::{ColonModelName, ExperimentConfig};
-use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary};
+use colonav::config::{ExperimentConfig, Override, overrides};
+use colonav::eval::{EpisodeRecord, EvalSummary, MetricSummary, summarize};
 use colonav::nav::DepthSource;
 use colonav::ppo::Policy;
 use colonav::reward::RewardConfig;
 use colonav::sim::colon::ColonModel;
+use colonav::sim::suite::{suite, suite_colon};
 use colonav::train::{EvalRun, IterationStats, SyncTrainer, evaluate_controller, evaluate_policy};
 use serde::{Deserialize, Serialize};
+
+use super::colon::{ColonSpec, MeshOptions, colon_config};
 
 /// Arguments of `colonav sweep`.
 #[derive(Debug, Args)]
@@ -49,6 +52,11 @@ pub struct SweepArgs {
     /// List the runs and their state, train nothing.
     #[arg(long)]
     list: bool,
+    // Overrides of every cell's config, applied after the variant's own
+    // (a changed config reruns a finished cell; `seed` and `name` belong to
+    // the sweep).
+    #[command(flatten)]
+    sets: super::SetArgs,
 }
 
 /// Which trainer runs a cell. Cells run side by side with `--jobs`; within a
@@ -85,11 +93,26 @@ pub struct EvalSpec {
     pub seed: u64,
     /// Episodes whose trajectories are kept for plots, 0–episodes.
     pub trajectories: usize,
+    /// Colons of the procedural evaluation suite (`colonav::sim::suite`), 0–1000;
+    /// 0: no suite. Evaluated as one more model, `suite`: every colon's episodes
+    /// pooled, trajectories of the hardest (last) colon.
+    pub suite: usize,
+    /// Seed of the suite's colons.
+    pub suite_seed: u64,
+    /// Episodes per suite colon (default: `episodes`), 1–100000.
+    pub suite_episodes: Option<usize>,
 }
 
 impl Default for EvalSpec {
     fn default() -> Self {
-        Self { models: vec!["c1".into()], episodes: 10, seed: 1000, trajectories: 1 }
+        Self { models: vec!["c1".into()], episodes: 10, seed: 1000, trajectories: 1, suite: 0, suite_seed: 0, suite_episodes: None }
+    }
+}
+
+impl EvalSpec {
+    /// Episodes per suite colon.
+    pub fn episodes_per_suite_colon(&self) -> usize {
+        self.suite_episodes.unwrap_or(self.episodes)
     }
 }
 
@@ -168,8 +191,25 @@ impl SweepFile {
         if s.eval.trajectories > s.eval.episodes {
             return Err(fail("eval.trajectories", format!("= {} exceeds eval.episodes = {}", s.eval.trajectories, s.eval.episodes)));
         }
+        let mut labels = std::collections::BTreeSet::new();
         for (i, m) in s.eval.models.iter().enumerate() {
-            m.parse::<ColonModelName>().map_err(|e| fail(&format!("eval.models[{i}]"), e))?;
+            let spec: ColonSpec = m.parse().map_err(|e| fail(&format!("eval.models[{i}]"), e))?;
+            let label = match &spec {
+                ColonSpec::Builtin(n) => n.as_str().to_string(),
+                ColonSpec::Config(p) | ColonSpec::Mesh(p) => p.file_stem().map_or(String::new(), |s| s.to_string_lossy().to_ascii_lowercase()),
+            };
+            if !labels.insert(label.clone()) {
+                return Err(fail(&format!("eval.models[{i}]"), format!("`{m}` has the same name `{label}` as another model")));
+            }
+        }
+        if s.eval.suite > 1000 {
+            return Err(fail("eval.suite", format!("= {} is outside [0, 1000]", s.eval.suite)));
+        }
+        if let Some(k) = s.eval.suite_episodes.filter(|k| !(1..=100_000).contains(k)) {
+            return Err(fail("eval.suite_episodes", format!("= {k} is outside [1, 100000]")));
+        }
+        if s.eval.suite > 0 && s.eval.trajectories > s.eval.episodes_per_suite_colon() {
+            return Err(fail("eval.trajectories", format!("= {} exceeds eval.suite_episodes = {}", s.eval.trajectories, s.eval.episodes_per_suite_colon())));
         }
         let mut names = std::collections::BTreeSet::new();
         for (i, v) in s.variants.iter().enumerate() {
@@ -190,11 +230,20 @@ impl SweepFile {
     }
 }
 
-/// Deep merge: tables merge key by key, other values replace.
+/// Deep merge: tables merge key by key, other values replace; a key that is
+/// an alternative spelling of another (`ppo.num_minibatches` for
+/// `ppo.minibatch_size`, `colon.mesh` for `colon.model`) replaces it.
 fn merge(into: &mut toml::Table, from: &toml::Table) {
+    for (key, _) in overrides::leaves(from) {
+        overrides::drop_alternatives(into, &key, &colonav::config::OVERRIDE_RULES);
+    }
+    deep_merge(into, from);
+}
+
+fn deep_merge(into: &mut toml::Table, from: &toml::Table) {
     for (k, v) in from {
         match (into.get_mut(k), v) {
-            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => deep_merge(a, b),
             _ => {
                 into.insert(k.clone(), v.clone());
             }
@@ -211,8 +260,10 @@ struct Run {
     dir: PathBuf,
 }
 
-/// The resolved config of `variant` with `seed`.
-fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize, seed: u64) -> anyhow::Result<ExperimentConfig> {
+/// The resolved config of `variant` with `seed`: the preset (or base), the
+/// variant's `overrides`, its reward stage and step budget, the seed and
+/// name, then the command line's `--set`s.
+fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize, seed: u64, sets: &[Override]) -> anyhow::Result<ExperimentConfig> {
     let dir = sweep_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
     let file = dir.join(variant.config.as_ref().unwrap_or(&sweep.base));
     let text = std::fs::read_to_string(&file).with_context(|| {
@@ -222,26 +273,55 @@ fn resolve(sweep: &SweepFile, sweep_path: &Path, variant: &Variant, index: usize
     if let Some(o) = &variant.overrides {
         merge(&mut table, o);
     }
+    let mut put = |key: &str, v: toml::Value| {
+        overrides::set(&mut table, key, v, &colonav::config::OVERRIDE_RULES).map_err(|(f, m)| anyhow::anyhow!("{}: field `{f}`: {m}", file.display()))
+    };
+    if let Some(k) = variant.reward_stage {
+        let st = RewardConfig::ablation_stage(k);
+        for (key, on) in [("use_dis", st.use_dis), ("use_dir", st.use_dir), ("use_succ", st.use_succ), ("use_penalty", st.use_penalty), ("use_step", st.use_step)] {
+            put(&format!("reward.{key}"), on.into())?;
+        }
+    }
+    if let Some(t) = variant.total_steps.or(sweep.total_steps) {
+        put("train.total_steps", toml::Value::Integer(t as i64))?;
+    }
+    put("seed", toml::Value::Integer(seed as i64))?;
+    put("name", format!("{}-{}-s{seed}", sweep.name, variant.name).into())?;
     let merged = toml::to_string(&table).expect("a TOML table serialises");
-    let mut cfg = ExperimentConfig::from_toml_str(&merged, &file)
+    let mut cfg = ExperimentConfig::from_toml_str_with(&merged, &file, sets)
         .with_context(|| format!("{}: variant `{}` (config and overrides)", sweep_path.display(), variant.name))?;
     let cfg_dir = std::path::absolute(file.parent().unwrap_or(Path::new("."))).unwrap_or_default();
     cfg.colon.resolve_paths(&cfg_dir);
     cfg.nav.resolve_paths(&cfg_dir);
-    if let Some(k) = variant.reward_stage {
-        let st = RewardConfig::ablation_stage(k);
-        let r = &mut cfg.reward;
-        (r.use_dis, r.use_dir, r.use_succ, r.use_penalty, r.use_step) = (st.use_dis, st.use_dir, st.use_succ, st.use_penalty, st.use_step);
-    }
-    if let Some(t) = variant.total_steps.or(sweep.total_steps) {
-        cfg.train.total_steps = t;
-    }
-    cfg.seed = seed;
-    cfg.name = format!("{}-{}-s{seed}", sweep.name, variant.name);
-    cfg.validate().map_err(|(field, msg)| {
-        anyhow::anyhow!("{}: variant `{}`: field `{field}`: {msg}", sweep_path.display(), variant.name)
-    })?;
     Ok(cfg)
+}
+
+/// The `--set`s of a sweep, refusing the keys the sweep itself sets per cell.
+fn sweep_sets(sets: &[Override]) -> anyhow::Result<&[Override]> {
+    if let Some(o) = sets.iter().find(|o| o.key == "seed" || o.key == "name") {
+        bail!("--set {}: the sweep sets `{}` of every cell (use the sweep file's `seeds` and `name`)", o.text, o.key);
+    }
+    Ok(sets)
+}
+
+/// The evaluation colons of a sweep: their file-name labels and specs
+/// (config and mesh paths relative to the sweep file).
+fn eval_models(sweep: &SweepFile, sweep_path: &Path) -> Vec<(String, ColonSpec)> {
+    let dir = sweep_path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    sweep
+        .eval
+        .models
+        .iter()
+        .filter_map(|m| m.parse::<ColonSpec>().ok())
+        .map(|spec| {
+            let spec = super::colon::relative_to(spec, dir);
+            let label = match &spec {
+                ColonSpec::Builtin(n) => n.as_str().to_string(),
+                ColonSpec::Config(p) | ColonSpec::Mesh(p) => p.file_stem().map_or(String::new(), |s| s.to_string_lossy().to_ascii_lowercase()),
+            };
+            (label, spec)
+        })
+        .collect()
 }
 
 /// What `eval-<model>.json` holds.
@@ -255,6 +335,9 @@ pub struct EvalFile {
     pub episodes: Vec<colonav::eval::EpisodeMetrics>,
     /// Tip positions (mm) of the first episodes.
     pub trajectories: Vec<Vec<[f32; 3]>>,
+    /// For the suite: each colon's name and summary (the pooled summary is `summary`).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub colons: Vec<(String, EvalSummary)>,
 }
 
 /// What `done.json` holds: the run finished training and every evaluation.
@@ -320,7 +403,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         }
         let seeds: &[u64] = if v.method == Method::Expert { &sweep.seeds[..1] } else { &sweep.seeds };
         for &seed in seeds {
-            let cfg = resolve(&sweep, &a.file, v, i, seed)?;
+            let cfg = resolve(&sweep, &a.file, v, i, seed, sweep_sets(&a.sets.set)?)?;
             let dir = out.join("runs").join(&v.name).join(format!("seed-{seed}"));
             runs.push(Run { variant: v.clone(), seed, cfg, dir });
         }
@@ -331,10 +414,29 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         for r in &runs {
             println!("  {:<24} seed {:<6} {}", r.variant.name, r.seed, if is_done(r) { "done" } else { "to do" });
         }
+        // The evaluation colons: length, tightest bend, range of the mean radius.
+        let describe = |name: &str, m: &ColonModel| {
+            let l = m.length();
+            let (lo, hi) = (0..=200).map(|i| m.local_radius(l * i as f32 / 200.0)).fold((f32::INFINITY, 0.0f32), |(a, b), r| (a.min(r), b.max(r)));
+            println!("  {name:<14} L_c {l:>5.0} mm  tightest bend {:>5.0} mm  mean radius {lo:.1}-{hi:.1} mm  {:?}", m.centerline.min_curvature_radius(), m.texture.preset());
+        };
+        println!("training colon c0, then the evaluation colons ({} episodes each from seed {}):", sweep.eval.episodes, sweep.eval.seed);
+        describe("c0", &ColonModel::builtin(colonav::config::ColonModelName::C0));
+        for (name, spec) in eval_models(&sweep, &a.file) {
+            let colon = colon_config(&spec, &MeshOptions::default(), None)?;
+            describe(&name, &ColonModel::from_config(&colon, Path::new(""))?);
+        }
+        if sweep.eval.suite > 0 {
+            println!("evaluation suite (seed {}, {} episodes per colon):", sweep.eval.suite_seed, sweep.eval.episodes_per_suite_colon());
+            for spec in suite(sweep.eval.suite_seed, sweep.eval.suite) {
+                describe(&spec.name, &ColonModel::procedural(&spec)?);
+            }
+        }
         return Ok(());
     }
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
-    write_centerlines(&out, &sweep.eval.models)?;
+    let models = eval_models(&sweep, &a.file);
+    write_centerlines(&out, &models, &sweep.eval)?;
 
     let next = AtomicUsize::new(0);
     let failed = AtomicBool::new(false);
@@ -350,7 +452,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
                     }
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(r) = pending.get(i) else { break };
-                    match run_cell(&sweep, r) {
+                    match run_cell(&sweep, &models, r) {
                         Ok(()) => {
                             let _g = results_lock.lock().expect("results lock");
                             if let Err(e) = write_results(&out, &runs) {
@@ -383,7 +485,7 @@ fn is_done(r: &Run) -> bool {
 }
 
 /// Trains (unless the expert) and evaluates one run, then writes `done.json`.
-fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
+fn run_cell(sweep: &SweepFile, models: &[(String, ColonSpec)], r: &Run) -> anyhow::Result<()> {
     std::fs::create_dir_all(&r.dir).with_context(|| format!("cannot create {}", r.dir.display()))?;
     let toml = r.cfg.to_toml_string();
     write_atomic(&r.dir.join("config.toml"), toml.as_bytes())?;
@@ -399,10 +501,9 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
     };
     let t_eval = Instant::now();
     let mut policy = policy;
-    for m in &sweep.eval.models {
-        let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
+    for (m, spec) in models {
         let mut cfg = r.cfg.clone();
-        cfg.colon.set_builtin(name);
+        cfg.colon = colon_config(spec, &MeshOptions::default(), Some(&r.cfg.colon))?;
         let (e, k) = (&sweep.eval, sweep.eval.trajectories);
         let run: EvalRun = match &mut policy {
             Some(p) => evaluate_policy(&cfg, p, e.episodes, e.seed, k)?,
@@ -412,16 +513,17 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
             }
         };
         let file = EvalFile {
-            model: m.to_ascii_lowercase(),
+            model: m.clone(),
             summary: run.summary,
             episodes: run.metrics,
             trajectories: run.records.iter().map(trajectory).collect(),
+            colons: Vec::new(),
         };
-        write_atomic(&r.dir.join(format!("eval-{}.json", file.model)), serde_json::to_string(&file)?.as_bytes())?;
-        eprintln!(
-            "{} seed {} on {}: success {:.2} D_geo {} S_nav {} J {}",
-            r.variant.name, r.seed, file.model, file.summary.success_rate.mean, file.summary.d_geo, file.summary.s_nav, file.summary.jerk_mm_s3
-        );
+        write_eval(r, &file)?;
+    }
+    if sweep.eval.suite > 0 {
+        let file = evaluate_suite(&sweep.eval, r, policy.as_mut())?;
+        write_eval(r, &file)?;
     }
     let done = DoneFile {
         variant: r.variant.name.clone(),
@@ -440,12 +542,51 @@ fn run_cell(sweep: &SweepFile, r: &Run) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Writes `eval-<model>.json` of a run and prints its headline.
+fn write_eval(r: &Run, file: &EvalFile) -> anyhow::Result<()> {
+    write_atomic(&r.dir.join(format!("eval-{}.json", file.model)), serde_json::to_string(file)?.as_bytes())?;
+    eprintln!(
+        "{} seed {} on {}: success {:.2} D_geo {} S_nav (paper) {} J {}",
+        r.variant.name, r.seed, file.model, file.summary.success_rate.mean, file.summary.d_geo, file.summary.s_nav_literal, file.summary.jerk_mm_s3
+    );
+    Ok(())
+}
+
+/// The run's policy (or the expert, when `policy` is `None`) on every colon of
+/// the evaluation suite, `suite_episodes` episodes each from the evaluation
+/// seed; the summary pools all of them, `colons` holds each colon's.
+fn evaluate_suite(spec: &EvalSpec, r: &Run, mut policy: Option<&mut Policy>) -> anyhow::Result<EvalFile> {
+    let (mut metrics, mut colons, mut trajectories) = (Vec::new(), Vec::new(), Vec::new());
+    for (k, colon) in suite(spec.suite_seed, spec.suite).into_iter().enumerate() {
+        let mut cfg = r.cfg.clone();
+        cfg.colon.model = None;
+        cfg.colon.mesh = None;
+        cfg.colon.procedural = Some(colon.clone());
+        let keep = if k + 1 == spec.suite { spec.trajectories } else { 0 };
+        let episodes = spec.episodes_per_suite_colon();
+        let run: EvalRun = match policy.as_deref_mut() {
+            Some(p) => evaluate_policy(&cfg, p, episodes, spec.seed, keep)?,
+            None => {
+                let mut expert = Expert::new(&cfg.baseline.expert, &cfg.robot, spec.seed);
+                evaluate_controller(&cfg, &mut expert, episodes, spec.seed, keep)?
+            }
+        };
+        trajectories.extend(run.records.iter().map(trajectory));
+        colons.push((colon.name, run.summary));
+        metrics.extend(run.metrics);
+    }
+    Ok(EvalFile { model: SUITE_MODEL.into(), summary: summarize(&metrics), episodes: metrics, trajectories, colons })
+}
+
+/// The evaluation-model name of the procedural suite in results and plots.
+pub const SUITE_MODEL: &str = "suite";
+
 fn trajectory(rec: &EpisodeRecord) -> Vec<[f32; 3]> {
     rec.steps.iter().map(|s| s.tip_mm.to_array()).collect()
 }
 
 /// Header of a run's `metrics.csv`.
-const METRICS_HEADER: &str = "update,env_steps,episodes,mean_return,success_rate,progress,mean_length,mean_reward,kl,lambda,episode_cost,bc_loss,wall_s";
+const METRICS_HEADER: &str = "update,env_steps,episodes,mean_return,success_rate,progress,mean_length,mean_reward,kl,lambda,episode_cost,bc_loss,wall_s,lr,entropy,v_loss,explained_variance,clip_frac";
 
 /// Trains one run with the synchronous trainer to `train.total_steps`, resuming
 /// from its newest checkpoint; returns the final policy, env steps, updates and
@@ -515,9 +656,10 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
         };
         let w = &it.window;
         rows.push(format!(
-            "{},{},{},{:.4},{:.4},{:.4},{:.1},{:.5},{:.5},{:.4},{:.4},{:.5},{:.2}",
+            "{},{},{},{:.4},{:.4},{:.4},{:.1},{:.5},{:.5},{:.4},{:.4},{:.5},{:.2},{:.3e},{:.4},{:.5},{:.4},{:.4}",
             it.updates, it.env_steps, it.episodes, w.mean_return, w.success_rate, w.mean_progress, w.mean_length,
-            it.rollout.mean_reward, it.update.kl, lambda, cost, bc, wall_before + started.elapsed().as_secs_f64()
+            it.rollout.mean_reward, it.update.kl, lambda, cost, bc, wall_before + started.elapsed().as_secs_f64(),
+            it.update.lr, it.update.entropy, it.update.v_loss, it.update.explained_variance, it.update.clip_frac
         ));
         if it.updates.is_multiple_of(cfg.train.checkpoint_every) {
             save(&trainer, &rows, wall_before + started.elapsed().as_secs_f64())?;
@@ -529,24 +671,32 @@ fn train_sync(r: &Run, commit: &str) -> anyhow::Result<(Policy, u64, u64, f64)> 
     Ok((policy, trainer.counters().env_steps, trainer.updates(), wall_before))
 }
 
-/// `centerlines/<model>.csv`: `x,y,z` of every centerline station (for trajectory plots).
-fn write_centerlines(out: &Path, models: &[String]) -> anyhow::Result<()> {
+/// `centerlines/<model>.csv`: `x,y,z` of every centerline station (for
+/// trajectory plots); `suite.csv` is the suite's hardest (last) colon.
+fn write_centerlines(out: &Path, models: &[(String, ColonSpec)], spec: &EvalSpec) -> anyhow::Result<()> {
     let dir = out.join("centerlines");
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    for m in models {
-        let name: ColonModelName = m.parse().map_err(|e: String| anyhow::anyhow!(e))?;
-        let model = ColonModel::builtin(name);
+    let mut built = Vec::new();
+    for (m, s) in models {
+        let colon = colon_config(s, &MeshOptions::default(), None)?;
+        built.push((m.clone(), ColonModel::from_config(&colon, Path::new(""))?));
+    }
+    if spec.suite > 0 {
+        let hardest = suite_colon(spec.suite_seed, spec.suite - 1, spec.suite);
+        built.push((SUITE_MODEL.into(), ColonModel::procedural(&hardest)?));
+    }
+    for (m, model) in built {
         let mut text = String::from("x,y,z\n");
         for f in model.centerline.frames() {
             text.push_str(&format!("{:.3},{:.3},{:.3}\n", f.pos.x, f.pos.y, f.pos.z));
         }
-        write_atomic(&dir.join(format!("{}.csv", m.to_ascii_lowercase())), text.as_bytes())?;
+        write_atomic(&dir.join(format!("{m}.csv")), text.as_bytes())?;
     }
     Ok(())
 }
 
 /// Header of `results.csv`.
-pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,d_geo_true,d_geo_true_std,commit";
+pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,d_geo_true,d_geo_true_std,commit,s_nav_literal_std,s_nav_excess,s_nav_excess_std";
 
 /// `results.csv`: one row per finished cell (run × evaluation model), in sweep order.
 fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
@@ -566,7 +716,7 @@ fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
             let e: EvalFile = serde_json::from_str(&std::fs::read_to_string(&p)?).with_context(|| format!("{}: corrupt", p.display()))?;
             let m = &e.summary;
             text.push_str(&format!(
-                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
+                "{},{},{},{},{},{},{},{},{:.1},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}\n",
                 done.variant,
                 done.label.replace(',', ";"),
                 serde_json::to_value(done.method)?.as_str().unwrap_or("ppo"),
@@ -592,7 +742,10 @@ fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
                 f(&m.path_length_mm),
                 f(&m.d_geo_true),
                 s(&m.d_geo_true),
-                done.commit
+                done.commit,
+                s(&m.s_nav_literal),
+                f(&m.s_nav_excess),
+                s(&m.s_nav_excess),
             ));
         }
     }
@@ -624,8 +777,69 @@ fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, 
 }
 
 #[cfg(test)]
+#[path = "../../../tests/mutate/mod.rs"]
+mod mutate;
+
+#[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Hostile sweep files (issue 15): mutated copies of `experiments/*.toml`
+    /// — structure-aware, token and byte edits, fixed seed, a fixed number
+    /// of cases (2,000, or `COLONAV_FUZZ_CASES`) — end in an error naming the
+    /// sweep file or the preset it points to, never a panic.
+    #[test]
+    fn fuzz_sweep_files() {
+        use rand::SeedableRng;
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+        let exp = root.join("experiments");
+        let seeds: Vec<Vec<u8>> = ["baselines.toml", "reward_ablation.toml", "smoothness.toml", "learned_depth.toml"]
+            .iter()
+            .map(|f| std::fs::read(exp.join(f)).unwrap())
+            .collect();
+        let max_cases = std::env::var("COLONAV_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(2_000usize);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(81);
+        // Next to the real ones, so relative `base` / `config` paths resolve.
+        let file = exp.join(format!(".fuzz-{}.toml", std::process::id()));
+        let parse = |p: &Path| -> anyhow::Result<()> {
+            let s = SweepFile::load(p)?;
+            for (i, v) in s.variants.iter().enumerate() {
+                for &seed in &s.seeds {
+                    resolve(&s, p, v, i, seed, &[])?;
+                }
+            }
+            Ok(())
+        };
+        let (mut cases, mut rejected, mut failures) = (0usize, 0usize, Vec::new());
+        let t0 = std::time::Instant::now();
+        for s in &seeds {
+            std::fs::write(&file, s).unwrap();
+            parse(&file).expect("the shipped sweep files are valid");
+        }
+        let kinds = [mutate::Mutation::Toml, mutate::Mutation::Text, mutate::Mutation::Bytes];
+        while cases < max_cases {
+            let bytes = kinds[cases % 3].apply(&mut rng, &seeds[cases % seeds.len()]);
+            std::fs::write(&file, &bytes).unwrap();
+            cases += 1;
+            match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| parse(&file))) {
+                Err(_) => failures.push(format!("panic on {}", String::from_utf8_lossy(&bytes))),
+                Ok(Err(e)) => {
+                    rejected += 1;
+                    let msg = format!("{e:#}");
+                    if !msg.contains(".fuzz-") && !msg.contains("configs/") {
+                        failures.push(format!("error names no file: {msg}"));
+                    }
+                }
+                Ok(Ok(())) => {}
+            }
+            if failures.len() >= 3 {
+                break;
+            }
+        }
+        let _ = std::fs::remove_file(&file);
+        eprintln!("fuzz sweep files: {cases} cases in {:.1} s ({rejected} rejected)", t0.elapsed().as_secs_f64());
+        assert!(failures.is_empty(), "{}", failures.join("\n"));
+    }
 
     fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
         let p = dir.join(name);
@@ -637,28 +851,62 @@ mod tests {
     fn variants_resolve_presets_stages_and_overrides_and_errors_name_the_field() {
         let dir = std::env::temp_dir().join(format!("colonav-sweep-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        write(&dir, "base.toml", "name = \"b\"\n[reward]\nhorizon_steps = 77\n");
+        write(&dir, "base.toml", "name = \"b\"\n[reward]\nhorizon_steps = 77\n[ppo]\nminibatch_size = 64\n");
         let sweep = write(
             &dir,
             "s.toml",
             "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [3]\ntotal_steps = 512\n\
              [[variant]]\nname = \"stage2\"\nreward_stage = 2\n\
-             [[variant]]\nname = \"ov\"\ntotal_steps = 2048\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n",
+             [[variant]]\nname = \"ov\"\ntotal_steps = 2048\noverrides = { ppo = { horizon = 32 }, reward = { w_dir = 0.5 } }\n\
+             [[variant]]\nname = \"nm\"\noverrides = { ppo = { num_minibatches = 2 } }\n",
         );
         let s = SweepFile::load(&sweep).unwrap();
-        let c = resolve(&s, &sweep, &s.variants[0], 0, 3).unwrap();
+        let c = resolve(&s, &sweep, &s.variants[0], 0, 3, &[]).unwrap();
         assert!(c.reward.use_dis && c.reward.use_dir && !c.reward.use_succ && !c.reward.use_step && !c.reward.use_penalty);
         assert_eq!((c.seed, c.train.total_steps, c.reward.horizon_steps), (3, 512, 77));
-        let c = resolve(&s, &sweep, &s.variants[1], 1, 3).unwrap();
+        let c = resolve(&s, &sweep, &s.variants[1], 1, 3, &[]).unwrap();
         assert_eq!((c.ppo.horizon, c.reward.w_dir, c.reward.horizon_steps, c.train.total_steps), (32, 0.5, 77, 2048));
+        // An override in the other spelling replaces the preset's minibatch size.
+        let c = resolve(&s, &sweep, &s.variants[2], 2, 3, &[]).unwrap();
+        assert_eq!(c.ppo.minibatch_size, 128);
+        // `--set` applies after the variant's own settings, and wins.
+        let sets: Vec<Override> = ["ppo.gamma=0.97", "train.total_steps=4096", "reward.use_succ=true"].iter().map(|x| x.parse().unwrap()).collect();
+        let c = resolve(&s, &sweep, &s.variants[0], 0, 3, &sets).unwrap();
+        assert_eq!((c.ppo.gamma, c.train.total_steps, c.reward.use_succ, c.reward.use_step), (0.97, 4096, true, false));
+        let bad: Vec<Override> = vec!["ppo.gamma=7".parse().unwrap()];
+        let e = format!("{:#}", resolve(&s, &sweep, &s.variants[0], 0, 3, &bad).unwrap_err());
+        assert!(e.contains("ppo.gamma") && e.contains("--set ppo.gamma=7") && !e.contains('\n'), "{e}");
+        let e = sweep_sets(&["seed=2".parse().unwrap()]).unwrap_err().to_string();
+        assert!(e.contains("seeds"), "{e}");
 
         let bad = write(&dir, "bad.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\nreward_stage = 9\n");
         let e = SweepFile::load(&bad).unwrap_err().to_string();
         assert!(e.contains("bad.toml") && e.contains("variant[0].reward_stage"), "{e}");
         let bad = write(&dir, "bad2.toml", "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"x\"\noverrides = { ppo = { gamma = 2.0 } }\n");
         let s = SweepFile::load(&bad).unwrap();
-        let e = format!("{:#}", resolve(&s, &bad, &s.variants[0], 0, 1).unwrap_err());
+        let e = format!("{:#}", resolve(&s, &bad, &s.variants[0], 0, 1, &[]).unwrap_err());
         assert!(e.contains("ppo.gamma") && e.contains("variant `x`"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn eval_models_take_every_colon_form_relative_to_the_sweep_file() {
+        let dir = std::env::temp_dir().join(format!("colonav-sweep-models-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let head = "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\n[[variant]]\nname = \"a\"\n";
+        let file = write(&dir, "s.toml", &format!("{head}[eval]\nmodels = [\"C2\", \"colons/bent.toml\", \"meshes/wall.ply\"]\n"));
+        let s = SweepFile::load(&file).unwrap();
+        let m = eval_models(&s, &file);
+        let labels: Vec<&str> = m.iter().map(|(l, _)| l.as_str()).collect();
+        assert_eq!(labels, ["c2", "bent", "wall"]);
+        assert_eq!(m[1].1, ColonSpec::Config(dir.join("colons/bent.toml")));
+        assert_eq!(m[2].1, ColonSpec::Mesh(dir.join("meshes/wall.ply")));
+        let bad = write(&dir, "bad.toml", &format!("{head}[eval]\nmodels = [\"c1\", \"wall.obj\", \"x/wall.stl\"]\n"));
+        let e = SweepFile::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("eval.models[2]") && e.contains("same name `wall`"), "{e}");
+        let bad = write(&dir, "bad2.toml", &format!("{head}[eval]\nmodels = [\"c9\"]\n"));
+        let e = SweepFile::load(&bad).unwrap_err().to_string();
+        assert!(e.contains("eval.models[0]") && e.contains("c0, c1, c2"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 
@@ -695,14 +943,20 @@ mod tests {
             &dir,
             "s.toml",
             "name = \"t\"\nbase = \"base.toml\"\nout = \"o\"\nseeds = [1]\ntotal_steps = 64\n\
-             [eval]\nmodels = [\"c1\"]\nepisodes = 1\n\
+             [eval]\nmodels = [\"c1\"]\nepisodes = 1\nsuite = 2\nsuite_seed = 5\n\
              [[variant]]\nname = \"a\"\nreward_stage = 2\n[[variant]]\nname = \"e\"\nmethod = \"expert\"\n",
         );
-        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false };
+        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false, sets: Default::default() };
         run(args()).unwrap();
         let results = dir.join("o/results.csv");
         let first = std::fs::read_to_string(&results).unwrap();
-        assert_eq!(first.lines().count(), 3, "{first}");
+        // Two runs × (C1 + the suite), the header.
+        assert_eq!(first.lines().count(), 5, "{first}");
+        let suite: EvalFile = serde_json::from_str(&std::fs::read_to_string(dir.join("o/runs/a/seed-1/eval-suite.json")).unwrap()).unwrap();
+        let names: Vec<&str> = suite.colons.iter().map(|c| c.0.as_str()).collect();
+        assert_eq!(names, ["suite-5-0", "suite-5-1"], "one summary per suite colon");
+        assert_eq!((suite.episodes.len(), suite.trajectories.len()), (2, 1), "episodes pooled; trajectories of the last colon");
+        assert!(dir.join("o/centerlines/suite.csv").exists());
         // Everything done: nothing is rerun, the file is the same.
         run(args()).unwrap();
         assert_eq!(std::fs::read_to_string(&results).unwrap(), first);
@@ -731,8 +985,8 @@ mod tests {
         // The report of the sweep: tables and every plot, the 3-D trajectories included.
         super::super::report::run(super::super::report::ReportArgs { dir: dir.join("o"), font: None }).unwrap();
         let md = std::fs::read_to_string(dir.join("o/report.md")).unwrap();
-        assert!(md.contains("## Evaluation on C1") && md.contains("| a |"), "{md}");
-        for plot in ["bars_c1", "trajectories_c1", "trajectories3d_c1", "learning_success"] {
+        assert!(md.contains("## Evaluation on C1") && md.contains("## Evaluation on SUITE") && md.contains("| a |"), "{md}");
+        for plot in ["bars_c1", "trajectories_c1", "trajectories3d_c1", "bars_suite", "learning_success"] {
             let len = std::fs::metadata(dir.join(format!("o/plots/{plot}.png"))).map(|m| m.len()).unwrap_or(0);
             assert!(len > 1000, "{plot}.png: {len} bytes");
         }
