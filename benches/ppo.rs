@@ -4,14 +4,15 @@
 //! Each measured iteration is one `PpoLearner::update` with `mini_epochs = 1` and
 //! `minibatch = batch`: one gradient step over the whole batch plus the per-update
 //! work (normalisers, GAE, shuffle and gather, diagnostics). Throughput is reported in
-//! samples (transitions) per second. `colonav bench CONFIG --only ppo` times the same
+//! samples (transitions) per second, for burn's autodiff (`burn/…`, `GradientPath::Burn`)
+//! and the hand-written gradients (`colonav/…`). `colonav bench CONFIG --only ppo` times the same
 //! (and prints JSON); `experiments/perf/bench_ppo_torch.py` is the PyTorch side.
 //!
 //! Run: `RAYON_NUM_THREADS=2 cargo bench -p colonav --bench ppo`.
 
 use std::time::Duration;
 
-use colonav::ppo::{ActOut, PpoConfig, PpoLearner, synthetic_rollout};
+use colonav::ppo::{ActOut, GradientPath, PpoConfig, PpoLearner, synthetic_rollout};
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -25,12 +26,15 @@ fn bench_update(c: &mut Criterion) {
     group.sample_size(10).warm_up_time(Duration::from_secs(1)).measurement_time(Duration::from_secs(3));
     for &mb in &[1024usize, 4096, 16384, 65536] {
         let cfg = PpoConfig { horizon: HORIZON, minibatch_size: mb, mini_epochs: 1, ..PpoConfig::default() };
-        let mut learner = PpoLearner::new(&cfg, OBS, ACT, mb / HORIZON, 0).unwrap();
-        let buf = synthetic_rollout(&learner, 1);
-        group.throughput(Throughput::Elements(mb as u64));
-        group.bench_with_input(BenchmarkId::new("minibatch", mb), &mb, |b, _| {
-            b.iter(|| learner.update(&buf).unwrap());
-        });
+        for (side, path) in [("burn", GradientPath::Burn), ("colonav", GradientPath::HandWritten)] {
+            let mut learner = PpoLearner::new(&cfg, OBS, ACT, mb / HORIZON, 0).unwrap();
+            learner.set_gradient_path(path);
+            let buf = synthetic_rollout(&learner, 1);
+            group.throughput(Throughput::Elements(mb as u64));
+            group.bench_with_input(BenchmarkId::new(format!("{side}/minibatch"), mb), &mb, |b, _| {
+                b.iter(|| learner.update(&buf).unwrap());
+            });
+        }
     }
     group.finish();
 }

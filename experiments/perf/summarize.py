@@ -1,6 +1,6 @@
 """Tables of an `experiments/perf/run.sh` output directory: median over rounds
-(min–max beside it) of every figure, the colonav / PyTorch ratio per row, and
-the load average each file recorded.
+(min–max beside it) of every figure, the colonav / PyTorch (and burn / PyTorch)
+ratio per row, and the load average each file recorded.
 
   python3 experiments/perf/summarize.py experiments/perf/results/<commit>
 """
@@ -69,25 +69,34 @@ def main():
             for r in d["rows"]:
                 print(f"| {r['implementation']} ({r['kernels']}) | {head} | {r['batch']} | {r['frames_per_s']:,.0f} | {d.get('load_average_end', '?')} |")
         print()
-    # 3. PPO: the update (forward, loss, backward, clip, Adam, plus the per-update work).
-    po, pt, ppo_loads = {}, {}, []
-    for pattern, into in (("ppo_colonav_*.json", po), ("ppo_torch_*.json", pt)):
+    # 3. PPO: the update (forward, loss, backward, clip, Adam, plus the per-update work),
+    # per side: burn's autodiff, colonav's hand-written gradients, PyTorch.
+    ppo, ppo_loads = {}, []
+    for pattern in ("ppo_colonav_*.json", "ppo_torch_*.json"):
         for f in sorted(out.glob(pattern)):
             d = load(f)
-            ppo_loads.append(f"{f.stem} {d.get('load_average_end', '?')}")
+            ppo_loads.append(f"{f.stem} {d.get('load_average_start', '?')} → {d.get('load_average_end', '?')}")
             for r in d.get("rows", []):
                 if r.get("bench", "ppo_update") == "ppo_update":
-                    into.setdefault(r["minibatch"], []).append(r["samples_per_s"])
-    if po and pt:
+                    side = {"rust": "colonav"}.get(r.get("side"), r.get("side", "colonav"))
+                    ppo.setdefault(side, {}).setdefault(r["minibatch"], []).append(r["samples_per_s"])
+    if ppo.get("pytorch") and (ppo.get("colonav") or ppo.get("burn")):
+        pt = ppo["pytorch"]
         print("## PPO update ([128, 64] D2RL, one gradient step per minibatch), samples/s (median of rounds, min–max)")
         print()
-        print("| minibatch | PyTorch | colonav | ratio |")
-        print("|---|---|---|---|")
-        for mb in sorted(set(po) & set(pt)):
-            a, b = statistics.median(po[mb]), statistics.median(pt[mb])
-            print(f"| {mb:,} | {spread(pt[mb])} | {spread(po[mb])} | {a / b:.2f}× |")
+        print("| minibatch | PyTorch | burn | burn / PyTorch | colonav | colonav / PyTorch |")
+        print("|---|---|---|---|---|---|")
+        for mb in sorted(pt):
+            cells = []
+            for side in ("burn", "colonav"):
+                xs = ppo.get(side, {}).get(mb)
+                if xs:
+                    cells += [spread(xs), f"{statistics.median(xs) / statistics.median(pt[mb]):.2f}×"]
+                else:
+                    cells += ["–", "–"]
+            print(f"| {mb:,} | {spread(pt[mb])} | " + " | ".join(cells) + " |")
         print()
-        print(f"Load average (1, 5, 15 min) at the end of each file: {'; '.join(ppo_loads)}")
+        print(f"Load average (1, 5, 15 min) at the start → end of each file: {'; '.join(ppo_loads)}")
         print()
     # 4. End to end.
     e2e = out / "e2e.json"

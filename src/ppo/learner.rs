@@ -9,6 +9,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use super::adam::{Adam, clip_grad_norm};
+use super::burn_path::{BurnGradients, GradientPath};
 use super::config::{LrSchedule, PpoConfig};
 use super::error::PpoError;
 use super::gae::compute_gae;
@@ -181,13 +182,16 @@ pub struct ExtraStats {
 /// The PPO learner: parameters, Adam, normalisers, adaptive lr and shuffle RNG.
 ///
 /// Deterministic: given the seed and the same rollouts, every update is bitwise
-/// identical (parameters are initialised from a seeded ChaCha8, never from burn's RNG).
+/// identical, on any number of threads (parameters are initialised from a seeded
+/// ChaCha8; the default [`GradientPath::HandWritten`] sums gradients in a fixed order).
 #[derive(Debug)]
 pub struct PpoLearner {
     cfg: PpoConfig,
     n_envs: usize,
     state: LearnerState,
     isa: Isa,
+    /// `Some` when the gradients come from burn ([`GradientPath::Burn`]).
+    burn: Option<BurnGradients>,
     extra: ExtraStats,
 }
 
@@ -233,7 +237,7 @@ impl PpoLearner {
                 format!("[{}], [{}]", state.obs_rms.dim(), state.value_rms.dim()),
             ));
         }
-        Ok(Self { cfg: cfg.clone(), n_envs, state, isa: Isa::detect(), extra: ExtraStats::default() })
+        Ok(Self { cfg: cfg.clone(), n_envs, state, isa: Isa::detect(), burn: None, extra: ExtraStats::default() })
     }
 
     fn check(cfg: &PpoConfig, shape: &NetShape, n_envs: usize) -> Result<(), PpoError> {
@@ -253,6 +257,23 @@ impl PpoLearner {
             });
         }
         Ok(())
+    }
+
+    /// Chooses the implementation of the minibatch gradients (PPO update and BC
+    /// pre-training); the learner state, and so checkpoints, do not depend on it.
+    /// [`GradientPath::Burn`] is for benchmarks and tests: its sums follow burn's
+    /// and rayon's order, so its updates are not bitwise reproducible across thread
+    /// counts.
+    pub fn set_gradient_path(&mut self, path: GradientPath) {
+        self.burn = match path {
+            GradientPath::HandWritten => None,
+            GradientPath::Burn => Some(self.burn.take().unwrap_or_default()),
+        };
+    }
+
+    /// The implementation of the minibatch gradients ([`PpoLearner::set_gradient_path`]).
+    pub fn gradient_path(&self) -> GradientPath {
+        if self.burn.is_some() { GradientPath::Burn } else { GradientPath::HandWritten }
     }
 
     /// The configuration in use.
@@ -486,18 +507,12 @@ impl PpoLearner {
 
     /// One gradient step on one minibatch; returns its diagnostics.
     ///
-    /// The hand-written forward and backward pass ([`super::mlp`]) runs on tiles of
-    /// rows; the loss gradient of each row ([`super::loss`]) seeds its backward pass,
-    /// and the per-row gradients are summed over the minibatch in a fixed tree
-    /// ([`super::reduce`]), so the step is bitwise the same on any number of threads.
-    /// Data-independent terms (entropy) enter once.
+    /// 1. `∂L/∂θ` of the minibatch loss (`super::loss`'s equations) and its
+    ///    diagnostic sums, by [`ppo_gradient`] (or burn, [`GradientPath::Burn`]);
+    /// 2. plus `∂(β·L_BC)/∂θ` on the demonstration rows (HI-PPO);
+    /// 3. `g ← g·min(1, c/‖g‖)`, then Adam.
     fn step(&mut self, mb: &Minibatch, cfg: &PpoConfig, bc: Option<(&BcRows, f32)>) -> (UpdateStats, f32) {
-        let shape = &self.state.shape;
-        let (m, o) = (mb.len, shape.obs_dim);
-        let ls = shape.log_std_offset();
-        let isa = self.isa;
-        let net = Net::with_backward(isa, shape, &self.state.params);
-        let loss = PpoLoss::new(cfg, &self.state.params[ls..], m);
+        let (shape, params) = (&self.state.shape, &self.state.params[..]);
         let rows = PpoRows {
             actions: &mb.actions,
             log_probs: &mb.log_probs,
@@ -507,20 +522,19 @@ impl PpoLearner {
             mus: &mb.mus,
             log_stds: &mb.log_stds,
         };
-        let Partial { mut grads, sums } = sum_over_rows(m, self.state.params.len(), &|start, t, tape, p| {
-            let x = &mb.obs[start * o..(start + t) * o];
-            net.forward(x, t, tape);
-            ppo_tile(isa, &loss, &tape.y, &mut tape.dy, &rows, start, t, &mut p.grads[ls..], &mut p.sums);
-            net.backward(x, t, tape, &mut p.grads);
-        });
-        if cfg.entropy_coef > 0.0 {
-            // −c_e·H, H = Σ log σ + A·(½ + ½ ln 2π): ∂/∂ log σ_a = −c_e.
-            grads[ls..].iter_mut().for_each(|g| *g -= cfg.entropy_coef);
-        }
+        let m = mb.len;
+        let net = Net::with_backward(self.isa, shape, params);
+        let Partial { mut grads, sums } = match &self.burn {
+            None => ppo_gradient(&net, cfg, &mb.obs, &rows, m),
+            Some(b) => b.ppo(shape, params, cfg, &mb.obs, &rows, m),
+        };
         let mut bc_value = 0.0f32;
         if let Some((rows, coef)) = bc {
             // HI-PPO: β·mean Σ_a (μ_a(x̂_demo) − a*_a)², once per minibatch.
-            let bc = bc_gradient(&net, rows, coef);
+            let bc = match &self.burn {
+                None => bc_gradient(&net, rows, coef),
+                Some(b) => b.bc(shape, params, &rows.obs, &rows.actions, rows.len, coef),
+            };
             bc_value = bc.sums.bc as f32 / rows.len as f32;
             grads.iter_mut().zip(&bc.grads).for_each(|(g, b)| *g += b);
         }
@@ -580,8 +594,10 @@ impl PpoLearner {
             let (mut sum, mut count) = (0.0f64, 0usize);
             for chunk in inds.chunks(minibatch.max(1)) {
                 rows.gather(chunk, &x, actions, o, a);
-                let net = Net::with_backward(self.isa, &self.state.shape, &self.state.params);
-                let Partial { mut grads, sums } = bc_gradient(&net, &rows, 1.0);
+                let Partial { mut grads, sums } = match &self.burn {
+                    None => bc_gradient(&Net::with_backward(self.isa, &self.state.shape, &self.state.params), &rows, 1.0),
+                    Some(b) => b.bc(&self.state.shape, &self.state.params, &rows.obs, &rows.actions, rows.len, 1.0),
+                };
                 clip_grad_norm(&mut grads, self.cfg.max_grad_norm);
                 adam.step(&mut self.state.params, &grads, lr);
                 sum += sums.bc / rows.len as f64;
@@ -721,6 +737,32 @@ impl BcRows {
         let inds: Vec<usize> = (0..m).map(|_| rng.random_range(0..n)).collect();
         self.gather(&inds, x, actions, o, a);
     }
+}
+
+/// `∂L/∂θ` of the PPO minibatch loss
+/// `L = (1/m) Σ_rows [max(−Â·ρ, −Â·clip(ρ, 1±ε)) + ½c_v·ℓ_v + c_b·Σ_a relu(|μ_a| − 1.1)²] − c_e·H`
+/// (`super::loss`) at `net`'s parameters, on the `m` rows `obs: [m, obs_dim]` and `rows`,
+/// and its diagnostic sums, by the hand-written passes:
+/// 1. per tile of rows, [`Net::forward`] gives `y = [μ | v̂]`;
+/// 2. [`ppo_tile`] writes each row's `∂L/∂y` (and adds `∂L/∂ log σ`);
+/// 3. [`Net::backward`] adds the tile's `∂L/∂θ`;
+/// 4. tiles are summed in the fixed tree of [`sum_over_rows`] (bitwise the same on any
+///    number of threads); the data-independent `∂(−c_e H)/∂ log σ_a = −c_e` enters once.
+pub(crate) fn ppo_gradient(net: &Net<'_>, cfg: &PpoConfig, obs: &[f32], rows: &PpoRows<'_>, m: usize) -> Partial {
+    let (o, isa, params) = (net.obs_dim(), net.isa(), net.params());
+    let ls = params.len() - (net.out_dim() - 1);
+    let loss = PpoLoss::new(cfg, &params[ls..], m);
+    let mut total = sum_over_rows(m, params.len(), &|start, t, tape, p| {
+        let x = &obs[start * o..(start + t) * o];
+        net.forward(x, t, tape);
+        ppo_tile(isa, &loss, &tape.y, &mut tape.dy, rows, start, t, &mut p.grads[ls..], &mut p.sums);
+        net.backward(x, t, tape, &mut p.grads);
+    });
+    if cfg.entropy_coef > 0.0 {
+        // −c_e·H, H = Σ log σ + A·(½ + ½ ln 2π): ∂/∂ log σ_a = −c_e.
+        total.grads[ls..].iter_mut().for_each(|g| *g -= cfg.entropy_coef);
+    }
+    total
 }
 
 /// Gradient of `L_BC = (coef/n) Σ_rows Σ_a (μ_a(x̂) − a*_a)²` on the `n` demonstration

@@ -106,6 +106,11 @@ impl<'p> Net<'p> {
         self.obs_dim
     }
 
+    /// The bound parameter vector (`NetShape::param_specs` layout; `log σ` last).
+    pub(crate) fn params(&self) -> &'p [f32] {
+        self.params
+    }
+
     /// Number of parameters (the gradient vector's length).
     pub(crate) fn num_params(&self) -> usize {
         self.params.len()

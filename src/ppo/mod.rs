@@ -11,14 +11,16 @@
 //! summed over the minibatch in a fixed order on rayon's threads (`reduce`); the
 //! optimiser ([`Adam`]), normalisers, GAE and diagnostics are plain Rust over flat
 //! vectors. The learner state is trivially serialisable ([`crate::checkpoint`]) and
-//! bitwise reproducible, on any number of threads. (burn's autodiff of the same
-//! network is the reference the gradient tests compare with.)
+//! bitwise reproducible, on any number of threads. burn's autodiff of the same
+//! network (`burn_path`) is the reference the gradient tests compare with, and a
+//! learner can run on it instead ([`GradientPath::Burn`], for benchmarks).
 
 #![warn(missing_docs)]
 
 mod adam;
 pub mod codec;
 mod buffer;
+mod burn_path;
 mod config;
 mod error;
 mod gae;
@@ -40,6 +42,7 @@ pub(crate) mod tests;
 
 pub use adam::{ADAM_BETA1, ADAM_BETA2, ADAM_EPS, Adam, clip_grad_norm};
 pub use buffer::RolloutBuffer;
+pub use burn_path::GradientPath;
 pub use config::{Activation, LrSchedule, PpoConfig};
 pub use error::PpoError;
 pub use gae::compute_gae;

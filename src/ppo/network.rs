@@ -17,7 +17,6 @@
 //! with zero biases, and `log σ = init_log_std`, all drawn from a seeded ChaCha
 //! generator so runs are bitwise reproducible.
 
-#[cfg(test)]
 use burn::tensor::{Device, Tensor, TensorData, activation};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
@@ -136,9 +135,8 @@ impl NetShape {
 }
 
 /// Builds the parameter tensors from the flat vector on `device` (as constants;
-/// the gradient tests mark them `require_grad`). burn is the reference
+/// [`super::burn_path`] marks them `require_grad`). burn is the reference
 /// implementation of the network: [`super::mlp`] computes the same by hand.
-#[cfg(test)]
 pub(crate) fn param_tensors(shape: &NetShape, flat: &[f32], device: &Device) -> Vec<Tensor<2>> {
     shape
         .param_specs()
@@ -151,8 +149,7 @@ pub(crate) fn param_tensors(shape: &NetShape, flat: &[f32], device: &Device) -> 
 /// (so `x − r = min(x, 0)`), which equals `x` for `x > 0` and `exp(x) − 1` otherwise,
 /// using only branch-free ops: burn's `activation::elu` (`mask_where`) and `clamp`
 /// (`mask_fill`) are branchy scalar loops on the flex backend, forward and backward,
-/// and were the largest cost of the update.
-#[cfg(test)]
+/// and were the largest cost of the burn update.
 fn apply_activation(a: Activation, x: Tensor<2>) -> Tensor<2> {
     match a {
         Activation::Elu => {
@@ -168,7 +165,6 @@ fn apply_activation(a: Activation, x: Tensor<2>) -> Tensor<2> {
 /// returning the head output `[batch, act_dim + 1]` = `[μ | v̂]`, in burn (the
 /// reference of [`super::mlp::Net::forward`]).
 /// `params` are the tensors of [`param_tensors`] in [`NetShape::param_specs`] order.
-#[cfg(test)]
 pub(crate) fn forward(shape: &NetShape, params: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
     let n_hidden = shape.hidden.len();
     let mut z = x.clone();

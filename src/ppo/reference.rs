@@ -1,18 +1,23 @@
-//! Test-only reference: the PPO and BC minibatch losses written in burn tensors and
-//! differentiated by burn's autodiff (the learner's implementation before the
-//! hand-written backward pass), against which `mlp` + `loss` + `reduce` are checked.
+//! Tests of the hand-written gradients (`mlp` + `loss` + `reduce`) against the
+//! reference: the same losses in burn tensors, differentiated by burn's autodiff
+//! (`burn_path`, the learner's implementation before the hand-written one).
+//!
+//! Tolerance: every gradient element within `2·10⁻⁴·max_j |g_j| + 10⁻³·|g_i|` of
+//! burn's (f32 sums in another order, `exp` within 2 ulp of burn's), every
+//! diagnostic sum within `10⁻⁴` per row, relative.
 
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use super::burn_path::{BurnGradients, GRAD_CHUNK};
 use super::config::{Activation, PpoConfig};
 use super::kernels::Isa;
-use super::learner::SOFT_BOUND;
-use super::loss::{LossSums, PpoLoss, PpoRows, bc_tile, ppo_tile};
+use super::learner::ppo_gradient;
+use super::loss::{LossSums, PpoRows, bc_tile};
 use super::mlp::Net;
-use super::network::{HALF_LN_2PI, NetShape, forward, param_tensors};
-use super::reduce::{Partial, sum_over_rows};
+use super::network::{NetShape, forward, param_tensors};
+use super::reduce::{Partial, leaf_rows, sum_over_rows};
 
 /// A synthetic minibatch with every branch of the loss exercised.
 struct Batch {
@@ -70,69 +75,46 @@ fn hand_forward(shape: &NetShape, params: &[f32], obs: &[f32], m: usize) -> Vec<
     y
 }
 
-/// burn's gradient of the PPO minibatch loss (incl. entropy) and its value.
-fn burn_ppo(shape: &NetShape, params: &[f32], cfg: &PpoConfig, b: &Batch) -> (Vec<f32>, f32) {
-    let (m, o, a) = (b.m, shape.obs_dim, shape.act_dim);
-    let constants = Device::flex();
-    let device = constants.clone().autodiff();
-    let specs = shape.param_specs();
-    let p: Vec<Tensor<2>> = param_tensors(shape, params, &device).into_iter().map(|t| t.require_grad()).collect();
-    let log_std = p[specs.len() - 1].clone();
-    let rows = |v: &[f32], w: usize| Tensor::<2>::from_data(TensorData::new(v.to_vec(), [m, w]), &constants);
-    let out = forward(shape, &p, rows(&b.obs, o));
-    let mu = out.clone().narrow(1, 0, a);
-    let newvalue = out.narrow(1, a, 1);
-    let z = (rows(&b.actions, a) - mu.clone()) * log_std.clone().neg().exp();
-    let newlogprob =
-        z.square().sum_dim(1).mul_scalar(-0.5) - log_std.clone().sum_dim(1).add_scalar(a as f32 * HALF_LN_2PI);
-    let ratio = (newlogprob - rows(&b.log_probs, 1)).exp();
-    let nadv = rows(&b.neg_advantages, 1);
-    let pg = (nadv.clone() * ratio.clone()).max_pair(nadv * ratio.clamp(1.0 - cfg.clip_eps, 1.0 + cfg.clip_eps));
-    let pg_loss = pg.mean();
-    let (ret, val) = (rows(&b.returns, 1), rows(&b.values, 1));
-    let unclipped = (newvalue.clone() - ret.clone()).square();
-    let v_clipped = val.clone() + (newvalue - val).clamp(-cfg.clip_eps, cfg.clip_eps);
-    let v_loss = unclipped.max_pair((v_clipped - ret).square()).mean();
-    let entropy = log_std.clone().sum().add_scalar(a as f32 * (0.5 + HALF_LN_2PI));
-    let b_loss = (mu.abs() - SOFT_BOUND).clamp_min(0.0).square().sum().mul_scalar(1.0 / m as f32);
-    let loss = pg_loss + v_loss.mul_scalar(0.5 * cfg.critic_coef) - entropy.mul_scalar(cfg.entropy_coef)
-        + b_loss.mul_scalar(cfg.bounds_loss_coef);
-    let value = loss.clone().into_scalar::<f32>();
-    (flat_grads(&p, &specs, &loss.backward(), params.len()), value)
-}
-
-fn flat_grads(p: &[Tensor<2>], specs: &[super::network::ParamSpec], grads: &burn::tensor::Gradients, n: usize) -> Vec<f32> {
-    let mut flat = vec![0.0f32; n];
-    for (t, s) in p.iter().zip(specs) {
-        if let Some(g) = t.grad(grads) {
-            flat[s.range()].copy_from_slice(g.into_data().as_slice::<f32>().unwrap());
+impl Batch {
+    fn rows(&self) -> PpoRows<'_> {
+        PpoRows {
+            actions: &self.actions,
+            log_probs: &self.log_probs,
+            neg_advantages: &self.neg_advantages,
+            returns: &self.returns,
+            values: &self.values,
+            mus: &self.mus,
+            log_stds: &self.log_stds,
         }
     }
-    flat
+}
+
+/// burn's gradient of the PPO minibatch loss (incl. entropy) and its diagnostic sums.
+fn burn_ppo(shape: &NetShape, params: &[f32], cfg: &PpoConfig, b: &Batch) -> Partial {
+    BurnGradients::default().ppo(shape, params, cfg, &b.obs, &b.rows(), b.m)
 }
 
 /// The hand-written gradient of the same loss (the learner's `step` without the optimiser).
-fn hand_ppo(isa: Isa, shape: &NetShape, params: &[f32], cfg: &PpoConfig, b: &Batch) -> (Vec<f32>, LossSums) {
-    let (o, ls) = (shape.obs_dim, shape.log_std_offset());
-    let net = Net::with_backward(isa, shape, params);
-    let loss = PpoLoss::new(cfg, &params[ls..], b.m);
-    let rows = PpoRows {
-        actions: &b.actions,
-        log_probs: &b.log_probs,
-        neg_advantages: &b.neg_advantages,
-        returns: &b.returns,
-        values: &b.values,
-        mus: &b.mus,
-        log_stds: &b.log_stds,
-    };
-    let Partial { mut grads, sums } = sum_over_rows(b.m, params.len(), &|s, t, tape, p| {
-        let x = &b.obs[s * o..(s + t) * o];
-        net.forward(x, t, tape);
-        ppo_tile(isa, &loss, &tape.y, &mut tape.dy, &rows, s, t, &mut p.grads[ls..], &mut p.sums);
-        net.backward(x, t, tape, &mut p.grads);
-    });
-    grads[ls..].iter_mut().for_each(|g| *g -= cfg.entropy_coef);
-    (grads, sums)
+fn hand_ppo(isa: Isa, shape: &NetShape, params: &[f32], cfg: &PpoConfig, b: &Batch) -> Partial {
+    ppo_gradient(&Net::with_backward(isa, shape, params), cfg, &b.obs, &b.rows(), b.m)
+}
+
+/// `|hand − burn| ≤ 1e-4·(1 + |burn|)` for every diagnostic sum (per row: the sums
+/// grow with `m`), and the clipped-row counts within one row (a ratio within float
+/// noise of `1 ± ε`).
+fn assert_sums_close(hand: &LossSums, burn: &LossSums, m: usize, what: &str) {
+    let mf = m as f64;
+    for (name, h, r) in [
+        ("pg", hand.pg, burn.pg),
+        ("v", hand.v, burn.v),
+        ("bounds", hand.bounds, burn.bounds),
+        ("kl", hand.kl, burn.kl),
+        ("approx_kl", hand.approx_kl, burn.approx_kl),
+        ("bc", hand.bc, burn.bc),
+    ] {
+        assert!(((h - r) / mf).abs() <= 1e-4 * (1.0 + (r / mf).abs()), "{what}: sums.{name} = {h}, burn {r}");
+    }
+    assert!((hand.clipped - burn.clipped).abs() <= 1.0, "{what}: clipped rows {} vs burn {}", hand.clipped, burn.clipped);
 }
 
 fn assert_close(hand: &[f32], burn: &[f32], what: &str) {
@@ -155,7 +137,12 @@ fn shapes() -> Vec<NetShape> {
 
 #[test]
 fn hand_written_ppo_gradient_matches_burn_autodiff() {
-    let cfg = PpoConfig { entropy_coef: 0.01, bounds_loss_coef: 0.5, ..PpoConfig::default() };
+    // Every term on (clipped value loss, entropy, a strong bounds loss), then the
+    // unclipped value loss without entropy.
+    let cfgs = [
+        PpoConfig { entropy_coef: 0.01, bounds_loss_coef: 0.5, ..PpoConfig::default() },
+        PpoConfig { clip_value: false, entropy_coef: 0.0, bounds_loss_coef: 0.5, ..PpoConfig::default() },
+    ];
     for (k, shape) in shapes().into_iter().enumerate() {
         let mut params = shape.init_params(0.2, &mut ChaCha8Rng::seed_from_u64(k as u64));
         // Non-zero biases and a large head so that |μ| > 1.1 (bounds loss) occurs.
@@ -165,20 +152,20 @@ fn hand_written_ppo_gradient_matches_burn_autodiff() {
                 params[s.range()].iter_mut().for_each(|b| *b = rng.random_range(-0.5..0.5));
             }
         }
-        for &m in &[1usize, 37, 300] {
+        // 2500 rows: burn in two chunks, the hand-written sum over several leaves.
+        let sizes: &[usize] = if k == 0 { &[1, 37, 300, 2500] } else { &[1, 37, 300] };
+        assert!(2500 > GRAD_CHUNK && 2500 > leaf_rows(2500));
+        for &m in sizes {
             let b = Batch::new(&shape, &params, m, 7 + m as u64);
-            let (want, value) = burn_ppo(&shape, &params, &cfg, &b);
-            for isa in Isa::available() {
-                let (got, sums) = hand_ppo(isa, &shape, &params, &cfg, &b);
-                assert_close(&got, &want, &format!("{shape:?} m={m} {isa:?}"));
-                // The loss value the diagnostics add up to.
-                let a = shape.act_dim as f64;
-                let ls: f64 = params[shape.log_std_offset()..].iter().map(|&l| l as f64).sum();
-                let h = ls + a * (0.5 + HALF_LN_2PI as f64);
-                let loss = (sums.pg + 0.5 * cfg.critic_coef as f64 * sums.v + cfg.bounds_loss_coef as f64 * sums.bounds)
-                    / m as f64
-                    - cfg.entropy_coef as f64 * h;
-                assert!((loss - value as f64).abs() < 1e-4 * (1.0 + value.abs() as f64), "loss {loss} vs burn {value}");
+            for (c, cfg) in cfgs.iter().enumerate() {
+                let want = burn_ppo(&shape, &params, cfg, &b);
+                assert!(want.sums.bounds > 0.0 || m == 1, "{shape:?} m={m}: the bounds term is exercised");
+                for isa in Isa::available() {
+                    let what = format!("{shape:?} m={m} cfg {c} {isa:?}");
+                    let got = hand_ppo(isa, &shape, &params, cfg, &b);
+                    assert_close(&got.grads, &want.grads, &what);
+                    assert_sums_close(&got.sums, &want.sums, m, &what);
+                }
             }
         }
     }
@@ -194,13 +181,7 @@ fn hand_written_bc_gradient_matches_burn_autodiff() {
     let targets: Vec<f32> = (0..m * 3).map(|_| rng.random_range(-1.0..1.0)).collect();
     let coef = 0.7f32;
     // burn: coef · mean Σ_a (μ − a*)².
-    let device = Device::flex().autodiff();
-    let specs = shape.param_specs();
-    let p: Vec<Tensor<2>> = param_tensors(&shape, &params, &device).into_iter().map(|t| t.require_grad()).collect();
-    let x = Tensor::<2>::from_data(TensorData::new(obs.clone(), [m, 4]), &Device::flex());
-    let tgt = Tensor::<2>::from_data(TensorData::new(targets.clone(), [m, 3]), &Device::flex());
-    let loss = (forward(&shape, &p, x).narrow(1, 0, 3) - tgt).square().sum().mul_scalar(coef / m as f32);
-    let want = flat_grads(&p, &specs, &loss.backward(), params.len());
+    let want = BurnGradients::default().bc(&shape, &params, &obs, &targets, m, coef);
     for isa in Isa::available() {
         let net = Net::with_backward(isa, &shape, &params);
         let got = sum_over_rows(m, params.len(), &|s, t, tape, part| {
@@ -209,7 +190,8 @@ fn hand_written_bc_gradient_matches_burn_autodiff() {
             bc_tile(isa, &tape.y, &mut tape.dy, &targets, 3, coef / m as f32, s, t, &mut part.sums);
             net.backward(xs, t, tape, &mut part.grads);
         });
-        assert_close(&got.grads, &want, &format!("bc {isa:?}"));
+        assert_close(&got.grads, &want.grads, &format!("bc {isa:?}"));
+        assert_sums_close(&got.sums, &want.sums, m, &format!("bc {isa:?}"));
     }
 }
 

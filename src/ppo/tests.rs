@@ -389,3 +389,60 @@ fn updates_are_bitwise_independent_of_the_thread_count() {
         assert_eq!(run(threads), one, "{threads} threads");
     }
 }
+
+#[test]
+fn the_burn_gradient_path_gives_the_hand_written_update() {
+    // One minibatch of the whole 2048-row batch, so both paths step from the same
+    // parameters; entropy, bounds and a BC term on, so every term goes through both.
+    let cfg = PpoConfig { minibatch_size: 2048, mini_epochs: 1, entropy_coef: 0.01, bounds_loss_coef: 0.5, ..toy_config() };
+    let demo_obs: Vec<f32> = (0..64).flat_map(|i| [(i % 8) as f32 / 4.0 - 1.0, (i / 8) as f32 / 4.0 - 1.0]).collect();
+    // Demonstrations beyond the soft bound, so that pre-training drives |μ| > 1.1.
+    let demo_act: Vec<f32> = (0..64).flat_map(|_| [2.0f32, -2.0]).collect();
+    let extras = UpdateExtras { bc_obs: &demo_obs, bc_actions: &demo_act, bc_coef: 2.0, ..UpdateExtras::default() };
+    let init = PpoLearner::new(&cfg, 2, 2, TOY_ENVS, 5).unwrap().state().params;
+    let run = |path: GradientPath| {
+        let mut learner = PpoLearner::new(&cfg, 2, 2, TOY_ENVS, 5).unwrap();
+        learner.set_gradient_path(path);
+        assert_eq!(learner.gradient_path(), path);
+        let pre = learner.bc_pretrain(&demo_obs, &demo_act, 10, 16, 1e-2, 9).unwrap();
+        let before = learner.state().params;
+        let mut env_rng = ChaCha8Rng::seed_from_u64(6);
+        let mut act_rng = ChaCha8Rng::seed_from_u64(7);
+        let mut env = PointEnv::new(TOY_ENVS, &mut env_rng);
+        let mut buf = learner.new_buffer();
+        collect(&mut learner.policy(), &mut env, &mut buf, &mut env_rng, &mut act_rng);
+        let s = learner.update_with(&buf, &extras).unwrap();
+        let step: Vec<f32> = learner.state().params.iter().zip(&before).map(|(a, b)| a - b).collect();
+        (pre, s, learner.extra_stats().bc_loss, before, step)
+    };
+    let (h_pre, h, h_bc, h_before, h_step) = run(GradientPath::HandWritten);
+    let (b_pre, b, b_bc, b_before, b_step) = run(GradientPath::Burn);
+    let close = |x: f32, y: f32, what: &str| assert!((x - y).abs() <= 1e-4 * (1.0 + y.abs()), "{what}: hand {x}, burn {y}");
+    let l1 = |v: &mut dyn Iterator<Item = f32>| v.map(f32::abs).sum::<f32>();
+    close(h_pre, b_pre, "bc_pretrain loss");
+    // BC pre-training (10 epochs × 4 Adam steps) moved both alike.
+    let moved = l1(&mut b_before.iter().zip(&init).map(|(x, y)| x - y));
+    let pre_diff = l1(&mut h_before.iter().zip(&b_before).map(|(x, y)| x - y));
+    assert!(moved > 0.0 && pre_diff <= 1e-3 * moved, "BC pre-training: moved {moved}, paths differ by {pre_diff} (L1)");
+    for (x, y, what) in [
+        (h.pg_loss, b.pg_loss, "pg_loss"),
+        (h.v_loss, b.v_loss, "v_loss"),
+        (h.bounds_loss, b.bounds_loss, "bounds_loss"),
+        (h.kl, b.kl, "kl"),
+        (h.approx_kl, b.approx_kl, "approx_kl"),
+        (h.grad_norm, b.grad_norm, "grad_norm"),
+        (h.entropy, b.entropy, "entropy"),
+        (h_bc, b_bc, "bc_loss"),
+    ] {
+        close(x, y, what);
+    }
+    assert!(h.bounds_loss > 0.0 && h_bc > 0.0, "the bounds and BC terms are exercised");
+    // The Adam step from (nearly) the same parameters: the same direction overall, and
+    // per element on the log-std (the entropy term's only parameters).
+    let diff = l1(&mut h_step.iter().zip(&b_step).map(|(x, y)| x - y));
+    assert!(diff <= 0.01 * l1(&mut b_step.iter().copied()), "update steps differ: L1 {diff}");
+    let n = h_step.len();
+    for i in n - 2..n {
+        assert!((h_step[i] - b_step[i]).abs() <= 0.01 * cfg.learning_rate, "log σ step {i}: {} vs {}", h_step[i], b_step[i]);
+    }
+}

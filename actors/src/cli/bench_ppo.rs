@@ -6,7 +6,10 @@
 //!   section with `horizon = 16`, `mini_epochs = 1`, `minibatch = batch`) on a
 //!   synthetic rollout (`colonav::ppo::synthetic_rollout`) of `minibatch / 16` envs:
 //!   normalisers, GAE, shuffle and gather, forward, loss, backward, gradient clip,
-//!   Adam, diagnostics — one gradient step on `minibatch` samples;
+//!   Adam, diagnostics — one gradient step on `minibatch` samples. Timed for both
+//!   gradient paths back to back at each size: side `burn` (burn's autodiff,
+//!   `GradientPath::Burn`, what the learner ran before) then side `colonav` (the
+//!   hand-written passes, the default); everything around the gradient is shared;
 //! - `policy_act`: one `Policy::act` (normalise, forward, sample) for `envs` rows.
 //!
 //! 3 warm-up iterations, then iterations until `seconds` have passed (at least 5);
@@ -15,7 +18,7 @@
 
 use std::time::Instant;
 
-use colonav::ppo::{ActOut, PpoConfig, PpoLearner, synthetic_rollout};
+use colonav::ppo::{ActOut, GradientPath, PpoConfig, PpoLearner, synthetic_rollout};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::Serialize;
@@ -28,7 +31,8 @@ pub const ACT_ROWS: [usize; 4] = [16, 64, 256, 4096];
 /// One measured case.
 #[derive(Debug, Clone, Serialize)]
 pub struct PpoRow {
-    /// `"rust"` (this side; the PyTorch script writes `"pytorch"`).
+    /// `"colonav"` (hand-written gradients) or `"burn"` (burn autodiff); the PyTorch
+    /// script writes `"pytorch"`.
     pub side: &'static str,
     /// `ppo_update` or `policy_act`.
     pub bench: &'static str,
@@ -48,7 +52,7 @@ pub struct PpoRow {
     pub load_average: String,
 }
 
-fn time(bench: &'static str, rows: usize, seconds: f64, mut f: impl FnMut()) -> PpoRow {
+fn time(side: &'static str, bench: &'static str, rows: usize, seconds: f64, mut f: impl FnMut()) -> PpoRow {
     for _ in 0..3 {
         f();
     }
@@ -64,7 +68,7 @@ fn time(bench: &'static str, rows: usize, seconds: f64, mut f: impl FnMut()) -> 
     let n = times.len();
     let median = if n % 2 == 1 { times[n / 2] } else { 0.5 * (times[n / 2 - 1] + times[n / 2]) };
     PpoRow {
-        side: "rust",
+        side,
         bench,
         minibatch: rows,
         threads: rayon::current_num_threads(),
@@ -82,22 +86,25 @@ pub fn run(base: &PpoConfig, seconds: f64) -> anyhow::Result<Vec<PpoRow>> {
     const ACT: usize = colonav::train::ACT_DIM;
     let mut rows = Vec::new();
     for mb in MINIBATCHES {
-        let cfg = PpoConfig { horizon: 16, minibatch_size: mb, mini_epochs: 1, ..base.clone() };
-        let mut learner = PpoLearner::new(&cfg, OBS, ACT, mb / 16, 0)?;
-        let buf = synthetic_rollout(&learner, 1);
-        let row = time("ppo_update", mb, seconds, || {
-            learner.update(&buf).expect("synthetic rollout fits the learner");
-        });
-        eprintln!("{}", serde_json::to_string(&row)?);
-        rows.push(row);
+        let cfg = PpoConfig { horizon: 16, minibatch_size: mb, num_minibatches: None, mini_epochs: 1, ..base.clone() };
+        for (side, path) in [("burn", GradientPath::Burn), ("colonav", GradientPath::HandWritten)] {
+            let mut learner = PpoLearner::new(&cfg, OBS, ACT, mb / 16, 0)?;
+            learner.set_gradient_path(path);
+            let buf = synthetic_rollout(&learner, 1);
+            let row = time(side, "ppo_update", mb, seconds, || {
+                learner.update(&buf).expect("synthetic rollout fits the learner");
+            });
+            eprintln!("{}", serde_json::to_string(&row)?);
+            rows.push(row);
+        }
     }
-    let learner = PpoLearner::new(&PpoConfig { horizon: 16, minibatch_size: 256, ..base.clone() }, OBS, ACT, 16, 0)?;
+    let learner = PpoLearner::new(&PpoConfig { horizon: 16, minibatch_size: 256, num_minibatches: None, ..base.clone() }, OBS, ACT, 16, 0)?;
     for n in ACT_ROWS {
         let mut policy = learner.policy();
         let mut rng = ChaCha8Rng::seed_from_u64(2);
         let obs: Vec<f32> = (0..n * OBS).map(|_| rng.random_range(-1.0..1.0)).collect();
         let mut out = ActOut::default();
-        let row = time("policy_act", n, seconds, || {
+        let row = time("colonav", "policy_act", n, seconds, || {
             policy.act(&obs, &mut rng, &mut out).expect("observations fit the policy");
         });
         eprintln!("{}", serde_json::to_string(&row)?);
@@ -108,10 +115,13 @@ pub fn run(base: &PpoConfig, seconds: f64) -> anyhow::Result<Vec<PpoRow>> {
 
 /// The rows as a markdown table.
 pub fn markdown(rows: &[PpoRow]) -> String {
-    let mut s = String::from("| bench | rows | threads | samples/s (median) | samples/s (mean) | iterations | load avg 1/5/15 |\n|---|---|---|---|---|---|---|\n");
+    let mut s = String::from(
+        "| side | bench | rows | threads | samples/s (median) | samples/s (mean) | iterations | load avg 1/5/15 |\n|---|---|---|---|---|---|---|---|\n",
+    );
     for r in rows {
         s.push_str(&format!(
-            "| {} | {} | {} | {:.0} | {:.0} | {} | {} |\n",
+            "| {} | {} | {} | {} | {:.0} | {:.0} | {} | {} |\n",
+            r.side,
             r.bench,
             r.minibatch,
             r.threads,
