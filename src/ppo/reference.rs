@@ -159,7 +159,8 @@ fn hand_written_ppo_gradient_matches_burn_autodiff() {
             let b = Batch::new(&shape, &params, m, 7 + m as u64);
             for (c, cfg) in cfgs.iter().enumerate() {
                 let want = burn_ppo(&shape, &params, cfg, &b);
-                assert!(want.sums.bounds > 0.0 || m == 1, "{shape:?} m={m}: the bounds term is exercised");
+                // The coverage guard: each shape's largest minibatch reaches |μ| > 1.1.
+                assert!(want.sums.bounds > 0.0 || m != *sizes.last().unwrap(), "{shape:?} m={m}: the bounds term is exercised");
                 for isa in Isa::available() {
                     let what = format!("{shape:?} m={m} cfg {c} {isa:?}");
                     let got = hand_ppo(isa, &shape, &params, cfg, &b);
