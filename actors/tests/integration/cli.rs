@@ -1,0 +1,567 @@
+//! End-to-end checks of the `colonav` binary: bad input gives one clear line
+//! and a documented exit code; datagen is deterministic and resumable.
+
+
+
+use crate::common::{colonav, scratch, stderr};
+use std::fs;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+#[test]
+fn unknown_model_is_a_usage_error_listing_the_choices() {
+    let o = colonav(&["datagen", "--model", "c9", "--out", "/tmp/never", "--count", "1"]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(e.contains("c0, c1, c2"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+#[test]
+fn out_of_range_fraction_is_a_usage_error() {
+    let o = colonav(&["render", "--at", "1.5", "--out", "/tmp/never.png"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("outside [0, 1]"), "{}", stderr(&o));
+}
+
+#[test]
+fn invalid_config_names_file_and_field() {
+    let d = scratch("badcfg");
+    let cfg = d.join("bad.toml");
+    fs::write(&cfg, "[camera]\nfov_deg = 200.0\n").unwrap();
+    let o = colonav(&["datagen", "--config", cfg.to_str().unwrap(), "--out", d.join("set").to_str().unwrap(), "--count", "1"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("bad.toml") && e.contains("camera.fov_deg") && e.contains("(0, 180)"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
+}
+
+#[test]
+fn missing_config_file_is_one_clear_line() {
+    let o = colonav(&["datagen", "--config", "/nonexistent/cfg.toml", "--out", "/tmp/never", "--count", "1"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("/nonexistent/cfg.toml") && e.contains("cannot read"), "{e}");
+}
+
+#[test]
+fn zero_resolution_override_is_rejected() {
+    let o = colonav(&["render", "--width", "0", "--out", "/tmp/never.png"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("camera.width"), "{}", stderr(&o));
+}
+
+fn files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    for sub in ["rgb", "depth"] {
+        let mut names: Vec<_> = fs::read_dir(dir.join(sub)).unwrap().map(|e| e.unwrap().path()).collect();
+        names.sort();
+        for p in names {
+            out.push((format!("{sub}/{}", p.file_name().unwrap().to_string_lossy()), fs::read(&p).unwrap()));
+        }
+    }
+    out.push(("manifest.jsonl".into(), fs::read(dir.join("manifest.jsonl")).unwrap()));
+    out
+}
+
+#[test]
+fn datagen_is_deterministic_and_resumes_after_interruption() {
+    let d = scratch("datagen");
+    let run = |out: &Path, count: &str, seed: &str| {
+        let o = colonav(&[
+            "datagen", "--model", "c1", "--count", count, "--seed", seed, "--width", "32", "--height", "32", "--jobs", "2", "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    };
+    let (a, b, c) = (d.join("a"), d.join("b"), d.join("c"));
+    run(&a, "8", "11");
+    run(&b, "8", "11");
+    let fa = files(&a);
+    assert_eq!(fa.len(), 17);
+    assert_eq!(fa, files(&b), "same seed, same files");
+    run(&c, "8", "12");
+    assert_ne!(fa[0].1, files(&c)[0].1, "different seed, different frames");
+
+    // Simulate a crash: a torn manifest line, a missing image, a stray temp file.
+    let manifest = fs::read_to_string(b.join("manifest.jsonl")).unwrap();
+    let lines: Vec<&str> = manifest.lines().collect();
+    let torn = format!("{}\n{}", lines[..5].join("\n"), &lines[5][..20]);
+    fs::write(b.join("manifest.jsonl"), torn).unwrap();
+    fs::remove_file(b.join("rgb/000002.png")).unwrap();
+    fs::write(b.join("rgb/000007.png.tmp"), b"partial").unwrap();
+    run(&b, "8", "11");
+    let _ = fs::remove_file(b.join("rgb/000007.png.tmp"));
+    assert_eq!(fa, files(&b), "resumed set equals the uninterrupted one");
+
+    // Resuming into a directory that holds a different set is refused.
+    let o = colonav(&["datagen", "--model", "c0", "--count", "8", "--seed", "11", "--width", "32", "--height", "32", "--out", b.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("different data set"), "{}", stderr(&o));
+}
+
+#[test]
+fn family_datagen_writes_one_set_per_colon_and_opens_as_one() {
+    let d = scratch("family");
+    let out = d.join("f");
+    let run = |colons: &str| {
+        colonav(&[
+            "datagen", "--family", "foundation", "--colons", colons, "--count", "5", "--seed", "3", "--width", "24", "--height", "24", "--jobs",
+            "2", "--out", out.to_str().unwrap(),
+        ])
+    };
+    let o = run("2");
+    assert!(o.status.success(), "{}", stderr(&o));
+    let fam: serde_json::Value = serde_json::from_slice(&fs::read(out.join("family.json")).unwrap()).unwrap();
+    assert_eq!(fam["specs"].as_array().unwrap().len(), 2);
+    assert_eq!(fam["specs"][0]["name"], "foundation-3-0");
+    let set = colonav::depth::dataset::DepthSet::open(&out).unwrap();
+    assert_eq!(set.len(), 5, "3 + 2 samples");
+    assert_eq!(colonav::depth::dataset::DepthSet::open(&out.join("colon-001")).unwrap().len(), 2);
+    let s = set.load(4).unwrap();
+    assert_eq!(s.rgb.len(), 24 * 24 * 3);
+    // The same command resumes (nothing to do); another family into it is refused.
+    let before = files(&out.join("colon-000"));
+    assert!(run("2").status.success());
+    assert_eq!(before, files(&out.join("colon-000")));
+    let o = run("3");
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("family.json: another family set"), "{}", stderr(&o));
+    let o = colonav(&["datagen", "--family", "bogus", "--out", out.to_str().unwrap()]);
+    assert!(stderr(&o).contains("unknown colon family `bogus`"), "{}", stderr(&o));
+}
+
+#[test]
+fn render_writes_rgb_and_depth_side_by_side() {
+    let d = scratch("render");
+    let out = d.join("frame.png");
+    let o = colonav(&["render", "--model", "c1", "--at", "0.3", "--width", "48", "--height", "40", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let dec = png::Decoder::new(std::io::BufReader::new(fs::File::open(&out).unwrap()));
+    let info = dec.read_info().unwrap().info().clone();
+    assert_eq!((info.width, info.height), (96, 40));
+}
+
+const TINY_TRAIN: &str = r#"
+name = "tiny"
+seed = 3
+[camera]
+width = 24
+height = 24
+[train]
+envs = 4
+checkpoint_every = 1
+[ppo]
+horizon = 16
+minibatch_size = 32
+[reward]
+horizon_steps = 40
+"#;
+
+fn weights_hash(ckpt: &Path) -> String {
+    let o = colonav(&["inspect", ckpt.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout).into_owned();
+    assert!(text.contains("format version") && text.contains("config hash"), "{text}");
+    text.lines().find(|l| l.starts_with("weights hash")).expect("weights hash line").to_string()
+}
+
+/// `dir/tiny.toml` holding [`TINY_TRAIN`].
+fn tiny_config(dir: &Path) -> PathBuf {
+    let cfg = dir.join("tiny.toml");
+    fs::write(&cfg, TINY_TRAIN).unwrap();
+    cfg
+}
+
+/// `dir/name`: a synchronous (`--deterministic`) run of [`TINY_TRAIN`] for
+/// `updates` updates; the test fails with colonav's stderr if training does.
+fn tiny_run(dir: &Path, name: &str, updates: u32) -> PathBuf {
+    let cfg = tiny_config(dir);
+    let out = dir.join(name);
+    let n = updates.to_string();
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", &n, "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    out
+}
+
+#[test]
+fn train_resume_in_a_fresh_process_matches_an_uninterrupted_run() {
+    let d = scratch("train");
+    let cfg = tiny_config(&d);
+    let train = |out: &str, extra: &[&str]| {
+        let out = d.join(out);
+        let mut args = vec!["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--out", out.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let o = colonav(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        out
+    };
+    let straight = train("straight", &["--max-updates", "4"]);
+    let split = train("split", &["--max-updates", "2"]);
+    // Starting again without --resume must not silently overwrite the run.
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", "4", "--out", split.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--resume latest"), "{}", stderr(&o));
+    train("split", &["--max-updates", "4", "--resume", "latest"]);
+    let a = weights_hash(&straight.join("checkpoints/ckpt-0000000004.cnav"));
+    let b = weights_hash(&split.join("checkpoints/ckpt-0000000004.cnav"));
+    assert_eq!(a, b);
+    for f in ["config.toml", "run.json", "metrics.csv"] {
+        assert!(split.join(f).is_file(), "{f} missing");
+    }
+    let rows = fs::read_to_string(split.join("metrics.csv")).unwrap().lines().count();
+    assert_eq!(rows, 5, "header + one row per update across the resume");
+}
+
+#[test]
+fn corrupt_or_truncated_checkpoint_is_one_clear_error() {
+    let d = scratch("badckpt");
+    let out = tiny_run(&d, "run", 1);
+    let cfg = d.join("tiny.toml");
+    let good = out.join("checkpoints/ckpt-0000000001.cnav");
+    let bytes = fs::read(&good).unwrap();
+    let truncated = d.join("truncated.cnav");
+    fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let mut flipped = bytes.clone();
+    let k = flipped.len() - 10;
+    flipped[k] ^= 0xff;
+    let corrupt = d.join("corrupt.cnav");
+    fs::write(&corrupt, &flipped).unwrap();
+    for (p, what) in [(&truncated, "truncated"), (&corrupt, "checksum")] {
+        let o = colonav(&["inspect", p.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1));
+        let e = stderr(&o);
+        assert!(e.contains(p.to_str().unwrap()) && e.to_lowercase().contains(what), "{what}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+        // Resuming from it fails the same way and leaves the run untouched.
+        let o = colonav(&["train", cfg.to_str().unwrap(), "--deterministic", "--quiet", "--resume", p.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(1));
+        assert_eq!(fs::read(&good).unwrap(), bytes);
+    }
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn configs_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../configs")
+}
+
+#[test]
+fn inspect_model_understands_every_example_config() {
+    let d = scratch("inspect-model");
+    for (cfg, label, kind) in [
+        ("colon_builtin.toml", "c1", "built-in"),
+        ("colon_procedural.toml", "s_bend", "procedural"),
+        ("colon_mesh.toml", "c1_mesh", "imported mesh"),
+    ] {
+        let png = d.join(format!("{label}.png"));
+        let path = configs_dir().join(cfg);
+        let o = colonav(&["inspect-model", path.to_str().unwrap(), "--png", png.to_str().unwrap(), "--size", "200"]);
+        assert!(o.status.success(), "{cfg}: {}", stderr(&o));
+        let out = stdout(&o);
+        assert!(out.contains(&format!("model {label} ({kind})")), "{out}");
+        for key in ["centerline length L_c", "lumen radius", "triangles", "bounding box", "top-down view"] {
+            assert!(out.contains(key), "{cfg}: no `{key}` in {out}");
+        }
+        let img = png::Decoder::new(std::io::BufReader::new(fs::File::open(&png).unwrap())).read_info().unwrap();
+        assert_eq!(img.info().width.max(img.info().height), 200);
+    }
+}
+
+#[test]
+fn exported_mesh_drives_datagen_through_a_config_with_a_relative_path() {
+    let d = scratch("mesh-datagen");
+    let o = colonav(&["export-model", "c0", "--out", d.join("meshes/c0.stl").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let cfg = d.join("mesh.toml");
+    fs::write(&cfg, "[colon.mesh]\npath = \"meshes/c0.stl\"\n").unwrap();
+    let set = d.join("set");
+    let o = colonav(&["datagen", "--config", cfg.to_str().unwrap(), "--count", "2", "--width", "16", "--height", "16", "--out", set.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let head = fs::read_to_string(set.join("dataset.json")).unwrap();
+    assert!(head.contains("\"model\": \"c0\""), "{head}");
+    // Training and evaluation run on it with no code change.
+    let tcfg = d.join("mesh-train.toml");
+    fs::write(
+        &tcfg,
+        "[colon.mesh]\npath = \"meshes/c0.stl\"\n[camera]\nwidth = 24\nheight = 24\n[train]\nenvs = 4\n[ppo]\nhorizon = 16\nminibatch_size = 64\n[reward]\nhorizon_steps = 30\n",
+    )
+    .unwrap();
+    let run = d.join("run");
+    let o = colonav(&["train", tcfg.to_str().unwrap(), "--deterministic", "--quiet", "--max-updates", "2", "--out", run.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("D_geo"), "{}", stdout(&o));
+    // Bare mesh files work too, with their computed centerline.
+    let o = colonav(&["inspect-model", d.join("meshes/c0.stl").to_str().unwrap(), "--png", d.join("c0.png").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stdout(&o).contains("computed from the mesh"), "{}", stdout(&o));
+}
+
+#[test]
+fn bad_mesh_is_one_clear_line_naming_the_file() {
+    let d = scratch("bad-mesh");
+    let mesh = d.join("wall.obj");
+    fs::write(&mesh, "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n").unwrap();
+    let o = colonav(&["inspect-model", mesh.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("wall.obj") && e.contains("implausible colon lumen"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
+    // A name that is no model, config or mesh is a usage error, as for `--model`.
+    let o = colonav(&["inspect-model", "c7"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("unknown colon model `c7`; expected one of c0, c1, c2"), "{}", stderr(&o));
+}
+
+fn hash_line(ckpt: &Path, key: &str) -> String {
+    let o = colonav(&["inspect", ckpt.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = stdout(&o);
+    text.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no `{key}` in {text}")).to_string()
+}
+
+#[test]
+fn set_overrides_reach_the_resolved_config_and_their_errors_are_one_line() {
+    let d = scratch("set");
+    let cfg = tiny_config(&d);
+    let c = cfg.to_str().unwrap();
+    let run = d.join("run");
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "1", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.97", "--set", "reward.horizon_steps=35"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
+    assert!(resolved.contains("gamma = 0.97") && resolved.contains("horizon_steps = 35"), "{resolved}");
+    // A bad key or value: the same one line as in the file, naming the --set.
+    for (set, field, why) in [
+        ("ppo.gamma=1.5", "field `ppo.gamma`", "is outside [0, 1]"),
+        ("ppo.gama=0.5", "field `ppo.gama`", "unknown field `gama`"),
+        ("camera.width=wide", "field `camera.width`", "invalid type: string \"wide\""),
+        ("seed.x=1", "field `seed`", "not a table"),
+    ] {
+        let o = colonav(&["train", c, "--deterministic", "--quiet", "--out", d.join("never").to_str().unwrap(), "--set", set]);
+        assert_eq!(o.status.code(), Some(1), "{set}");
+        let e = stderr(&o);
+        assert!(e.contains("tiny.toml") && e.contains(field) && e.contains(why) && e.contains(&format!("(from --set {set})")), "{set}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "one line: {e}");
+    }
+    let o = colonav(&["train", c, "--set", "gamma"]);
+    assert_eq!(o.status.code(), Some(2), "KEY=VALUE is checked as usage: {}", stderr(&o));
+    // Resuming with another --set is a config change like any other.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--resume", "latest", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.9", "--set", "reward.horizon_steps=35"]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("ppo.gamma (0.97 → 0.9)"), "{e}");
+    // The same --set resumes; train.video_every may change on resume.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--resume", "latest", "--out", run.to_str().unwrap(), "--set", "ppo.gamma=0.97", "--set", "reward.horizon_steps=35", "--set", "train.video_every=2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // datagen and eval take --set too.
+    let o = colonav(&["datagen", "--set", "camera.fov_deg=200", "--out", d.join("set").to_str().unwrap(), "--count", "1"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("camera.fov_deg") && stderr(&o).contains("--set camera.fov_deg=200"), "{}", stderr(&o));
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--set", "reward.horizon_steps=12", "--out", d.join("ep.jsonl").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ep: serde_json::Value = serde_json::from_str(fs::read_to_string(d.join("ep.jsonl")).unwrap().lines().next().unwrap()).unwrap();
+    assert!(ep["steps"].as_u64().unwrap() <= 12, "the override shortened the episode: {ep}");
+}
+
+#[test]
+fn any_env_layout_works_with_a_minibatch_count_and_a_bad_one_is_one_line() {
+    let d = scratch("layout");
+    let cfg = tiny_config(&d);
+    let c = cfg.to_str().unwrap();
+    // An explicit minibatch size that does not divide the new batch: one line, pointing to the count.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--envs", "3", "--out", d.join("a").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("ppo.minibatch_size") && e.contains("ppo.num_minibatches") && e.trim().lines().count() == 1, "{e}");
+    // As a count, the minibatch follows the layout: 3 env actors of 1 env, actor engine.
+    let out = d.join("b");
+    let o = colonav(&[
+        "train", c, "--quiet", "--transport", "crossbeam", "--env-actors", "3", "--envs-per-actor", "1", "--max-updates", "1",
+        "--set", "ppo.num_minibatches=2", "--out", out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(resolved.contains("minibatch_size = 24") && resolved.contains("envs = 3"), "{resolved}");
+    // A count that cannot divide the batch (3 envs × 16 steps = 48) is one line naming it.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--envs", "3", "--set", "ppo.num_minibatches=5", "--out", d.join("c").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("ppo.num_minibatches") && e.contains("= 5") && e.contains("48"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    // `--envs N --env-actors K` shares N envs out among K actors; K must divide N.
+    let out = d.join("shared");
+    let o = colonav(&["train", c, "--envs", "8", "--env-actors", "2", "--set", "ppo.num_minibatches=1", "--max-updates", "0", "--quiet", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let resolved = fs::read_to_string(out.join("config.toml")).unwrap();
+    assert!(resolved.contains("envs = 8") && resolved.contains("env_actors = 2") && resolved.contains("minibatch_size = 128"), "{resolved}");
+    let never = d.join("never");
+    for (args, want) in [
+        (&["--envs", "5", "--env-actors", "2"][..], "field `runtime.env_actors`: = 2 must divide train.envs = 5"),
+        (&["--env-actors", "0"][..], "(from --env-actors 0)"),
+        (&["--env-actors", "65", "--envs-per-actor", "1"][..], "field `runtime.env_actors`: = 65 is outside [1, 64]"),
+    ] {
+        let mut argv = vec!["train", c, "--set", "ppo.num_minibatches=1", "--quiet", "--out", never.to_str().unwrap()];
+        argv.extend_from_slice(args);
+        let o = colonav(&argv);
+        assert_eq!(o.status.code(), Some(1), "{args:?}");
+        let e = stderr(&o);
+        assert!(e.contains(want) && !e.contains("minibatch") && e.trim().lines().count() == 1, "{args:?}: {e}");
+    }
+    // The shipped quickstart scales without editing: 2 × 4 resolves.
+    let o = colonav(&["train", configs_dir().join("quickstart.toml").to_str().unwrap(), "--env-actors", "2", "--envs-per-actor", "4", "--max-updates", "0", "--quiet", "--out", d.join("q").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(fs::read_to_string(d.join("q/config.toml")).unwrap().contains("minibatch_size = 256"));
+}
+
+#[test]
+fn init_from_takes_weights_and_normalisers_and_refuses_another_network() {
+    let d = scratch("init-from");
+    let cfg = tiny_config(&d);
+    let c = cfg.to_str().unwrap();
+    let src = d.join("src");
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "2", "--out", src.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let src_ckpt = src.join("checkpoints/ckpt-0000000002.cnav");
+    // A new run with another config (reward, seed) from the trained policy; no update yet.
+    let dst = d.join("dst");
+    let o = colonav(&[
+        "train", c, "--deterministic", "--quiet", "--max-updates", "0", "--init-from", src.to_str().unwrap(), "--seed", "9",
+        "--set", "reward.horizon_steps=60", "--out", dst.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let start = dst.join("checkpoints/ckpt-0000000000.cnav");
+    for key in ["weights hash", "normalizer hash"] {
+        assert_eq!(hash_line(&start, key), hash_line(&src_ckpt, key), "{key} carried over");
+    }
+    assert_eq!(hash_line(&start, "env steps"), "env steps       0");
+    assert!(hash_line(&start, "optimizer       ").contains("step 0"), "fresh optimizer");
+    assert_ne!(hash_line(&start, "config hash"), hash_line(&src_ckpt, "config hash"));
+    let run: serde_json::Value = serde_json::from_str(&fs::read_to_string(dst.join("run.json")).unwrap()).unwrap();
+    let init = &run["init_from"];
+    assert!(init["checkpoint"].as_str().unwrap().ends_with("ckpt-0000000002.cnav"), "{run}");
+    assert_eq!(init["updates"], 2);
+    assert!(hash_line(&src_ckpt, "weights hash").ends_with(init["weights_hash"].as_str().unwrap()), "{run}");
+    // It trains on (actor engine too), and a resume keeps the record.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--max-updates", "1", "--resume", "latest", "--seed", "9", "--set", "reward.horizon_steps=60", "--out", dst.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let run: serde_json::Value = serde_json::from_str(&fs::read_to_string(dst.join("run.json")).unwrap()).unwrap();
+    assert_eq!(run["init_from"]["updates"], 2, "{run}");
+    let o = colonav(&["train", c, "--quiet", "--transport", "crossbeam", "--max-updates", "1", "--init-from", src_ckpt.to_str().unwrap(), "--out", d.join("actors").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // Another network: one line naming the field and the source.
+    let o = colonav(&["train", c, "--deterministic", "--quiet", "--init-from", src_ckpt.to_str().unwrap(), "--set", "ppo.hidden=[32, 32]", "--out", d.join("bad").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let e = stderr(&o);
+    assert!(e.contains("cannot initialise from") && e.contains("ckpt-0000000002.cnav") && e.contains("ppo.hidden ([128, 64] → [32, 32])"), "{e}");
+    assert_eq!(e.trim().lines().count(), 1, "{e}");
+    let o = colonav(&["train", c, "--init-from", src_ckpt.to_str().unwrap(), "--resume", "latest"]);
+    assert_eq!(o.status.code(), Some(2), "--init-from and --resume exclude each other");
+}
+
+/// Frames of a GIF file.
+fn gif_frames(path: &Path) -> (usize, (u16, u16)) {
+    let mut opts = gif::DecodeOptions::new();
+    opts.set_color_output(gif::ColorOutput::RGBA);
+    let mut dec = opts.read_info(fs::File::open(path).unwrap()).unwrap();
+    let mut n = 0;
+    let mut size = (0, 0);
+    while let Some(f) = dec.read_next_frame().unwrap() {
+        size = (f.width, f.height);
+        n += 1;
+    }
+    (n, size)
+}
+
+#[test]
+fn eval_video_has_one_frame_per_step_as_gif_and_mp4() {
+    let d = scratch("video");
+    let run = tiny_run(&d, "run", 1);
+    let jsonl = d.join("ep.jsonl");
+    let gif = d.join("v/episode.gif");
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", gif.to_str().unwrap(), "--out", jsonl.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let ep: serde_json::Value = serde_json::from_str(fs::read_to_string(&jsonl).unwrap().lines().next().unwrap()).unwrap();
+    let steps = ep["steps"].as_u64().unwrap() as usize;
+    let (frames, size) = gif_frames(&gif);
+    assert_eq!(frames, steps, "one frame per step of episode 0");
+    // 24×24 camera, panels scaled ×10: RGB | depth | overlay.
+    assert_eq!(size, (3 * 240, 240));
+    // An independent decoder (ffmpeg's) reads both files whole: codec, size, frame count, rate (1 / robot.dt_s).
+    let probe = |file: &Path| {
+        let o = Command::new("ffprobe")
+            .args(["-v", "error", "-count_frames", "-select_streams", "v:0"])
+            .args(["-show_entries", "stream=codec_name,width,height,nb_read_frames,avg_frame_rate", "-of", "csv=p=0"])
+            .arg(file)
+            .output()
+            .expect("ffprobe (scripts/setup.sh installs ffmpeg)");
+        assert!(o.status.success() && o.stderr.is_empty(), "ffprobe {}: {}", file.display(), String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).trim().to_string()
+    };
+    assert_eq!(probe(&gif), format!("gif,720,240,10/1,{steps}"), "codec,width,height,rate,frames of {}", gif.display());
+    let mp4 = d.join("v/episode.mp4");
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", mp4.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(probe(&mp4), format!("h264,720,240,10/1,{steps}"), "codec,width,height,rate,frames of {}", mp4.display());
+    let o = colonav(&["eval", run.to_str().unwrap(), "--episodes", "1", "--video", d.join("v.avi").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains(".gif or .mp4"), "{}", stderr(&o));
+}
+
+#[test]
+fn video_every_records_training_episodes_into_the_run_directory() {
+    let d = scratch("video-every");
+    let cfg = tiny_config(&d);
+    for (engine, extra) in [("sync", vec!["--deterministic"]), ("actors", vec!["--transport", "crossbeam"])] {
+        let run = d.join(engine);
+        let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--max-updates", "2", "--set", "train.video_every=1", "--out", run.to_str().unwrap()];
+        args.extend(extra);
+        let o = colonav(&args);
+        assert!(o.status.success(), "{engine}: {}", stderr(&o));
+        // The last version is always recorded; the sync trainer records each.
+        let last = run.join("videos/update-0000002.gif");
+        assert!(gif_frames(&last).0 > 0, "{engine}: {}", last.display());
+        if engine == "sync" {
+            assert!(gif_frames(&run.join("videos/update-0000001.gif")).0 > 0);
+        }
+        let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
+        assert!(resolved.contains("video_every = 1"), "{engine}: the resolved config shows the --set: {resolved}");
+    }
+}
+
+#[test]
+fn every_command_names_a_colon_the_same_way() {
+    let d = scratch("colon-forms");
+    let mesh = d.join("c1.stl");
+    let o = colonav(&["export-model", "c1", "--out", mesh.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let builtin_cfg = configs_dir().join("colon_builtin.toml");
+    let tiny = tiny_config(&d);
+    for model in ["c1", builtin_cfg.to_str().unwrap(), mesh.to_str().unwrap()] {
+        let png = d.join("r.png");
+        let o = colonav(&["render", "--model", model, "--width", "16", "--height", "16", "--out", png.to_str().unwrap()]);
+        assert!(o.status.success(), "render {model}: {}", stderr(&o));
+        let o = colonav(&["inspect-model", model, "--png", png.to_str().unwrap(), "--size", "100"]);
+        assert!(o.status.success(), "inspect-model {model}: {}", stderr(&o));
+        let o = colonav(&["datagen", "--model", model, "--count", "1", "--width", "16", "--height", "16", "--out", d.join(format!("set-{}", model.len())).to_str().unwrap()]);
+        assert!(o.status.success(), "datagen {model}: {}", stderr(&o));
+        let run = d.join(format!("run-{}", model.len()));
+        let o = colonav(&["train", tiny.to_str().unwrap(), "--model", model, "--deterministic", "--quiet", "--max-updates", "0", "--out", run.to_str().unwrap()]);
+        assert!(o.status.success(), "train {model}: {}", stderr(&o));
+        let resolved = fs::read_to_string(run.join("config.toml")).unwrap();
+        let want = if model.ends_with(".stl") { format!("path = \"{model}\"") } else { "model = \"c1\"".to_string() };
+        assert!(resolved.contains(&want), "train --model {model}: {resolved}");
+    }
+    let o = colonav(&["render", "--model", "c1", "--unit-mm", "10", "--out", d.join("x.png").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("--unit-mm") && stderr(&o).contains("mesh file"), "{}", stderr(&o));
+    let o = colonav(&["eval", "--expert", "--model", "c9"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("c0, c1, c2") && stderr(&o).contains(".stl"), "{}", stderr(&o));
+    let o = colonav(&["render", "--model", d.join("missing.obj").to_str().unwrap(), "--out", d.join("x.png").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("missing.obj") && stderr(&o).trim().lines().count() == 1, "{}", stderr(&o));
+}
