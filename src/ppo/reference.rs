@@ -151,6 +151,12 @@ fn hand_written_ppo_gradient_matches_burn_autodiff() {
                 let mut rng = ChaCha8Rng::seed_from_u64(100 + k as u64);
                 params[s.range()].iter_mut().for_each(|b| *b = rng.random_range(-0.5..0.5));
             }
+            // The first mean's bias at the bounds loss's kink (|μ| = 1.1): about
+            // half the rows lie beyond it, so every shape's largest minibatch
+            // exercises the bounds term on both sides of the kink.
+            if s.name == "head.bias" {
+                params[s.range()][0] = 1.1;
+            }
         }
         // 2500 rows: burn in two chunks, the hand-written sum over several leaves.
         let sizes: &[usize] = if k == 0 { &[1, 37, 300, 2500] } else { &[1, 37, 300] };
