@@ -135,7 +135,8 @@ impl NetShape {
 }
 
 /// Builds the parameter tensors from the flat vector on `device` (as constants;
-/// the learner marks them `require_grad`).
+/// [`super::burn_path`] marks them `require_grad`). burn is the reference
+/// implementation of the network: [`super::mlp`] computes the same by hand.
 pub(crate) fn param_tensors(shape: &NetShape, flat: &[f32], device: &Device) -> Vec<Tensor<2>> {
     shape
         .param_specs()
@@ -144,11 +145,11 @@ pub(crate) fn param_tensors(shape: &NetShape, flat: &[f32], device: &Device) -> 
         .collect()
 }
 
-/// The trunk non-linearity. ELU is computed as `r + exp(x − r) − 1` with `r = relu(x)`
+/// The trunk non-linearity (reference). ELU is computed as `r + exp(x − r) − 1` with `r = relu(x)`
 /// (so `x − r = min(x, 0)`), which equals `x` for `x > 0` and `exp(x) − 1` otherwise,
 /// using only branch-free ops: burn's `activation::elu` (`mask_where`) and `clamp`
 /// (`mask_fill`) are branchy scalar loops on the flex backend, forward and backward,
-/// and were the largest cost of the update.
+/// and were the largest cost of the burn update.
 fn apply_activation(a: Activation, x: Tensor<2>) -> Tensor<2> {
     match a {
         Activation::Elu => {
@@ -161,7 +162,8 @@ fn apply_activation(a: Activation, x: Tensor<2>) -> Tensor<2> {
 }
 
 /// The forward pass (module docs) on normalised observations `x: [batch, obs_dim]`,
-/// returning the head output `[batch, act_dim + 1]` = `[μ | v̂]`.
+/// returning the head output `[batch, act_dim + 1]` = `[μ | v̂]`, in burn (the
+/// reference of [`super::mlp::Net::forward`]).
 /// `params` are the tensors of [`param_tensors`] in [`NetShape::param_specs`] order.
 pub(crate) fn forward(shape: &NetShape, params: &[Tensor<2>], x: Tensor<2>) -> Tensor<2> {
     let n_hidden = shape.hidden.len();

@@ -43,9 +43,14 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2).
+    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2), or
+    /// `ppo` alone: the PPO update and policy forward of the config's network
+    /// (`experiments/perf/bench_ppo_torch.py` is its PyTorch side).
     #[arg(long)]
     only: Option<String>,
+    /// Seconds per case of `--only ppo`.
+    #[arg(long, default_value_t = 3.0)]
+    seconds: f64,
     /// Instead: a soak run of this many minutes (2 env actor processes),
     /// with faults, logging memory every 10 s to memory.csv in --soak-dir
     /// (see `colonav::cli::soak`).
@@ -130,6 +135,25 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         );
     }
     let want = |v: &str| wanted(a.only.as_deref(), v);
+    if a.only.as_deref().is_some_and(|o| o.split(',').any(|x| x.trim() == "ppo")) {
+        anyhow::ensure!(a.only.as_deref().map(str::trim) == Some("ppo"), "--only ppo runs alone (got --only {})", a.only.unwrap_or_default());
+        let start_load = crate::cli::load_average();
+        let rows = super::bench_ppo::run(&base.ppo, a.seconds)?;
+        println!("load average: {start_load}\n\n{}\nload average: {}", super::bench_ppo::markdown(&rows), crate::cli::load_average());
+        if let Some(p) = &a.json {
+            let doc = serde_json::json!({
+                "commit": super::train::current_commit(),
+                "uncommitted_changes": super::train::tree_dirty(),
+                "load_average_start": start_load,
+                "load_average_end": crate::cli::load_average(),
+                "config": a.config,
+                "threads": rayon::current_num_threads(),
+                "rows": rows,
+            });
+            colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
+        }
+        return Ok(());
+    }
     let mut rows = Vec::new();
     let m = a.envs_per_actor;
     let horizon = base.ppo.horizon;

@@ -4,6 +4,7 @@
 mod actor;
 mod bench;
 mod bench_depth;
+mod bench_ppo;
 mod colon;
 mod datagen;
 mod depth;
