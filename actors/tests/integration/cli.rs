@@ -168,9 +168,7 @@ fn weights_hash(ckpt: &Path) -> String {
 
 /// `dir/tiny.toml` holding [`TINY_TRAIN`].
 fn tiny_config(dir: &Path) -> PathBuf {
-    let cfg = dir.join("tiny.toml");
-    fs::write(&cfg, TINY_TRAIN).unwrap();
-    cfg
+    crate::common::write_tiny_config(dir, TINY_TRAIN)
 }
 
 /// `dir/name`: a synchronous (`--deterministic`) run of [`TINY_TRAIN`] for

@@ -42,9 +42,7 @@ log_frame_every = 1
 "#;
 
 fn tiny_config(d: &Path) -> PathBuf {
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY).unwrap();
-    cfg
+    crate::common::write_tiny_config(d, TINY)
 }
 
 fn train_args<'a>(cfg: &'a Path, out: &'a Path, extra: &[&'a str]) -> Vec<&'a str> {

@@ -35,9 +35,7 @@ log_frame_every = 4
 "#;
 
 fn tiny_config(d: &Path) -> PathBuf {
-    let cfg = d.join("tiny.toml");
-    fs::write(&cfg, TINY).unwrap();
-    cfg
+    crate::common::write_tiny_config(d, TINY)
 }
 
 fn train(cfg: &Path, out: &Path, extra: &[&str]) -> Output {

@@ -33,6 +33,13 @@ pub fn scratch(name: &str) -> PathBuf {
     d
 }
 
+/// `dir/tiny.toml` holding the config `text`; its path.
+pub fn write_tiny_config(dir: &Path, text: &str) -> PathBuf {
+    let cfg = dir.join("tiny.toml");
+    std::fs::write(&cfg, text).unwrap();
+    cfg
+}
+
 /// A command's standard error as text.
 pub fn stderr(o: &Output) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
