@@ -408,6 +408,16 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
             runs.push(Run { variant: v.clone(), seed, cfg, dir });
         }
     }
+    // results.csv holds every finished cell of the sweep file, not only the
+    // variants this invocation trains (`--only` must not drop the others' rows).
+    let every: Vec<PathBuf> = sweep
+        .variants
+        .iter()
+        .flat_map(|v| {
+            let seeds: &[u64] = if v.method == Method::Expert { &sweep.seeds[..1] } else { &sweep.seeds };
+            seeds.iter().map(|s| out.join("runs").join(&v.name).join(format!("seed-{s}"))).collect::<Vec<_>>()
+        })
+        .collect();
     let pending: Vec<&Run> = runs.iter().filter(|r| !is_done(r)).collect();
     println!("sweep {}: {} runs, {} done, {} to do ({:?} engine, {} job(s)) → {}", sweep.name, runs.len(), runs.len() - pending.len(), pending.len(), sweep.engine, a.jobs, out.display());
     if a.list {
@@ -455,7 +465,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
                     match run_cell(&sweep, &models, r) {
                         Ok(()) => {
                             let _g = results_lock.lock().expect("results lock");
-                            if let Err(e) = write_results(&out, &runs) {
+                            if let Err(e) = write_results(&out, &every) {
                                 errors.lock().expect("errors lock").push(format!("{e:#}"));
                                 failed.store(true, Ordering::SeqCst);
                             }
@@ -469,7 +479,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
             });
         }
     });
-    write_results(&out, &runs)?;
+    write_results(&out, &every)?;
     record_invocation(&out, &a, &sweep, started.elapsed().as_secs_f64(), pending.len())?;
     let errors = errors.into_inner().expect("errors lock");
     if let Some(first) = errors.first() {
@@ -699,15 +709,15 @@ fn write_centerlines(out: &Path, models: &[(String, ColonSpec)], spec: &EvalSpec
 pub const RESULTS_HEADER: &str = "variant,label,method,seed,train_model,eval_model,env_steps,updates,train_wall_s,episodes,success,d_geo,d_geo_std,s_nav,s_nav_std,s_nav_literal,jerk,jerk_std,collisions,collisions_std,progress,progress_std,path_mm,d_geo_true,d_geo_true_std,commit,s_nav_literal_std,s_nav_excess,s_nav_excess_std";
 
 /// `results.csv`: one row per finished cell (run × evaluation model), in sweep order.
-fn write_results(out: &Path, runs: &[Run]) -> anyhow::Result<()> {
+fn write_results(out: &Path, dirs: &[PathBuf]) -> anyhow::Result<()> {
     let mut text = String::from(RESULTS_HEADER);
     text.push('\n');
     let f = |m: &MetricSummary| if m.mean.is_finite() { format!("{:.5}", m.mean) } else { String::new() };
     let s = |m: &MetricSummary| if m.std.is_finite() { format!("{:.5}", m.std) } else { String::new() };
-    for r in runs {
-        let Ok(done) = std::fs::read_to_string(r.dir.join("done.json")) else { continue };
+    for dir in dirs {
+        let Ok(done) = std::fs::read_to_string(dir.join("done.json")) else { continue };
         let Ok(done) = serde_json::from_str::<DoneFile>(&done) else { continue };
-        let mut evals: Vec<PathBuf> = std::fs::read_dir(&r.dir)?
+        let mut evals: Vec<PathBuf> = std::fs::read_dir(dir)?
             .filter_map(|e| e.ok().map(|e| e.path()))
             .filter(|p| p.file_name().and_then(|n| n.to_str()).is_some_and(|n| n.starts_with("eval-") && n.ends_with(".json")))
             .collect();
@@ -960,6 +970,9 @@ mod tests {
         // Everything done: nothing is rerun, the file is the same.
         run(args()).unwrap();
         assert_eq!(std::fs::read_to_string(&results).unwrap(), first);
+        // `--only` one variant still writes every finished cell's rows.
+        run(SweepArgs { only: vec!["e".into()], ..args() }).unwrap();
+        assert_eq!(std::fs::read_to_string(&results).unwrap(), first, "--only e kept variant a's rows");
         // Interrupted after training: resume from the newest checkpoint, same row.
         let run_dir = dir.join("o/runs/a/seed-1");
         std::fs::remove_file(run_dir.join("done.json")).unwrap();
