@@ -16,6 +16,7 @@ mod render;
 mod report;
 mod soak;
 mod sweep;
+mod sweep_claim;
 mod train;
 
 use std::path::{Path, PathBuf};

@@ -37,6 +37,7 @@ use colonav::train::{EvalRun, IterationStats, SyncTrainer, evaluate_controller, 
 use serde::{Deserialize, Serialize};
 
 use super::colon::{ColonSpec, MeshOptions, colon_config};
+use super::sweep_claim::{Claim, Shard, holder_of};
 
 /// Arguments of `colonav sweep`.
 #[derive(Debug, Args)]
@@ -52,6 +53,18 @@ pub struct SweepArgs {
     /// List the runs and their state, train nothing.
     #[arg(long)]
     list: bool,
+    /// Run only every N-th cell, starting at the i-th (1-based, in sweep
+    /// order over every variant and seed of the file): `--shard 1/2` on one
+    /// machine and `--shard 2/2` on another finish one sweep in a shared
+    /// directory. Without it every cell is a candidate; either way a cell
+    /// another process holds (its `claim.lock`) is skipped.
+    #[arg(long, value_name = "i/N")]
+    shard: Option<Shard>,
+    /// A cell's claim not refreshed for this long (s) belongs to a process
+    /// or machine that went away, and is taken over (clocks of machines
+    /// sharing the directory must agree to well within it).
+    #[arg(long, default_value_t = 600, value_parser = clap::value_parser!(u64).range(5..=86_400))]
+    stale_claim_s: u64,
     // Overrides of every cell's config, applied after the variant's own
     // (a changed config reruns a finished cell; `seed` and `name` belong to
     // the sweep).
@@ -397,12 +410,15 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         }
     }
     let mut runs = Vec::new();
+    let mut cell = 0usize; // index over every variant × seed of the file: what --shard splits
     for (i, v) in sweep.variants.iter().enumerate() {
-        if !a.only.is_empty() && !a.only.contains(&v.name) {
-            continue;
-        }
         let seeds: &[u64] = if v.method == Method::Expert { &sweep.seeds[..1] } else { &sweep.seeds };
         for &seed in seeds {
+            let k = cell;
+            cell += 1;
+            if (!a.only.is_empty() && !a.only.contains(&v.name)) || a.shard.is_some_and(|s| !s.owns(k)) {
+                continue;
+            }
             let cfg = resolve(&sweep, &a.file, v, i, seed, sweep_sets(&a.sets.set)?)?;
             let dir = out.join("runs").join(&v.name).join(format!("seed-{seed}"));
             runs.push(Run { variant: v.clone(), seed, cfg, dir });
@@ -419,10 +435,18 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         })
         .collect();
     let pending: Vec<&Run> = runs.iter().filter(|r| !is_done(r)).collect();
-    println!("sweep {}: {} runs, {} done, {} to do ({:?} engine, {} job(s)) → {}", sweep.name, runs.len(), runs.len() - pending.len(), pending.len(), sweep.engine, a.jobs, out.display());
+    let shard = a.shard.map(|s| format!(", shard {}/{}", s.index, s.count)).unwrap_or_default();
+    println!("sweep {}: {} runs, {} done, {} to do ({:?} engine, {} job(s){shard}) → {}", sweep.name, runs.len(), runs.len() - pending.len(), pending.len(), sweep.engine, a.jobs, out.display());
     if a.list {
         for r in &runs {
-            println!("  {:<24} seed {:<6} {}", r.variant.name, r.seed, if is_done(r) { "done" } else { "to do" });
+            let state = if is_done(r) {
+                "done".to_owned()
+            } else if let Some(h) = holder_of(&r.dir.join(CLAIM_FILE)) {
+                format!("running ({h})")
+            } else {
+                "to do".to_owned()
+            };
+            println!("  {:<24} seed {:<6} {state}", r.variant.name, r.seed);
         }
         // The evaluation colons: length, tightest bend, range of the mean radius.
         let describe = |name: &str, m: &ColonModel| {
@@ -449,6 +473,8 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
     write_centerlines(&out, &models, &sweep.eval)?;
 
     let next = AtomicUsize::new(0);
+    let ran = AtomicUsize::new(0);
+    let stale = std::time::Duration::from_secs(a.stale_claim_s);
     let failed = AtomicBool::new(false);
     let errors = Mutex::new(Vec::<String>::new());
     let results_lock = Mutex::new(());
@@ -462,10 +488,28 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
                     }
                     let i = next.fetch_add(1, Ordering::SeqCst);
                     let Some(r) = pending.get(i) else { break };
-                    match run_cell(&sweep, &models, r) {
+                    // Another process (this machine or one sharing the
+                    // directory) may run or have finished the cell.
+                    let claim = match Claim::try_take(&r.dir.join(CLAIM_FILE), stale) {
+                        Ok(Some(c)) if !is_done(r) => c,
+                        Ok(Some(_)) => continue,
+                        Ok(None) => {
+                            println!("{} seed {}: running elsewhere ({}), skipped", r.variant.name, r.seed, holder_of(&r.dir.join(CLAIM_FILE)).unwrap_or_default());
+                            continue;
+                        }
+                        Err(e) => {
+                            errors.lock().expect("errors lock").push(format!("{} seed {}: {e:#}", r.variant.name, r.seed));
+                            failed.store(true, Ordering::SeqCst);
+                            continue;
+                        }
+                    };
+                    let result = run_cell(&sweep, &models, r);
+                    drop(claim);
+                    match result {
                         Ok(()) => {
+                            ran.fetch_add(1, Ordering::SeqCst);
                             let _g = results_lock.lock().expect("results lock");
-                            if let Err(e) = write_results(&out, &every) {
+                            if let Err(e) = write_results_locked(&out, &every, stale) {
                                 errors.lock().expect("errors lock").push(format!("{e:#}"));
                                 failed.store(true, Ordering::SeqCst);
                             }
@@ -479,14 +523,32 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
             });
         }
     });
-    write_results(&out, &every)?;
-    record_invocation(&out, &a, &sweep, started.elapsed().as_secs_f64(), pending.len())?;
+    write_results_locked(&out, &every, stale)?;
+    {
+        let _dir = Claim::take_waiting(&out.join(DIR_LOCK_FILE), stale, DIR_LOCK_WAIT)?;
+        record_invocation(&out, &a, &sweep, started.elapsed().as_secs_f64(), ran.load(Ordering::SeqCst))?;
+    }
     let errors = errors.into_inner().expect("errors lock");
     if let Some(first) = errors.first() {
         bail!("{first}");
     }
     println!("sweep {} finished in {:.1} s; results in {}", sweep.name, started.elapsed().as_secs_f64(), out.join("results.csv").display());
     Ok(())
+}
+
+/// A cell's claim file (in its run directory) while a process runs it.
+const CLAIM_FILE: &str = "claim.lock";
+/// The output directory's lock, held while `results.csv` or `sweep.json`
+/// is rewritten (processes sharing the directory take turns).
+const DIR_LOCK_FILE: &str = ".sweep.lock";
+/// How long a process waits for the directory lock before giving up.
+const DIR_LOCK_WAIT: std::time::Duration = std::time::Duration::from_secs(300);
+
+/// `write_results` under the output directory's lock: with several
+/// processes, the last writer's file holds every cell finished by then.
+fn write_results_locked(out: &Path, dirs: &[PathBuf], stale: std::time::Duration) -> anyhow::Result<()> {
+    let _dir = Claim::take_waiting(&out.join(DIR_LOCK_FILE), stale, DIR_LOCK_WAIT)?;
+    write_results(out, dirs)
 }
 
 fn is_done(r: &Run) -> bool {
@@ -763,7 +825,8 @@ fn write_results(out: &Path, dirs: &[PathBuf]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Appends this invocation (command, commit, runs done, wall time) to `sweep.json`.
+/// Appends this invocation (command, commit, cells it ran, wall time) to
+/// `sweep.json` (call it holding the directory lock).
 fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, runs: usize) -> anyhow::Result<()> {
     let path = out.join("sweep.json");
     let mut doc: serde_json::Value = std::fs::read_to_string(&path)
@@ -956,7 +1019,7 @@ mod tests {
              [eval]\nmodels = [\"c1\"]\nepisodes = 1\nsuite = 2\nsuite_seed = 5\n\
              [[variant]]\nname = \"a\"\nreward_stage = 2\n[[variant]]\nname = \"e\"\nmethod = \"expert\"\n",
         );
-        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false, sets: Default::default() };
+        let args = || SweepArgs { file: file.clone(), jobs: 2, only: vec![], list: false, shard: None, stale_claim_s: 600, sets: Default::default() };
         run(args()).unwrap();
         let results = dir.join("o/results.csv");
         let first = std::fs::read_to_string(&results).unwrap();

@@ -3,7 +3,7 @@
 
 
 
-use crate::common::{colonav, scratch, stderr};
+use crate::common::{colonav, colonav_cmd, scratch, stderr};
 use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -562,4 +562,129 @@ fn every_command_names_a_colon_the_same_way() {
     let o = colonav(&["render", "--model", d.join("missing.obj").to_str().unwrap(), "--out", d.join("x.png").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("missing.obj") && stderr(&o).trim().lines().count() == 1, "{}", stderr(&o));
+}
+
+/// A sweep file `name.toml` in `dir` over a tiny base config: reward stages
+/// 1–4 × seeds 1–2 (8 cells of `steps` env steps), evaluated on one C1
+/// episode, output in `dir/name/`.
+fn tiny_sweep(dir: &Path, name: &str, steps: u32) -> PathBuf {
+    fs::write(
+        dir.join("sweep_base.toml"),
+        "name = \"b\"\n[camera]\nwidth = 16\nheight = 16\n[train]\nenvs = 2\ncheckpoint_every = 1\n\
+         [ppo]\nhorizon = 16\nminibatch_size = 32\n[reward]\nhorizon_steps = 30\n",
+    )
+    .unwrap();
+    let mut text = format!(
+        "name = \"{name}\"\nbase = \"sweep_base.toml\"\nout = \"{name}\"\nseeds = [1, 2]\ntotal_steps = {steps}\n\
+         [eval]\nmodels = [\"c1\"]\nepisodes = 1\n"
+    );
+    for k in 1..=4 {
+        text.push_str(&format!("[[variant]]\nname = \"s{k}\"\nreward_stage = {k}\n"));
+    }
+    let file = dir.join(format!("{name}.toml"));
+    fs::write(&file, text).unwrap();
+    file
+}
+
+/// `colonav sweep` processes started together on one sweep file; waits for all.
+fn sweeps_together(file: &Path, extra: &[&[&str]]) {
+    let children: Vec<_> = extra
+        .iter()
+        .map(|x| {
+            let mut args = vec!["sweep", file.to_str().unwrap(), "--jobs", "1"];
+            args.extend_from_slice(x);
+            colonav_cmd(&args).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::piped()).spawn().unwrap()
+        })
+        .collect();
+    for c in children {
+        let o = c.wait_with_output().unwrap();
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+}
+
+/// The cells each invocation recorded in `sweep.json` as run by it.
+fn cells_run(out: &Path) -> Vec<u64> {
+    let doc: serde_json::Value = serde_json::from_str(&fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    doc["invocations"].as_array().unwrap().iter().map(|i| i["runs_done"].as_u64().unwrap()).collect()
+}
+
+/// results.csv without the wall-time column (the only one runs may differ in).
+fn results_without_wall_time(out: &Path) -> Vec<String> {
+    let text = fs::read_to_string(out.join("results.csv")).unwrap();
+    let wall = text.lines().next().unwrap().split(',').position(|h| h == "train_wall_s").unwrap();
+    text.lines().map(|l| l.split(',').enumerate().filter(|(i, _)| *i != wall).map(|(_, x)| x).collect::<Vec<_>>().join(",")).collect()
+}
+
+/// Files named like a claim anywhere under `dir`.
+fn claim_files(dir: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in fs::read_dir(&d).unwrap().filter_map(|e| e.ok()) {
+            let (p, name) = (e.path(), e.file_name().to_string_lossy().into_owned());
+            if p.is_dir() {
+                stack.push(p);
+            } else if name.contains("claim.lock") || name.starts_with(".sweep.lock") {
+                found.push(p);
+            }
+        }
+    }
+    found
+}
+
+#[test]
+fn sweep_processes_sharing_a_directory_run_every_cell_once_and_shards_merge_to_one_table() {
+    let d = scratch("sweep_share");
+    // Reference: one process, every cell.
+    let one = tiny_sweep(&d, "one", 64);
+    sweeps_together(&one, &[&[]]);
+    let reference = results_without_wall_time(&d.join("one"));
+    assert_eq!(reference.len(), 1 + 8, "header + 8 cells × C1");
+    // Two processes on the same directory, no shards: claims share the work out.
+    let two = tiny_sweep(&d, "two", 64);
+    sweeps_together(&two, &[&[], &[]]);
+    let ran = cells_run(&d.join("two"));
+    assert_eq!((ran.len(), ran.iter().sum::<u64>()), (2, 8), "each cell ran once: {ran:?}");
+    assert_eq!(results_without_wall_time(&d.join("two")), reference, "the same table as one process");
+    // Two machines' shards (here two processes): 4 cells each, one table.
+    let sharded = tiny_sweep(&d, "sharded", 64);
+    sweeps_together(&sharded, &[&["--shard", "1/2"], &["--shard", "2/2"]]);
+    assert_eq!(cells_run(&d.join("sharded")), [4, 4]);
+    assert_eq!(results_without_wall_time(&d.join("sharded")), reference, "merged shards: the same table");
+    assert!(claim_files(&d).is_empty(), "claims are removed: {:?}", claim_files(&d));
+    let o = colonav(&["report", d.join("sharded").to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let o = colonav(&["sweep", sharded.to_str().unwrap(), "--shard", "3/2"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--shard") && stderr(&o).contains("expected i/N"), "{}", stderr(&o));
+}
+
+#[test]
+fn a_killed_sweep_process_leaves_a_claim_that_goes_stale_and_its_cell_is_finished_elsewhere() {
+    let d = scratch("sweep_stale");
+    let file = tiny_sweep(&d, "s", 4096);
+    let out = d.join("s");
+    let first_claim = out.join("runs/s1/seed-1/claim.lock");
+    let mut victim = colonav_cmd(&["sweep", file.to_str().unwrap(), "--jobs", "1"]).stdout(std::process::Stdio::null()).stderr(std::process::Stdio::null()).spawn().unwrap();
+    let t0 = std::time::Instant::now();
+    while !(first_claim.exists() && out.join("runs/s1/seed-1/checkpoints").read_dir().is_ok_and(|mut r| r.next().is_some())) {
+        assert!(t0.elapsed().as_secs() < 120, "the first cell never started");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    victim.kill().unwrap(); // SIGKILL: no clean-up, the claim stays
+    victim.wait().unwrap();
+    assert!(first_claim.exists());
+    // A live-looking claim is left alone…
+    let o = colonav(&["sweep", file.to_str().unwrap(), "--only", "s1", "--stale-claim-s", "600"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("running elsewhere"), "{}", String::from_utf8_lossy(&o.stdout));
+    assert!(!out.join("runs/s1/seed-1/done.json").exists());
+    // …and taken over once it has not been refreshed for the limit: the cell
+    // resumes from the killed process's checkpoint and finishes.
+    std::thread::sleep(std::time::Duration::from_secs(6));
+    let o = colonav(&["sweep", file.to_str().unwrap(), "--only", "s1", "--stale-claim-s", "5"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("took over the stale claim"), "{}", stderr(&o));
+    assert!(out.join("runs/s1/seed-1/done.json").exists() && out.join("runs/s1/seed-2/done.json").exists());
+    assert!(claim_files(&d).is_empty(), "{:?}", claim_files(&d));
 }
