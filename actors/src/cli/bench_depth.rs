@@ -43,6 +43,11 @@ pub struct BenchDepthArgs {
     /// Repeats (the median is reported).
     #[arg(long, default_value_t = 3)]
     repeats: usize,
+    /// Kernel families of the engine rows (comma-separated): best (the
+    /// engine's own choice), portable, avx2, avx512, amx; families this CPU
+    /// cannot run are skipped with a note.
+    #[arg(long, default_value = "best")]
+    isas: String,
     /// Head size of the engine (default: the input size).
     #[arg(long)]
     head_size: Option<usize>,
@@ -134,12 +139,32 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|");
     for name in a.models.split(',').map(str::trim) {
         let m = model(name)?;
-        for imp in a.impls.split(',').map(str::trim) {
+        let isas: Vec<Option<Isa>> = a
+            .isas
+            .split(',')
+            .map(|s| match s.trim() {
+                "best" => Ok(None),
+                "portable" => Ok(Some(Isa::Portable)),
+                "avx2" => Ok(Some(Isa::Avx2)),
+                "avx512" => Ok(Some(Isa::Avx512)),
+                "amx" => Ok(Some(Isa::Amx)),
+                other => Err(anyhow::anyhow!("--isas: unknown kernel family {other:?} (best, portable, avx2, avx512, amx)")),
+            })
+            .collect::<anyhow::Result<_>>()?;
+        let runs: Vec<(&str, Option<Isa>)> = a.impls.split(',').map(str::trim).flat_map(|imp| {
+            let isas: Vec<Option<Isa>> = if imp == "burn" { vec![None] } else { isas.clone() };
+            isas.into_iter().map(move |i| (imp, i))
+        }).collect();
+        for (imp, isa) in runs {
+            if let Some(i) = isa.filter(|i| !i.is_available() || (*i == Isa::Amx && imp == "f32")) {
+                println!("| {name} | {imp} | {} | – | {} | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp == "f32" { " (AMX is bf16 only)" } else { "" });
+                continue;
+            }
             let engine = match imp {
                 "burn" => None,
                 "f32" | "bf16" => {
                     let precision = if imp == "f32" { Precision::F32 } else { Precision::Bf16 };
-                    Some(DepthEngine::new(&m.model, EngineOptions { precision, isa: None, head_size: a.head_size })?)
+                    Some(DepthEngine::new(&m.model, EngineOptions { precision, isa, head_size: a.head_size })?)
                 }
                 other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16)"),
             };
@@ -179,7 +204,7 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
             "uncommitted_changes": super::train::tree_dirty(),
             "load_average_end": crate::cli::load_average(),
             "threads": a.threads,
-            "isa_available": { "avx512": Isa::Avx512.is_available(), "amx": Isa::Amx.is_available() },
+            "isa_available": { "avx2": Isa::Avx2.is_available(), "avx512": Isa::Avx512.is_available(), "amx": Isa::Amx.is_available() },
             "rows": rows,
         });
         colonav::checkpoint::write_atomic(path, serde_json::to_string_pretty(&doc)?.as_bytes())?;

@@ -21,6 +21,8 @@
 //! # Kernels ([`Isa`])
 //!
 //! 1. `Portable`: `12 × 32` register blocks in plain Rust (`acc += a·b`, not fused).
+//!    `Avx2`: the same blocks three rows at a time in ymm registers with FMA
+//!    (the sums of the AVX-512 kernel), see [`super::avx2`].
 //! 2. `Avx512`: the same blocks as 12 × 2 zmm accumulators with FMA, `A`
 //!    broadcast straight from its rows, epilogue on the registers.
 //! 3. `Amx`: 32 × 32 blocks of four 16 × 16 f32 tiles (`tdpbf16ps`, see
@@ -296,6 +298,12 @@ pub fn gemm(isa: Isa, a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilog
             amx::gemm(rows, w, out, ep, &mut s.acc);
         }
         Isa::Portable => blocked_portable(round_if(a, w, &mut s.rounded), w, out, ep, &mut s.acc),
+        Isa::Avx2 => {
+            assert!(isa.is_available(), "gemm: AVX2 is not available on this CPU");
+            let a = round_if(a, w, &mut s.rounded);
+            // SAFETY: AVX2 + FMA run here (checked above); `check` validated the buffers.
+            unsafe { super::avx2::blocked(a, w, out, ep, &mut s.acc) };
+        }
         _ => {
             assert!(Isa::Avx512.is_available(), "gemm: AVX-512 is not available on this CPU");
             let a = round_if(a, w, &mut s.rounded);
@@ -459,7 +467,7 @@ mod tests {
     }
 
     fn isas() -> Vec<(Isa, Precision)> {
-        [(Isa::Portable, Precision::F32), (Isa::Portable, Precision::Bf16), (Isa::Avx512, Precision::F32), (Isa::Avx512, Precision::Bf16), (Isa::Amx, Precision::Bf16)]
+        [(Isa::Portable, Precision::F32), (Isa::Portable, Precision::Bf16), (Isa::Avx2, Precision::F32), (Isa::Avx2, Precision::Bf16), (Isa::Avx512, Precision::F32), (Isa::Avx512, Precision::Bf16), (Isa::Amx, Precision::Bf16)]
             .into_iter()
             .filter(|(i, _)| i.is_available())
             .collect()

@@ -1,5 +1,6 @@
 //! Which CPU kernels the engine may use: AVX-512 (f32 FMA), AMX-BF16 tiles,
-//! or the portable scalar code, detected once per process.
+//! AVX2 (f32 FMA, for x86-64 CPUs without AVX-512) or the portable scalar
+//! code, detected once per process.
 //!
 //! AMX needs both the CPU (CPUID leaf 7: `AMX-TILE`, `AMX-BF16`) and the
 //! operating system: Linux hands out the 8 KiB tile state only to processes
@@ -13,6 +14,10 @@ use std::sync::OnceLock;
 pub enum Isa {
     /// Plain Rust loops (any CPU); the reference the SIMD kernels are tested against.
     Portable,
+    /// x86-64 AVX2 with FMA, f32 throughout: the matrix products in ymm
+    /// registers ([`super::avx2`]), everything else the portable code
+    /// compiled for AVX2.
+    Avx2,
     /// x86-64 AVX-512F (+ BW, VL, DQ) with FMA, f32 throughout.
     Avx512,
     /// AVX-512 for everything but the matrix products, which run on AMX-BF16
@@ -30,6 +35,18 @@ pub fn avx512_available() -> bool {
             && std::is_x86_feature_detected!("avx512dq")
             && std::is_x86_feature_detected!("avx512bf16")
             && std::is_x86_feature_detected!("fma")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Whether this CPU runs the [`Isa::Avx2`] kernels (AVX2 and FMA).
+pub fn avx2_available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
@@ -85,11 +102,12 @@ fn request_tile_permission() -> bool {
 }
 
 /// The fastest family for `precision`: AMX for bf16 when present, AVX-512
-/// when present, else portable code.
+/// when present, AVX2 when present, else portable code.
 pub fn best(precision: super::Precision) -> Isa {
     match precision {
         super::Precision::Bf16 if amx_available() => Isa::Amx,
         _ if avx512_available() => Isa::Avx512,
+        _ if avx2_available() => Isa::Avx2,
         _ => Isa::Portable,
     }
 }
@@ -99,17 +117,25 @@ impl Isa {
     pub fn is_available(self) -> bool {
         match self {
             Isa::Portable => true,
+            Isa::Avx2 => avx2_available(),
             Isa::Avx512 => avx512_available(),
             Isa::Amx => amx_available(),
         }
     }
 
-    /// Short name for logs and benchmarks (`portable`, `avx512`, `amx`).
+    /// Short name for logs and benchmarks (`portable`, `avx2`, `avx512`, `amx`).
     pub fn name(self) -> &'static str {
         match self {
             Isa::Portable => "portable",
+            Isa::Avx2 => "avx2",
             Isa::Avx512 => "avx512",
             Isa::Amx => "amx",
         }
+    }
+
+    /// Whether this family runs the AVX-512 code outside the matrix
+    /// products (the hand-vectorised ops of [`super::simd`]).
+    pub fn avx512(self) -> bool {
+        matches!(self, Isa::Avx512 | Isa::Amx)
     }
 }

@@ -23,6 +23,7 @@
 //! (the engine itself runs on the calling thread) without changing a bit.
 
 pub mod amx;
+pub mod avx2;
 pub mod avx512;
 pub mod decoder;
 pub mod encoder;

@@ -3,8 +3,8 @@
 //! the depthwise convolution and channel attention of CDEB.
 //!
 //! Feature maps are NHWC: `x[((b·H + y)·W + x)·C + c]`. Each function is
-//! written once as plain Rust and compiled twice (see [`multiversion`]):
-//! portable, and with AVX-512 enabled so the compiler vectorises it.
+//! written once as plain Rust and compiled three times (see [`multiversion`]):
+//! portable, and with AVX-512 or AVX2 enabled so the compiler vectorises it.
 
 use super::isa::Isa;
 use super::math;
@@ -19,7 +19,7 @@ pub(super) fn grow<T: Copy + Default>(v: &mut Vec<T>, n: usize) -> &mut [T] {
 }
 
 /// Defines `pub fn name(isa, args…)` running `body` compiled for AVX-512
-/// (any non-portable `isa`) or portable code.
+/// (the AVX-512 families), for AVX2 ([`Isa::Avx2`]) or as portable code.
 macro_rules! multiversion {
     ($(#[$m:meta])* pub fn $name:ident($($arg:ident : $ty:ty),* $(,)?) $body:block) => {
         $(#[$m])*
@@ -32,8 +32,15 @@ macro_rules! multiversion {
             #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx512dq,fma")]
             #[allow(clippy::too_many_arguments)]
             unsafe fn fast($($arg: $ty),*) { body($($arg),*) }
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            #[allow(clippy::too_many_arguments)]
+            unsafe fn fast_avx2($($arg: $ty),*) { body($($arg),*) }
             match isa {
                 Isa::Portable => body($($arg),*),
+                // SAFETY: an AVX2 engine is only built where AVX2 and FMA run.
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => unsafe { fast_avx2($($arg),*) },
                 // SAFETY: a non-portable engine is only built where AVX-512 runs.
                 #[cfg(target_arch = "x86_64")]
                 _ => unsafe { fast($($arg),*) },
@@ -67,7 +74,7 @@ multiversion! {
 #[allow(clippy::too_many_arguments)]
 pub fn layer_norm(isa: Isa, x: &[f32], sx: usize, rows: usize, d: usize, gamma: &[f32], beta: &[f32], eps: f32, y: &mut [f32], sy: usize) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable && d % 16 == 0 {
+    if isa.avx512() && d % 16 == 0 {
         assert!(rows == 0 || (x.len() >= (rows - 1) * sx + d && y.len() >= (rows - 1) * sy + d && gamma.len() >= d && beta.len() >= d));
         // SAFETY: non-portable engines run only where AVX-512 does; shapes checked.
         return unsafe { super::simd::layer_norm(x, sx, rows, d, gamma, beta, eps, y, sy) };
@@ -79,7 +86,7 @@ pub fn layer_norm(isa: Isa, x: &[f32], sx: usize, rows: usize, d: usize, gamma: 
 /// (see [`attention_auto`]).
 pub fn attention(isa: Isa, qkv: &[f32], b: usize, t: usize, d: usize, heads: usize, out: &mut [f32], s: &mut AttentionScratch) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable && (d / heads) % 16 == 0 && t <= 16 * super::simd::MAX_SCORE_VECTORS {
+    if isa.avx512() && (d / heads) % 16 == 0 && t <= 16 * super::simd::MAX_SCORE_VECTORS {
         assert!(qkv.len() >= b * t * 3 * d && out.len() >= b * t * d);
         // SAFETY: as above.
         return unsafe { super::simd::attention(qkv, b, t, d, heads, out, &mut s.kt) };
@@ -92,7 +99,7 @@ pub fn attention(isa: Isa, qkv: &[f32], b: usize, t: usize, d: usize, heads: usi
 #[allow(clippy::too_many_arguments)]
 pub fn bilinear(isa: Isa, x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: &[Tap], tx: &[Tap], y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable && c % 16 == 0 {
+    if isa.avx512() && c % 16 == 0 {
         assert!(ty.iter().all(|t| t.i1 < h0) && tx.iter().all(|t| t.i1 < w0));
         // SAFETY: as above; taps checked against the source size.
         return unsafe { super::simd::bilinear(x, b, h0, w0, c, ty, tx, y) };
@@ -103,7 +110,7 @@ pub fn bilinear(isa: Isa, x: &[f32], b: usize, h0: usize, w0: usize, c: usize, t
 /// A 1 × 1 convolution to one channel with ReLU (see [`project_relu_auto`]).
 pub fn project_relu(isa: Isa, x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable && c % 16 == 0 {
+    if isa.avx512() && c % 16 == 0 {
         assert!(x.len() >= y.len() * c && w.len() >= c);
         // SAFETY: non-portable engines run only where AVX-512 does; shapes checked.
         return unsafe { super::simd::project_relu(x, c, w, b, y) };
@@ -115,7 +122,7 @@ pub fn project_relu(isa: Isa, x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f
 #[allow(clippy::too_many_arguments)]
 pub fn pad_map_bf16(isa: Isa, x: &[f32], b: usize, h: usize, w: usize, c: usize, cp: usize, p: usize, relu: bool, out: &mut [u16]) {
     #[cfg(target_arch = "x86_64")]
-    if isa != Isa::Portable && c % 16 == 0 && cp == c && super::isa::avx512_available() {
+    if isa.avx512() && c % 16 == 0 && cp == c && super::isa::avx512_available() {
         // SAFETY: AVX-512 (with BF16) checked; the function checks the lengths.
         return unsafe { super::simd::pad_map_bf16(x, b, h, w, c, p, relu, out) };
     }

@@ -45,6 +45,10 @@ fn frames(n: usize, w: usize, h: usize) -> Vec<Vec<u8>> {
 
 fn isas() -> Vec<(Isa, Precision)> {
     let mut v = vec![(Isa::Portable, Precision::F32), (Isa::Portable, Precision::Bf16)];
+    if Isa::Avx2.is_available() {
+        v.push((Isa::Avx2, Precision::F32));
+        v.push((Isa::Avx2, Precision::Bf16));
+    }
     if Isa::Avx512.is_available() {
         v.push((Isa::Avx512, Precision::F32));
         v.push((Isa::Avx512, Precision::Bf16));
