@@ -710,3 +710,43 @@ fn the_committed_navigation_weights_predict_the_target_on_held_out_c0_views() {
     let (abs_rel, err, gate) = (r["metrics"]["abs_rel"].as_f64().unwrap(), r["target"]["mean_error"].as_f64().unwrap(), r["target"]["gate_agreement"].as_f64().unwrap());
     assert!(abs_rel < 0.12 && err < 0.04 && gate >= 0.9, "Abs.Rel {abs_rel}, target error {err}, gate agreement {gate}");
 }
+
+/// `scripts/install_models.sh` (run on a copy of the repository layout with
+/// small stand-in weight files): installs what `models/SHA256SUMS` lists,
+/// is idempotent, refuses to overwrite other weights without `--force`, and
+/// refuses a models/ directory whose files do not match their sums.
+#[test]
+fn install_models_checks_sums_and_never_overwrites_other_weights_silently() {
+    let d = scratch("install_models");
+    let repo = configs_dir().parent().unwrap().to_path_buf();
+    fs::create_dir_all(d.join("scripts")).unwrap();
+    fs::create_dir_all(d.join("models")).unwrap();
+    fs::copy(repo.join("scripts/install_models.sh"), d.join("scripts/install_models.sh")).unwrap();
+    fs::write(d.join("models/tiny_a.safetensors"), b"weights a").unwrap();
+    fs::write(d.join("models/tiny_b.safetensors"), b"weights b").unwrap();
+    let sums = Command::new("sha256sum").args(["tiny_a.safetensors", "tiny_b.safetensors"]).current_dir(d.join("models")).output().unwrap();
+    assert!(sums.status.success());
+    fs::write(d.join("models/SHA256SUMS"), &sums.stdout).unwrap();
+    let install = |extra: &[&str]| Command::new("bash").arg(d.join("scripts/install_models.sh")).args(extra).output().unwrap();
+    let o = install(&[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let a = d.join("runs/depth/tiny_a/last.safetensors");
+    assert_eq!(fs::read(&a).unwrap(), b"weights a");
+    assert_eq!(fs::read(d.join("runs/depth/tiny_b/last.safetensors")).unwrap(), b"weights b");
+    let o = install(&[]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("already"), "{}", String::from_utf8_lossy(&o.stdout));
+    // Weights the user rebuilt are not replaced silently.
+    fs::write(&a, b"my own weights").unwrap();
+    let o = install(&[]);
+    assert!(!o.status.success() && stderr(&o).contains("--force"), "{}", stderr(&o));
+    assert_eq!(fs::read(&a).unwrap(), b"my own weights");
+    let o = install(&["--force"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(fs::read(&a).unwrap(), b"weights a");
+    // A damaged models/ file is refused before anything is copied.
+    fs::write(d.join("models/tiny_b.safetensors"), b"damaged").unwrap();
+    fs::remove_dir_all(d.join("runs")).unwrap();
+    let o = install(&[]);
+    assert!(!o.status.success() && stderr(&o).contains("SHA256SUMS"), "{}", stderr(&o));
+    assert!(!d.join("runs").exists(), "nothing installed from a damaged models/");
+}
