@@ -588,4 +588,42 @@ mod tests {
             assert!((u - v).abs() < 1e-6);
         }
     }
+
+    /// The AVX2 build of the ops is the portable code compiled for AVX2 +
+    /// FMA: LLVM neither contracts `a·b + c` into an FMA nor reorders float
+    /// sums without being asked, so it computes the portable results bit
+    /// for bit (the claim of `isa::Isa::Avx2`).
+    #[test]
+    fn the_avx2_ops_equal_the_portable_ones_bitwise() {
+        if !crate::depth::engine::isa::avx2_available() {
+            return;
+        }
+        let v = |n: usize, k: usize| -> Vec<f32> { (0..n).map(|i| ((i * 37 + k * 11) % 101) as f32 / 50.0 - 1.0).collect() };
+        let bits = |a: &[f32]| a.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        let (rows, d) = (7, 48);
+        let (x, g, bb) = (v(rows * d, 1), v(d, 2), v(d, 3));
+        let (mut a, mut b) = (vec![0.0; rows * d], vec![0.0; rows * d]);
+        layer_norm(Isa::Portable, &x, d, rows, d, &g, &bb, 1e-6, &mut a, d);
+        layer_norm(Isa::Avx2, &x, d, rows, d, &g, &bb, 1e-6, &mut b, d);
+        assert_eq!(bits(&a), bits(&b), "layer norm");
+        for t in [1, 5, 16, 26, 65] {
+            let (bt, dd, heads) = (2, 64, 2);
+            let qkv = v(bt * t * 3 * dd, t);
+            let (mut a, mut b) = (vec![0.0; bt * t * dd], vec![0.0; bt * t * dd]);
+            attention(Isa::Portable, &qkv, bt, t, dd, heads, &mut a, &mut AttentionScratch::default());
+            attention(Isa::Avx2, &qkv, bt, t, dd, heads, &mut b, &mut AttentionScratch::default());
+            assert_eq!(bits(&a), bits(&b), "attention t = {t}");
+        }
+        let x = v(2 * 5 * 7 * 32, 4);
+        let (ty, tx) = (bilinear_taps(5, 11, true), bilinear_taps(7, 3, false));
+        let (mut a, mut b) = (vec![0.0; 2 * 11 * 3 * 32], vec![0.0; 2 * 11 * 3 * 32]);
+        bilinear(Isa::Portable, &x, 2, 5, 7, 32, &ty, &tx, &mut a);
+        bilinear(Isa::Avx2, &x, 2, 5, 7, 32, &ty, &tx, &mut b);
+        assert_eq!(bits(&a), bits(&b), "bilinear");
+        let (x, w) = (v(9 * 32, 5), v(32, 6));
+        let (mut a, mut b) = (vec![0.0; 9], vec![0.0; 9]);
+        project_relu(Isa::Portable, &x, 32, &w, 0.1, &mut a);
+        project_relu(Isa::Avx2, &x, 32, &w, 0.1, &mut b);
+        assert_eq!(bits(&a), bits(&b), "project_relu");
+    }
 }
