@@ -13,7 +13,7 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
-use super::gemm::{Epilogue, MR, NR, Out, PackedWeights, Rows, store_rows};
+use super::gemm::{Epilogue, MR, NR, Out, PackedWeights, Rows, panel_width, store_rows};
 
 /// See the module docs.
 ///
@@ -30,7 +30,7 @@ pub unsafe fn blocked(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilog
         let mut j0 = 0;
         let mut off = 0;
         while j0 < n {
-            let width = if n - j0 > 16 { NR } else { 16 };
+            let width = panel_width(n - j0);
             let panel = w.panel(off, width);
             let mut r0 = 0;
             while r0 < rows {

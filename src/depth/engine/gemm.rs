@@ -127,7 +127,7 @@ impl PackedWeights {
 }
 
 /// Width of the panel starting `remaining` columns before the end.
-fn panel_width(remaining: usize) -> usize {
+pub(super) fn panel_width(remaining: usize) -> usize {
     if remaining > 16 { NR } else { 16 }
 }
 
