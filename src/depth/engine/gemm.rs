@@ -404,29 +404,44 @@ fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue
 
 /// Applies the epilogue to a `rows × cols` block of accumulators
 /// (`acc[r·stride + j]`) of output rows `i0..i0 + rows`, columns `j0..j0 + cols`.
+///
+/// Each step of `v = act(s + bias)·scale` runs over a whole row before the
+/// next, with the activation chosen once per row: the loops have no branch
+/// per element, so they vectorise in the caller's target features (the AVX2
+/// kernel inlines this), and every element still sees the same operations in
+/// the same order as `act(s + bias[j])·scale[j]` computed one at a time.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn store_rows(i0: usize, rows: usize, cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
     let bias = ep.bias.map(|b| &b[j0..j0 + cols]);
     let scale = ep.scale.map(|s| &s[j0..j0 + cols]);
+    let mut row = [0.0f32; NR];
+    let x = &mut row[..cols];
     for r in 0..rows {
         let Some(o) = out.offset(i0 + r) else { continue };
-        let src = &acc[r * stride..r * stride + cols];
+        x.copy_from_slice(&acc[r * stride..r * stride + cols]);
+        if let Some(b) = bias {
+            for (v, &b) in x.iter_mut().zip(b) {
+                *v += b;
+            }
+        }
+        match ep.act {
+            Act::Identity => {}
+            Act::Relu => x.iter_mut().for_each(|v| *v = v.max(0.0)),
+            Act::Gelu => x.iter_mut().for_each(|v| *v = math::gelu(*v)),
+        }
+        if let Some(s) = scale {
+            for (v, &s) in x.iter_mut().zip(s) {
+                *v *= s;
+            }
+        }
         let dst = &mut out.buf()[o + j0..o + j0 + cols];
-        for j in 0..cols {
-            let mut x = src[j];
-            if let Some(b) = bias {
-                x += b[j];
+        if ep.accumulate {
+            for (d, &v) in dst.iter_mut().zip(x.iter()) {
+                *d += v;
             }
-            x = match ep.act {
-                Act::Identity => x,
-                Act::Relu => x.max(0.0),
-                Act::Gelu => math::gelu(x),
-            };
-            if let Some(s) = scale {
-                x *= s[j];
-            }
-            dst[j] = if ep.accumulate { dst[j] + x } else { x };
+        } else {
+            dst.copy_from_slice(x);
         }
     }
 }
