@@ -53,12 +53,16 @@ pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + exp(-x))
 }
 
-/// The bf16 bit pattern of `x`, rounded to nearest even (NaN stays NaN).
+/// The bf16 bit pattern of `x`, rounded to nearest even (NaN stays NaN,
+/// quieted). The NaN test is an integer compare feeding a select, so loops
+/// over it vectorise.
 #[inline(always)]
 pub fn to_bf16_bits(x: f32) -> u16 {
     let b = x.to_bits();
     let rounded = b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16;
-    if x.is_nan() { ((b >> 16) | 0x40) as u16 } else { rounded as u16 }
+    let quiet = (b >> 16) | 0x40;
+    let nan = (b & 0x7fff_ffff) > 0x7f80_0000;
+    (if nan { quiet } else { rounded }) as u16
 }
 
 /// [`to_bf16_bits`] without the NaN check (branch-free, so it vectorises);
@@ -117,6 +121,22 @@ mod tests {
             term *= -x * x / n;
         }
         sum * 2.0 / std::f64::consts::PI.sqrt()
+    }
+
+    #[test]
+    fn branch_free_bf16_bits_equal_the_nan_checked_rule() {
+        let reference = |x: f32| {
+            let b = x.to_bits();
+            if x.is_nan() { ((b >> 16) | 0x40) as u16 } else { (b.wrapping_add(0x7fff + ((b >> 16) & 1)) >> 16) as u16 }
+        };
+        // Every 65,537th bit pattern plus the edges: signalling and quiet NaNs
+        // whose payload lies in the low bits, infinities, the largest finite.
+        let edges = [0x7f80_0001u32, 0xff80_0001, 0x7fc0_0000, 0x7fff_ffff, 0x7f80_0000, 0xff80_0000, 0x7f7f_ffff, 0x0000_0001, 0x8000_0000];
+        for b in (0..=u32::MAX).step_by(65_537).chain(edges) {
+            let x = f32::from_bits(b);
+            assert_eq!(to_bf16_bits(x), reference(x), "bits {b:#010x}");
+        }
+        assert_eq!(to_bf16_bits(f32::from_bits(0x7f80_0001)), 0x7fc0, "a NaN whose payload would round away stays NaN");
     }
 
     #[test]
