@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 pub mod overrides;
 mod runtime;
 pub use overrides::Override;
-pub use runtime::{Engine, Isolation, RuntimeConfig, TransportKind};
+pub use runtime::{ClusterConfig, Engine, Isolation, RuntimeConfig, TransportKind, check_tcp_endpoint};
 
 /// What `--set` needs to know about the experiment schema: the spellings of
 /// one setting that replace each other, and the keys that hold paths.

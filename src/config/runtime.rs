@@ -83,6 +83,75 @@ pub struct RuntimeConfig {
     /// Likewise for the old `runtime.depth_weights`; never written.
     #[serde(rename = "depth_weights", skip_serializing)]
     pub legacy_depth_weights: Option<std::path::PathBuf>,
+    /// `[runtime.cluster]`: env actors on other machines. A launch setting
+    /// like `--listen`: it never changes what is trained (a split run is
+    /// bitwise the run on one host), so it is not written into the
+    /// resolved config or checkpoints.
+    #[serde(skip_serializing)]
+    pub cluster: ClusterConfig,
+}
+
+/// `[runtime.cluster]`: the learner's side of a run whose env actors are
+/// split between this host and rollout hosts (`colonav rollout-host`).
+/// Invariant: the run's layout is `runtime.env_actors` env actors of the same
+/// size in one global order; actors `0 .. local_env_actors` run here, the
+/// rest on rollout hosts, assigned in the order the hosts join.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ClusterConfig {
+    /// Zenoh endpoint the learner listens on for rollout hosts, `tcp/HOST:PORT`
+    /// (only TCP is built in); unset = a one-host run.
+    pub listen: Option<String>,
+    /// Env actors of the learner's own host, in [0, runtime.env_actors − 1];
+    /// required with `listen`.
+    pub local_env_actors: Option<usize>,
+}
+
+impl ClusterConfig {
+    /// Env actors that run on the learner's host, of `env_actors` in the run.
+    pub fn local_actors(&self, env_actors: usize) -> usize {
+        match self.listen {
+            Some(_) => self.local_env_actors.unwrap_or(env_actors).min(env_actors),
+            None => env_actors,
+        }
+    }
+
+    /// Checks `listen` and `local_env_actors` against `env_actors`.
+    pub(crate) fn validate(&self, env_actors: usize) -> Result<(), (String, String)> {
+        let Some(listen) = &self.listen else {
+            if self.local_env_actors.is_some() {
+                return Err((
+                    "runtime.cluster.local_env_actors".into(),
+                    "is set but runtime.cluster.listen is not (give the endpoint rollout hosts connect to, e.g. \"tcp/0.0.0.0:7447\")".into(),
+                ));
+            }
+            return Ok(());
+        };
+        check_tcp_endpoint(listen).map_err(|m| ("runtime.cluster.listen".to_string(), m))?;
+        match self.local_env_actors {
+            None => Err((
+                "runtime.cluster.local_env_actors".into(),
+                format!("must be set with runtime.cluster.listen: how many of the runtime.env_actors = {env_actors} env actors run on this host"),
+            )),
+            Some(l) if l >= env_actors => Err((
+                "runtime.cluster.local_env_actors".into(),
+                format!("= {l} leaves no env actor for rollout hosts (runtime.env_actors = {env_actors}); it must be in [0, {}]", env_actors - 1),
+            )),
+            Some(_) => Ok(()),
+        }
+    }
+}
+
+/// Whether `ep` is a Zenoh TCP endpoint `tcp/HOST:PORT` with a numeric port;
+/// the message says what is wrong.
+pub fn check_tcp_endpoint(ep: &str) -> Result<(), String> {
+    let Some(addr) = ep.strip_prefix("tcp/") else {
+        return Err(format!("= \"{ep}\" is not a TCP endpoint: expected tcp/HOST:PORT (only TCP is built in)"));
+    };
+    match addr.rsplit_once(':') {
+        Some((host, port)) if !host.is_empty() && port.parse::<u16>().is_ok() => Ok(()),
+        _ => Err(format!("= \"{ep}\": expected tcp/HOST:PORT with a port in [0, 65535]")),
+    }
 }
 
 impl Default for RuntimeConfig {
@@ -101,6 +170,7 @@ impl Default for RuntimeConfig {
             max_restarts: 3,
             legacy_depth_source: None,
             legacy_depth_weights: None,
+            cluster: ClusterConfig::default(),
         }
     }
 }
@@ -131,6 +201,13 @@ impl RuntimeConfig {
         check_count("runtime.log_frame_every", self.log_frame_every as usize, 0, 1_000_000)?;
         super::check_range("runtime.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.0, 3600.0, false)?;
         check_count("runtime.max_restarts", self.max_restarts as usize, 0, 1000)?;
+        self.cluster.validate(self.env_actors)?;
+        if self.cluster.listen.is_some() && self.isolation == Isolation::Process {
+            return Err((
+                "runtime.isolation".into(),
+                "= \"process\" is not supported with runtime.cluster.listen yet; use \"thread\"".into(),
+            ));
+        }
         if self.isolation == Isolation::Process && self.transport == TransportKind::Crossbeam {
             return Err((
                 "runtime.transport".into(),

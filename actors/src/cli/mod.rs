@@ -14,6 +14,7 @@ mod log_recover;
 mod model;
 mod render;
 mod report;
+mod rollout_host;
 mod soak;
 mod sweep;
 mod sweep_claim;
@@ -68,6 +69,8 @@ enum Command {
     /// One env actor process of a running `colonav train` (started by its supervisor).
     #[command(hide = true)]
     ActorEnv(actor::ActorEnvArgs),
+    /// Run env actors of a `colonav train --listen` run on this machine (a rollout host).
+    RolloutHost(rollout_host::RolloutHostArgs),
     /// Train and evaluate a grid of variants × seeds (resumable, one CSV row per cell).
     Sweep(sweep::SweepArgs),
     /// Tables (mean ± std) and PNG plots of a sweep's results.
@@ -91,6 +94,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::ActorEnv(a) => actor::run(a),
         Command::Bench(a) => bench::run(a),
         Command::BenchDepth(a) => bench_depth::run(a),
+        Command::RolloutHost(a) => rollout_host::run(a),
         Command::Sweep(a) => sweep::run(a),
         Command::Report(a) => report::run(a),
     }

@@ -90,6 +90,15 @@ pub struct TrainArgs {
     /// No progress bar (for logs and CI).
     #[arg(long)]
     quiet: bool,
+    /// Accept rollout hosts on this Zenoh endpoint, `tcp/HOST:PORT`
+    /// (overrides runtime.cluster.listen); needs --local-env-actors or
+    /// runtime.cluster.local_env_actors.
+    #[arg(long, value_name = "ENDPOINT")]
+    listen: Option<String>,
+    /// Env actors on this host when rollout hosts run the rest of
+    /// runtime.env_actors (overrides runtime.cluster.local_env_actors).
+    #[arg(long, value_name = "N")]
+    local_env_actors: Option<usize>,
 }
 
 /// The commit the binary runs from (`git rev-parse HEAD` in the working
@@ -169,6 +178,23 @@ fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
     }
     let mut cfg = ExperimentConfig::load_with(&a.config, &sets)?;
     a.colon.apply(&mut cfg)?;
+    if a.listen.is_some() || a.local_env_actors.is_some() {
+        // runtime.cluster is a launch setting, not part of the resolved config: set it here.
+        if let Some(l) = &a.listen {
+            cfg.runtime.cluster.listen = Some(l.clone());
+        }
+        if let Some(k) = a.local_env_actors {
+            cfg.runtime.cluster.local_env_actors = Some(k);
+        }
+        cfg.validate().map_err(|(field, msg)| {
+            let flag = match field.as_str() {
+                "runtime.cluster.listen" => " (from --listen)",
+                "runtime.cluster.local_env_actors" => " (from --local-env-actors)",
+                _ => "",
+            };
+            anyhow::anyhow!("{}: field `{field}`: {msg}{flag}", a.config.display())
+        })?;
+    }
     if a.colon.model.is_some() {
         cfg.validate().map_err(|(field, msg)| anyhow::anyhow!("{}: field `{field}`: {msg} (from --model)", a.config.display()))?;
     }

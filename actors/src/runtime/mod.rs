@@ -9,6 +9,7 @@
 //! env actor samples actions, steps and computes rewards → complete rollout
 //! fragments go to the learner → new weights go back to inference.
 
+pub mod cluster;
 pub mod depth_pool;
 pub mod env_actor;
 pub mod inference;

@@ -19,6 +19,7 @@ use colonav::config::{Isolation, TransportKind};
 use colonav::ppo::PpoLearner;
 
 use super::RunPlan;
+use super::cluster::gateway::Gateway;
 use super::env_actor::{self, EnvActorSpec, EnvSnapshot, FaultMode};
 use super::learner::{self, LearnerOutcome, LearnerProgress};
 use super::logger::{self, LoggerSummary};
@@ -111,7 +112,10 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let started = Instant::now();
     let plan = Arc::new(plan);
     let rt = &plan.cfg.runtime;
+    // `n` env actors in the run's global order; the first `local` run here,
+    // the rest on rollout hosts (`runtime.cluster`).
     let n = rt.env_actors;
+    let local = rt.cluster.local_actors(n);
     let transport: Arc<dyn Transport> = match rt.transport {
         TransportKind::Iceoryx2 => {
             let stale = remove_stale_nodes()?;
@@ -162,6 +166,26 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
         )?
     };
     await_ready(&ready_rx, ActorId::Inference, &inference_handle)?;
+    // Env states on resume: the local actors' go to them, the remote ones' to the gateway.
+    let m = plan.envs_per_actor;
+    let mut snapshots: Vec<Option<Vec<EnvSnapshot>>> = match start.snapshots {
+        Some(all) => all.chunks(m).map(|c| Some(c.to_vec())).collect(),
+        None => vec![None; n],
+    };
+    // The gateway subscribes to the weights before the learner publishes its first.
+    let gateway = match &rt.cluster.listen {
+        Some(listen) => {
+            let remote: Vec<Option<Vec<EnvSnapshot>>> = (0..n).map(|k| if k >= local { snapshots[k].take() } else { None }).collect();
+            let gw = Gateway::start(&plan, &transport, listen, local, remote)?;
+            eprintln!(
+                "listening on {listen} for rollout hosts (run id {}): env actors {local}..{n} of {n} run there; start them with `colonav rollout-host --connect tcp/<this host>:<port> --env-actors {} --envs-per-actor {m}`",
+                gw.run_id,
+                n - local
+            );
+            Some(gw)
+        }
+        None => None,
+    };
     let progress = LearnerProgress::new(start.learner.updates(), n);
     let (out_tx, out_rx) = mpsc::channel::<LearnerOutcome>();
     let learner_handle = {
@@ -202,19 +226,14 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let mut control = ep.publisher(Topic::Control, 16)?;
     let mut heartbeats = ep.subscriber(Topic::Heartbeat, 8 * n + 8)?;
 
-    // Env actors.
-    let m = plan.envs_per_actor;
-    let mut snapshots: Vec<Option<Vec<EnvSnapshot>>> = match start.snapshots {
-        Some(all) => all.chunks(m).map(|c| Some(c.to_vec())).collect(),
-        None => vec![None; n],
-    };
+    // Env actors (the local ones).
     let mut generations = vec![0u32; n];
     let mut fault = opts.fault;
     let start_rollout = plan.start_updates;
     let rt_runtime = tokio::runtime::Builder::new_current_thread().enable_all().build().context("cannot start the supervisor's event loop")?;
     let _guard = rt_runtime.enter();
-    let mut envs: Vec<EnvHandle> = Vec::with_capacity(n);
-    for k in 0..n {
+    let mut envs: Vec<EnvHandle> = Vec::with_capacity(local);
+    for k in 0..local {
         let f = fault.filter(|f| f.actor as usize == k);
         envs.push(start_env(&plan, &transport, &opts, k, start_rollout, snapshots[k].take(), 0, f.map(|f| f.rollout))?);
     }
@@ -222,6 +241,9 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let timeout = Duration::from_secs_f32(rt.heartbeat_timeout_s);
     let mut restarts = 0u32;
     let mut draining = false;
+    // Remote env actors currently lost (no heartbeat within the timeout), and when waiting for hosts was last said.
+    let mut lost: Vec<Option<bool>> = vec![None; n];
+    let mut last_wait_note = Instant::now();
 
     let result: anyhow::Result<()> = rt_runtime.block_on(async {
         let mut sigint = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::interrupt())?;
@@ -242,7 +264,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
             if let Some(c) = &opts.chaos {
                 if c.kill_env_every.is_some_and(|d| last_kill.elapsed() >= d) && !draining {
                     last_kill = Instant::now();
-                    let k = kills % n;
+                    let k = kills % local.max(1);
                     kills += 1;
                     if let EnvHandle::Process(child) = &mut envs[k] {
                         let pid = child.id().unwrap_or(0);
@@ -305,7 +327,14 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
             if learner_handle.is_finished() || inference_handle.is_finished() || logger_handle.is_finished() {
                 return Ok(());
             }
-            for k in 0..n {
+            if let Some(gw) = &gateway {
+                if gw.failed() {
+                    control.send_bytes(&[Control::Stop.to_byte()])?;
+                    bail!("the rollout-host gateway ended; stopping the run");
+                }
+                watch_hosts(gw, &mut last_beat, &mut lost, local, timeout, &mut last_wait_note);
+            }
+            for k in 0..local {
                 let dead = match &mut envs[k] {
                     EnvHandle::Thread(h) if h.is_finished() => Some("thread ended".to_string()),
                     EnvHandle::Process(c) => match c.try_wait()? {
@@ -359,6 +388,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let inference_result = inference_handle.join();
     let logger_result = logger_handle.join();
     let video_result = video_handle.map(JoinHandle::join);
+    let gateway_result = gateway.map(Gateway::stop);
     for (k, h) in envs.into_iter().enumerate() {
         match h {
             EnvHandle::Thread(h) => match h.join() {
@@ -382,9 +412,48 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     if let Some(r) = video_result {
         joined("video", r)?;
     }
+    if let Some(r) = gateway_result {
+        r.context("rollout-host gateway")?;
+    }
     let outcome = out_rx.try_recv().context("the learner ended without a result")?;
     let log = log_rx.try_recv().unwrap_or_default();
     Ok(RunSummary { outcome, log, restarts, wall_s: started.elapsed().as_secs_f64() })
+}
+
+/// Says once when the env actors of a joined rollout host fall silent for
+/// `timeout` (and when they are back), and every 10 s which env actors no
+/// host has joined for yet. The learner waits for their fragments meanwhile.
+fn watch_hosts(gw: &Gateway, last_beat: &mut [Instant], lost: &mut [Option<bool>], local: usize, timeout: Duration, last_note: &mut Instant) {
+    let unassigned = *gw.status.unassigned.lock().expect("gateway lock");
+    if unassigned > 0 && last_note.elapsed() >= Duration::from_secs(10) {
+        eprintln!("waiting for rollout hosts on {}: {unassigned} env actor(s) of the run have no host yet", gw.listen);
+        *last_note = Instant::now();
+    }
+    let joined = gw.status.remote_joined.lock().expect("gateway lock").clone();
+    for k in local..last_beat.len() {
+        if !joined[k] {
+            continue;
+        }
+        let Some(was_lost) = lost[k] else {
+            // Just joined: its heartbeats count from now.
+            last_beat[k] = Instant::now();
+            lost[k] = Some(false);
+            continue;
+        };
+        let silent = last_beat[k].elapsed() > timeout;
+        if silent != was_lost {
+            lost[k] = Some(silent);
+            let host = gw.status.host_of(k as u32).map_or_else(|| "?".into(), |h| h.host);
+            if silent {
+                eprintln!(
+                    "rollout host {host} lost: env actor {k} sent no heartbeat for {:.0} s; the learner waits for its fragments",
+                    timeout.as_secs_f32()
+                );
+            } else {
+                eprintln!("rollout host {host} is back: env actor {k} sends heartbeats again");
+            }
+        }
+    }
 }
 
 fn joined(name: &str, r: std::thread::Result<anyhow::Result<()>>) -> anyhow::Result<()> {

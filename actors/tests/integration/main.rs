@@ -4,6 +4,7 @@
 //! One module: `cargo test -p colonav-actors --test integration logs::`.
 
 mod cli;
+mod cluster;
 mod common;
 mod logs;
 mod runtime;

@@ -36,7 +36,7 @@ fn layout(topic: Topic, env_actors: usize) -> TopicLayout {
         Topic::Frames => (2 * n + 2, n + 2, 2, false, 0),
         Topic::Replies(_) => (4, 2, 2, false, 0),
         Topic::Fragments => (2 * n + 2, n + 2, 2, false, 0),
-        Topic::Weights => (2, 2, 3, true, 1),
+        Topic::Weights => (2, 2, 4, true, 1),
         Topic::Stats => (256, n + 4, 2, false, 0),
         Topic::Samples => (16, n + 2, 2, false, 0),
         Topic::Control => (16, 4, n + 8, false, 0),

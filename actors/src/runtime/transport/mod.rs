@@ -12,12 +12,16 @@
 //!   service per actor; works between threads and between processes.
 //! - [`local::LocalTransport`]: crossbeam channels inside one process (tests,
 //!   debugging); the same semantics, messages are copied once.
+//! - [`zenoh_link::ZenohEndpoint`]: a Zenoh session between hosts (TCP); only
+//!   the rollout-host gateway ([`crate::runtime::cluster`]) uses it, to carry
+//!   weights, control, fragments and statistics — never frames.
 //!
 //! Ports are created inside the actor's thread through its [`Endpoint`] and
 //! are not `Send` (iceoryx2 ports are bound to their thread).
 
 pub mod ice;
 pub mod local;
+pub mod zenoh_link;
 
 use std::fmt;
 use std::time::Duration;
@@ -37,6 +41,12 @@ pub enum ActorId {
     Video,
     /// Env actor `k`.
     Env(u32),
+    /// The gateway's thread that forwards this host's messages to other
+    /// hosts (rung by weights, control, fragments and statistics).
+    NetOut,
+    /// The gateway's thread that publishes messages from other hosts here
+    /// (never rung by a local topic).
+    NetIn,
 }
 
 impl fmt::Display for ActorId {
@@ -48,6 +58,8 @@ impl fmt::Display for ActorId {
             ActorId::Logger => f.write_str("logger"),
             ActorId::Video => f.write_str("video"),
             ActorId::Env(k) => write!(f, "env{k}"),
+            ActorId::NetOut => f.write_str("net_out"),
+            ActorId::NetIn => f.write_str("net_in"),
         }
     }
 }
@@ -89,15 +101,19 @@ impl Topic {
     }
 
     /// The actors a message on this topic wakes; `env_actors` is the run's count.
+    /// The topics that cross hosts (weights, control, fragments, statistics)
+    /// also wake [`ActorId::NetOut`], the gateway of a run split over hosts.
     pub fn receivers(&self, env_actors: u32) -> Vec<ActorId> {
         match self {
-            Topic::Frames | Topic::Weights => vec![ActorId::Inference],
+            Topic::Frames => vec![ActorId::Inference],
+            Topic::Weights => vec![ActorId::Inference, ActorId::NetOut],
             Topic::Replies(k) => vec![ActorId::Env(*k)],
-            Topic::Fragments => vec![ActorId::Learner],
-            Topic::Stats | Topic::Samples => vec![ActorId::Logger],
+            Topic::Fragments => vec![ActorId::Learner, ActorId::NetOut],
+            Topic::Stats => vec![ActorId::Logger, ActorId::NetOut],
+            Topic::Samples => vec![ActorId::Logger],
             Topic::Heartbeat => vec![ActorId::Supervisor],
             Topic::Control => {
-                let mut v = vec![ActorId::Inference, ActorId::Learner, ActorId::Logger, ActorId::Supervisor];
+                let mut v = vec![ActorId::Inference, ActorId::Learner, ActorId::Logger, ActorId::Supervisor, ActorId::NetOut];
                 v.extend((0..env_actors).map(ActorId::Env));
                 v
             }

@@ -132,3 +132,58 @@ fn messages_written_in_place_copy_nothing_and_prepared_ones_are_counted() {
         assert_eq!(publ.bytes_copied(), 100, "{name}: send_bytes copies its message");
     }
 }
+
+/// Zenoh between two sessions over 127.0.0.1: every message arrives, in
+/// order, whole, and rings the receiving endpoint's waiter.
+#[test]
+fn zenoh_delivers_every_message_in_order_between_two_sessions() {
+    use super::zenoh_link::ZenohSession;
+    use super::{Endpoint, Topic};
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let server = ZenohSession::listen(&ep).expect("listen");
+    let client = ZenohSession::connect(&ep).expect("connect");
+    let prefix = unique_prefix("zenoh");
+    let rx = server.endpoint(&prefix);
+    let mut sub = rx.subscriber(Topic::Fragments, 4).unwrap();
+    let mut waiter = rx.waiter().unwrap();
+    let tx = client.endpoint(&prefix);
+    let mut publ = tx.publisher(Topic::Fragments, 1024).unwrap();
+    // Until the subscription has reached the client, a put finds no subscriber:
+    // probe with numbered messages until one arrives, then send the real ones.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut probes = 0u32;
+    loop {
+        publ.send_bytes(&u32::MAX.to_le_bytes()).unwrap();
+        probes += 1;
+        if waiter.wait(Duration::from_millis(100)).unwrap() {
+            break;
+        }
+        assert!(Instant::now() < deadline, "no probe arrived in 30 s ({probes} sent)");
+    }
+    while sub.recv_bytes().unwrap().is_some() {}
+    for i in 0..200u32 {
+        let len = 8 + (i as usize * 131) % 70_000;
+        publ.send_with(len, &mut |b| {
+            b[..4].copy_from_slice(&i.to_le_bytes());
+            b[len - 1] = 0xCD;
+        })
+        .unwrap();
+    }
+    let mut got = Vec::new();
+    while got.len() < 200 && Instant::now() < deadline {
+        waiter.wait(Duration::from_millis(100)).unwrap();
+        while let Some(b) = sub.recv_bytes().unwrap() {
+            let i = u32::from_le_bytes(b[..4].try_into().unwrap());
+            if i == u32::MAX {
+                continue; // a late probe
+            }
+            assert_eq!(b.len(), 8 + (i as usize * 131) % 70_000, "message {i}: length");
+            assert_eq!(*b.last().unwrap(), 0xCD, "message {i}: payload end");
+            got.push(i);
+        }
+    }
+    assert_eq!(got, (0..200).collect::<Vec<_>>());
+    client.close();
+    server.close();
+}

@@ -1,0 +1,286 @@
+//! A rollout host (`colonav rollout-host`): connects to a learner's
+//! endpoint, joins its run ([`super::join`]), then runs its env actors (the
+//! global indices the learner assigned) and its own inference actor over its
+//! local transport, exactly as they run on the learner's host; a gateway
+//! forwards weights and control in and fragments, statistics and heartbeats
+//! out. It ends when the learner's `Stop` arrives, or — with a clear message
+//! — when the learner's beat stops for `runtime.heartbeat_timeout_s`.
+
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, mpsc};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use colonav::config::{ExperimentConfig, Isolation, TransportKind};
+
+use super::join::{Hello, JoinReply, Welcome};
+use super::pipe::{self, PipeCounters};
+use super::{CLUSTER_WIRE_VERSION, JOIN_PREFIX, TO_HOSTS, TO_LEARNER, run_prefix};
+use crate::runtime::RunPlan;
+use crate::runtime::env_actor::{self, EnvActorSpec, FaultMode};
+use crate::runtime::transport::ice::{IceTransport, remove_stale_nodes};
+use crate::runtime::transport::local::LocalTransport;
+use crate::runtime::transport::zenoh_link::ZenohSession;
+use crate::runtime::transport::{ActorId, Endpoint, Topic, Transport};
+
+/// How to run a rollout host.
+#[derive(Debug, Clone)]
+pub struct HostOptions {
+    /// The learner's endpoint, `tcp/HOST:PORT`.
+    pub connect: String,
+    /// Env actors to run.
+    pub env_actors: usize,
+    /// Envs per env actor (must equal the run's).
+    pub envs_per_actor: usize,
+    /// Join only this run.
+    pub run_id: Option<String>,
+    /// Join only a run with this resolved config's hash.
+    pub config_hash: Option<String>,
+    /// Where the host keeps its files (the run's resolved config).
+    pub work_dir: PathBuf,
+    /// Give up joining after this long.
+    pub join_timeout: Duration,
+}
+
+/// What a finished rollout host reports.
+#[derive(Debug, Clone)]
+pub struct HostSummary {
+    /// The run it served.
+    pub run_id: String,
+    /// Its env actors (global indices).
+    pub actors: std::ops::Range<u32>,
+    /// Messages and bytes it sent to the learner.
+    pub sent: (u64, u64),
+    /// Messages and bytes it received from the learner.
+    pub received: (u64, u64),
+}
+
+/// Joins the learner at `opts.connect` and serves its run until it stops.
+pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
+    let session = ZenohSession::connect(&opts.connect).with_context(|| format!("--connect {}", opts.connect))?;
+    let welcome = join(&session, opts)?;
+    let r = serve(&session, opts, welcome);
+    session.close();
+    r
+}
+
+/// The handshake: hello every 500 ms until the learner answers.
+fn join(session: &ZenohSession, opts: &HostOptions) -> anyhow::Result<Welcome> {
+    let nonce = format!("{}-{}", std::process::id(), crate::runtime::wire::now_ns());
+    let host = format!("{}:{}", hostname(), std::process::id());
+    let hello = Hello {
+        wire_version: CLUSTER_WIRE_VERSION,
+        nonce: nonce.clone(),
+        run_id: opts.run_id.clone(),
+        config_hash: opts.config_hash.clone(),
+        env_actors: opts.env_actors,
+        envs_per_actor: opts.envs_per_actor,
+        host,
+    };
+    let ep = session.endpoint(JOIN_PREFIX);
+    let mut replies = ep.subscriber_on(&format!("reply/{nonce}"))?;
+    let mut hellos = ep.publisher_on("hello")?;
+    let mut waiter = ep.waiter()?;
+    let hello_bytes = serde_json::to_vec(&hello)?;
+    let started = Instant::now();
+    let mut said_waiting = false;
+    loop {
+        hellos.send_bytes(&hello_bytes)?;
+        waiter.wait(Duration::from_millis(500))?;
+        if let Some(msg) = replies.recv_bytes()? {
+            return match serde_json::from_slice::<JoinReply>(&msg) {
+                Ok(JoinReply::Welcome(w)) => Ok(w),
+                Ok(JoinReply::Refused(why)) => bail!("the learner at {} refused this rollout host: {why}", opts.connect),
+                Err(e) => bail!("the learner at {} sent a reply this build cannot read ({e}); run the same colonav build on every host", opts.connect),
+            };
+        }
+        if started.elapsed() > opts.join_timeout {
+            bail!("no learner answered at {} within {:.0} s (--join-timeout)", opts.connect, opts.join_timeout.as_secs_f64());
+        }
+        if !said_waiting && started.elapsed() > Duration::from_secs(5) {
+            eprintln!("waiting for the learner at {} …", opts.connect);
+            said_waiting = true;
+        }
+    }
+}
+
+/// Runs the host's actors and gateway for the run of `w`.
+fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Result<HostSummary> {
+    let mut cfg = ExperimentConfig::from_toml_str(&w.config_toml, std::path::Path::new("(the learner's config)"))
+        .context("the learner's config does not load in this build; run the same colonav build on every host")?;
+    // Actors of this host are threads of this process.
+    cfg.runtime.isolation = Isolation::Thread;
+    std::fs::create_dir_all(&opts.work_dir).with_context(|| format!("cannot create {}", opts.work_dir.display()))?;
+    colonav::checkpoint::write_atomic(&opts.work_dir.join("config.toml"), w.config_toml.as_bytes())?;
+    let n = cfg.runtime.env_actors;
+    let plan = Arc::new(RunPlan::new(cfg, opts.work_dir.clone(), w.start_updates, w.total_updates));
+    if plan.envs_per_actor != opts.envs_per_actor {
+        bail!("the learner's run has {} envs per env actor, this host was started with --envs-per-actor {}", plan.envs_per_actor, opts.envs_per_actor);
+    }
+    let actors = w.first_actor..w.first_actor + opts.env_actors as u32;
+    if actors.end as usize > n {
+        bail!("the learner assigned env actors {}..{} of a run with {n}", actors.start, actors.end);
+    }
+    let m = plan.envs_per_actor as u32;
+    eprintln!(
+        "joined run {} at {}: env actors {}..{} (envs {}..{}), from update {}",
+        w.run_id, opts.connect, actors.start, actors.end, actors.start * m, actors.end * m, w.start_updates
+    );
+    let weights = w.weights().map_err(anyhow::Error::msg)?;
+    let transport: Arc<dyn Transport> = match plan.cfg.runtime.transport {
+        TransportKind::Iceoryx2 => {
+            remove_stale_nodes()?;
+            Arc::new(IceTransport::new(&plan.prefix, n))
+        }
+        TransportKind::Crossbeam => Arc::new(LocalTransport::new(n as u32)),
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let (ready_tx, ready_rx) = mpsc::channel::<&'static str>();
+    let (out, inn) = (Arc::new(PipeCounters::default()), Arc::new(PipeCounters::default()));
+    let prefix = run_prefix(&w.run_id);
+
+    // Inference first (it subscribes to weights), then the gateway, then the env actors.
+    let inference = {
+        let (plan, t, ready) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone());
+        std::thread::Builder::new().name("inference".into()).spawn(move || {
+            let ep = t.endpoint(ActorId::Inference)?;
+            crate::runtime::inference::run(&plan, &*ep, &mut || {
+                let _ = ready.send("inference");
+            })
+        })?
+    };
+    await_ready(&ready_rx, "inference", &inference)?;
+    let net_out = {
+        let (t, s, stop, ready, out, prefix) = (Arc::clone(&transport), session.clone(), Arc::clone(&stop), ready_tx.clone(), Arc::clone(&out), prefix.clone());
+        std::thread::Builder::new().name("net_out".into()).spawn(move || -> anyhow::Result<()> {
+            let local = t.endpoint(ActorId::NetOut)?;
+            let remote = s.endpoint(&prefix);
+            let mut topics = TO_LEARNER.to_vec();
+            topics.push(Topic::Heartbeat);
+            pipe::run("rollout host", &*local, &remote, &topics, &mut |_, _| Ok(()), &stop, &out, &[], &mut || {
+                let _ = ready.send("net_out");
+            })?;
+            Ok(())
+        })?
+    };
+    await_ready(&ready_rx, "net_out", &net_out)?;
+    let net_in = {
+        let (t, s, stop, ready, inn, prefix) = (Arc::clone(&transport), session.clone(), Arc::clone(&stop), ready_tx.clone(), Arc::clone(&inn), prefix.clone());
+        std::thread::Builder::new().name("net_in".into()).spawn(move || -> anyhow::Result<()> {
+            let local = t.endpoint(ActorId::NetIn)?;
+            let remote = s.endpoint(&prefix);
+            // The weights the learner had when this host joined go first; newer ones follow on the topic.
+            let first = [(Topic::Weights, weights)];
+            pipe::run("rollout host", &remote, &*local, &TO_HOSTS, &mut learner_message_refusal, &stop, &inn, &first, &mut || {
+                let _ = ready.send("net_in");
+            })?;
+            Ok(())
+        })?
+    };
+    await_ready(&ready_rx, "net_in", &net_in)?;
+
+    let mut envs: Vec<(u32, JoinHandle<anyhow::Result<()>>)> = Vec::new();
+    let mut snapshots = w.snapshots.clone().map(|v| v.into_iter());
+    for k in actors.clone() {
+        let restore = snapshots.as_mut().and_then(Iterator::next);
+        let spec = EnvActorSpec { actor: k, start_rollout: w.start_updates, restore, generation: 0, fault_at_rollout: None, fault_mode: FaultMode::Panic };
+        let (plan, t) = (Arc::clone(&plan), Arc::clone(&transport));
+        let h = std::thread::Builder::new().name(format!("env{k}")).spawn(move || {
+            let ep = t.endpoint(ActorId::Env(k))?;
+            env_actor::run(&plan, spec, &*ep, &mut || {})
+        })?;
+        envs.push((k, h));
+    }
+
+    // Watch: env actors end on the learner's Stop; a silent learner ends the host.
+    let beat_ep = session.endpoint(&prefix);
+    let mut beats = beat_ep.subscriber_on("beat")?;
+    let mut last_beat = Instant::now();
+    let timeout = Duration::from_secs_f32(plan.cfg.runtime.heartbeat_timeout_s);
+    let mut failure = None;
+    let mut inference_done: Option<Instant> = None;
+    while !envs.iter().all(|(_, h)| h.is_finished()) {
+        std::thread::sleep(Duration::from_millis(100));
+        while beats.recv_bytes()?.is_some() {
+            last_beat = Instant::now();
+        }
+        if last_beat.elapsed() > timeout {
+            failure = Some(format!(
+                "lost the learner at {}: no beat for {:.0} s (runtime.heartbeat_timeout_s); stopping this host",
+                opts.connect,
+                timeout.as_secs_f64()
+            ));
+            break;
+        }
+        if net_in.is_finished() || net_out.is_finished() {
+            failure = Some("a gateway thread of this host ended early".into());
+            break;
+        }
+        // Inference ends on the learner's Stop like the env actors; alone, it failed.
+        if inference.is_finished() && *inference_done.get_or_insert_with(Instant::now) + Duration::from_secs(10) < Instant::now() {
+            failure = Some("the inference actor of this host ended while its env actors still run".into());
+            break;
+        }
+    }
+    if failure.is_some() {
+        // Stop the local actors ourselves.
+        let ep = transport.endpoint(ActorId::Supervisor)?;
+        ep.publisher(Topic::Control, 16)?.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
+    }
+    let mut errors = Vec::new();
+    for (k, h) in envs {
+        match h.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => errors.push(format!("env actor {k}: {e:#}")),
+            Err(_) => errors.push(format!("env actor {k} panicked")),
+        }
+    }
+    // Let net_out send the last fragments and statistics, then stop the gateway.
+    std::thread::sleep(Duration::from_millis(300));
+    stop.store(true, Ordering::SeqCst);
+    for (name, h) in [("net_out", net_out), ("net_in", net_in), ("inference", inference)] {
+        match h.join() {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => errors.push(format!("{name}: {e:#}")),
+            Err(_) => errors.push(format!("{name} panicked")),
+        }
+    }
+    if let Some(f) = failure {
+        bail!("{f}");
+    }
+    if !errors.is_empty() {
+        bail!("{}", errors.join("; "));
+    }
+    let load = |c: &PipeCounters| (c.forwarded.load(Ordering::SeqCst), c.bytes.load(Ordering::SeqCst));
+    Ok(HostSummary { run_id: w.run_id, actors, sent: load(&out), received: load(&inn) })
+}
+
+/// What the host accepts from the learner: weights that decode, known control messages.
+fn learner_message_refusal(topic: Topic, msg: &[u8]) -> Result<(), String> {
+    match topic {
+        Topic::Weights if msg.len() >= 8 => colonav::ppo::PolicyWeights::from_bytes(&msg[8..]).map(|_| ()).map_err(|e| format!("weights do not decode: {e}")),
+        Topic::Weights => Err(format!("weights message of {} bytes", msg.len())),
+        Topic::Control if msg.len() == 1 && crate::runtime::wire::Control::from_bytes(msg).is_some() => Ok(()),
+        Topic::Control => Err("unknown control message".into()),
+        other => Err(format!("topic {} does not come from the learner", other.name())),
+    }
+}
+
+fn await_ready(rx: &mpsc::Receiver<&'static str>, who: &'static str, h: &JoinHandle<anyhow::Result<()>>) -> anyhow::Result<()> {
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        match rx.recv_timeout(Duration::from_millis(50)) {
+            Ok(w) if w == who => return Ok(()),
+            Ok(_) => {}
+            Err(_) if h.is_finished() => bail!("the {who} thread ended during start-up"),
+            Err(_) if Instant::now() > deadline => bail!("the {who} thread did not start within 120 s"),
+            Err(_) => {}
+        }
+    }
+}
+
+fn hostname() -> String {
+    std::fs::read_to_string("/etc/hostname").map(|s| s.trim().to_string()).ok().filter(|s| !s.is_empty()).unwrap_or_else(|| "host".into())
+}

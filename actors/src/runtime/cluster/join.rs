@@ -1,0 +1,169 @@
+//! The join handshake. A rollout host publishes a [`Hello`] on
+//! `colonav/join/hello` every half second until the learner answers on
+//! `colonav/join/reply/<nonce>` with a [`JoinReply`]: a welcome (the run's id,
+//! resolved config, the host's env actors, the current weights, and on resume
+//! its envs' states) or a refusal with one line saying why. Both sides print
+//! that line. A repeated hello with the same nonce gets the same answer, so a
+//! lost message costs only a repeat.
+
+use base64::Engine as _;
+use serde::{Deserialize, Serialize};
+
+use crate::runtime::env_actor::EnvSnapshot;
+
+/// A rollout host asking to join.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Hello {
+    /// [`super::CLUSTER_WIRE_VERSION`] of the host's binary.
+    pub wire_version: u32,
+    /// Unique per host process (its reply key).
+    pub nonce: String,
+    /// The run the host wants (`--run-id`); any run when unset.
+    pub run_id: Option<String>,
+    /// FNV-1a-64 (hex) of the resolved config the host expects (`--config`); any when unset.
+    pub config_hash: Option<String>,
+    /// Env actors the host runs.
+    pub env_actors: usize,
+    /// Envs per env actor.
+    pub envs_per_actor: usize,
+    /// Host name and process, for messages.
+    pub host: String,
+}
+
+/// The learner's answer.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub enum JoinReply {
+    /// Joined: run these actors.
+    Welcome(Welcome),
+    /// Refused, with the reason (one line).
+    Refused(String),
+}
+
+/// What a joined host needs to run its part of the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Welcome {
+    /// The run's id (keys of its topics).
+    pub run_id: String,
+    /// The run's resolved config (TOML).
+    pub config_toml: String,
+    /// The host's first env actor (global index); it runs `first_actor .. first_actor + env_actors`.
+    pub first_actor: u32,
+    /// Updates done when the host joins: its first rollout.
+    pub start_updates: u64,
+    /// The run's last update.
+    pub total_updates: u64,
+    /// The current weights message ([`crate::runtime::wire::weights_message`]), base64.
+    pub weights_b64: String,
+    /// On resume: each of the host's env actors' env states, in order.
+    pub snapshots: Option<Vec<Vec<EnvSnapshot>>>,
+}
+
+impl Welcome {
+    /// The weights message carried in the welcome.
+    pub fn weights(&self) -> Result<Vec<u8>, String> {
+        base64::engine::general_purpose::STANDARD.decode(&self.weights_b64).map_err(|e| format!("welcome: weights do not decode: {e}"))
+    }
+}
+
+/// Encodes `weights` for [`Welcome::weights_b64`].
+pub fn encode_weights(weights: &[u8]) -> String {
+    base64::engine::general_purpose::STANDARD.encode(weights)
+}
+
+/// What the learner checks a hello against.
+#[derive(Debug, Clone)]
+pub struct RunIdentity {
+    /// The run's id.
+    pub run_id: String,
+    /// FNV-1a-64 (hex) of its resolved config.
+    pub config_hash: String,
+    /// Envs per env actor of the run.
+    pub envs_per_actor: usize,
+}
+
+/// Why `hello` may not join the run `me`, as one line; `None` if it may
+/// (free actors are checked by the caller).
+pub fn refusal(hello: &Hello, me: &RunIdentity) -> Option<String> {
+    if hello.wire_version != super::CLUSTER_WIRE_VERSION {
+        return Some(format!(
+            "wire version {} of the rollout host differs from the learner's {} (run the same colonav build on every host)",
+            hello.wire_version,
+            super::CLUSTER_WIRE_VERSION
+        ));
+    }
+    if let Some(id) = hello.run_id.as_ref().filter(|id| **id != me.run_id) {
+        return Some(format!("the rollout host asks for run {id}, this learner runs {} (--run-id)", me.run_id));
+    }
+    if let Some(h) = hello.config_hash.as_ref().filter(|h| **h != me.config_hash) {
+        return Some(format!("the rollout host's config hash {h} differs from the run's {} (--config)", me.config_hash));
+    }
+    if hello.envs_per_actor != me.envs_per_actor {
+        return Some(format!(
+            "the rollout host offers {} envs per env actor, the run's env actors have {} (--envs-per-actor)",
+            hello.envs_per_actor, me.envs_per_actor
+        ));
+    }
+    if hello.env_actors == 0 {
+        return Some("the rollout host offers no env actors (--env-actors)".into());
+    }
+    None
+}
+
+/// The config hash of a resolved config text, as carried in [`Hello::config_hash`].
+pub fn config_hash(config_toml: &str) -> String {
+    format!("{:016x}", colonav::ppo::codec::fnv1a64(config_toml.as_bytes()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn hello() -> Hello {
+        Hello {
+            wire_version: super::super::CLUSTER_WIRE_VERSION,
+            nonce: "n".into(),
+            run_id: None,
+            config_hash: None,
+            env_actors: 1,
+            envs_per_actor: 2,
+            host: "h".into(),
+        }
+    }
+
+    fn me() -> RunIdentity {
+        RunIdentity { run_id: "run-1".into(), config_hash: config_hash("x"), envs_per_actor: 2 }
+    }
+
+    #[test]
+    fn a_matching_hello_is_admitted_and_each_mismatch_is_named() {
+        assert_eq!(refusal(&hello(), &me()), None);
+        let cases: [(Hello, &str); 5] = [
+            (Hello { wire_version: 99, ..hello() }, "wire version 99"),
+            (Hello { run_id: Some("other".into()), ..hello() }, "--run-id"),
+            (Hello { config_hash: Some("0".into()), ..hello() }, "--config"),
+            (Hello { envs_per_actor: 3, ..hello() }, "--envs-per-actor"),
+            (Hello { env_actors: 0, ..hello() }, "--env-actors"),
+        ];
+        for (h, needle) in cases {
+            let r = refusal(&h, &me()).expect("refused");
+            assert!(r.contains(needle), "{r}");
+        }
+    }
+
+    #[test]
+    fn replies_round_trip_through_json() {
+        let w = JoinReply::Welcome(Welcome {
+            run_id: "r".into(),
+            config_toml: "name = \"x\"\n".into(),
+            first_actor: 1,
+            start_updates: 0,
+            total_updates: 3,
+            weights_b64: encode_weights(&[1, 2, 3]),
+            snapshots: None,
+        });
+        let back: JoinReply = serde_json::from_slice(&serde_json::to_vec(&w).unwrap()).unwrap();
+        assert_eq!(back, w);
+        let JoinReply::Welcome(b) = back else { unreachable!() };
+        assert_eq!(b.weights().unwrap(), vec![1, 2, 3]);
+    }
+}

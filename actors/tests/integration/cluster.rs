@@ -1,0 +1,186 @@
+//! Runs split over hosts (issue 18): a learner with `--listen` and a rollout
+//! host (`colonav rollout-host --connect`) as two process trees on this
+//! machine, each with its own iceoryx2 services, joined over Zenoh on
+//! 127.0.0.1. The split run must give the same checkpoint, byte for byte,
+//! as the same envs on one host (ground-truth depth).
+
+use std::net::TcpListener;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use colonav::checkpoint::Checkpoint;
+
+use crate::common::{colonav, colonav_cmd, scratch, stderr};
+
+/// 4 envs of 32×32 as 2 env actors × 2 envs, horizon 16; checkpoints every 2 updates.
+const TINY: &str = r#"
+name = "tiny-cluster"
+seed = 7
+[colon]
+model = "c0"
+[camera]
+width = 32
+height = 32
+[train]
+envs = 4
+total_steps = 100000
+checkpoint_every = 2
+[ppo]
+horizon = 16
+minibatch_size = 64
+[runtime]
+env_actors = 2
+log_frame_every = 4
+"#;
+
+/// A TCP port on 127.0.0.1 that was free a moment ago (tests run in parallel:
+/// the OS hands each its own).
+fn free_port() -> u16 {
+    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+/// Waits for `child` up to `limit`; kills it (and fails) past that.
+fn wait(mut child: Child, what: &str, limit: Duration) -> Output {
+    let t0 = Instant::now();
+    loop {
+        if child.try_wait().unwrap().is_some() {
+            return child.wait_with_output().unwrap();
+        }
+        if t0.elapsed() > limit {
+            let _ = child.kill();
+            let o = child.wait_with_output().unwrap();
+            panic!("{what} did not finish within {limit:?}: {}", stderr(&o));
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn spawn(args: &[&str]) -> Child {
+    colonav_cmd(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("start colonav")
+}
+
+/// The checkpoint's bytes without the `update_row` blob (that update's
+/// wall times and steps/s, which differ between any two runs), and that
+/// row's training numbers (losses, rewards, counters).
+fn comparable(path: &Path) -> (Vec<u8>, serde_json::Value) {
+    let mut c = Checkpoint::load(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let row = c.blobs.iter().position(|(name, _)| name == "update_row").expect("update_row blob");
+    let (_, bytes) = c.blobs.remove(row);
+    let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
+    let it = v["it"].take();
+    let numbers = serde_json::json!({
+        "update": it["update"], "steps": it["rollout"]["steps"], "episodes": it["rollout"]["episodes"],
+        "mean_reward": it["rollout"]["mean_reward"], "env_steps": it["env_steps"], "window": it["window"],
+    });
+    (c.to_bytes(), numbers)
+}
+
+fn ckpt(out: &Path, updates: u64) -> PathBuf {
+    out.join(format!("checkpoints/ckpt-{updates:010}.cnav"))
+}
+
+#[test]
+fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
+    let d = scratch("cluster-split");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let cfg_s = cfg.to_str().unwrap();
+
+    // The same envs on one host.
+    let one = d.join("one-host");
+    let o = colonav(&["train", cfg_s, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "3"]);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+
+    // Env actor 0 on the learner's host, env actor 1 on a rollout host.
+    let split = d.join("split");
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let learner = spawn(&[
+        "train", cfg_s, "--quiet", "--out", split.to_str().unwrap(), "--max-updates", "3", "--listen", &listen, "--local-env-actors", "1",
+    ]);
+    let host_dir = d.join("host");
+    let host = spawn(&[
+        "rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--work-dir", host_dir.to_str().unwrap(),
+        "--join-timeout", "120",
+    ]);
+    let lo = wait(learner, "the learner", Duration::from_secs(300));
+    let ho = wait(host, "the rollout host", Duration::from_secs(60));
+    assert!(lo.status.success(), "learner: {}", stderr(&lo));
+    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
+    let (ls, hs) = (stderr(&lo), stderr(&ho));
+    assert!(ls.contains("joined: env actors 1..2 (envs 2..4)"), "learner: {ls}");
+    assert!(hs.contains("env actors 1..2 (envs 2..4)"), "rollout host: {hs}");
+    assert!(String::from_utf8_lossy(&ho.stdout).contains("done: env actors 1..2"), "{}", String::from_utf8_lossy(&ho.stdout));
+
+    for updates in [2, 3] {
+        let (a, an) = comparable(&ckpt(&one, updates));
+        let (b, bn) = comparable(&ckpt(&split, updates));
+        assert_eq!(an, bn, "update {updates}: training numbers differ");
+        assert!(a == b, "update {updates}: the split run's checkpoint differs from the one-host run's ({} vs {} bytes)", b.len(), a.len());
+    }
+}
+
+#[test]
+fn a_rollout_host_with_the_wrong_layout_or_run_is_refused_on_both_sides() {
+    let d = scratch("cluster-refuse");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let out = d.join("run");
+    let learner = spawn(&[
+        "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1", "--listen", &listen, "--local-env-actors", "1",
+    ]);
+    let cases: [(&[&str], &str); 3] = [
+        (&["--env-actors", "1", "--envs-per-actor", "3"], "--envs-per-actor"),
+        (&["--env-actors", "2", "--envs-per-actor", "2"], "--env-actors"),
+        (&["--env-actors", "1", "--envs-per-actor", "2", "--run-id", "another-run"], "--run-id"),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec!["rollout-host", "--connect", &listen, "--join-timeout", "60"];
+        args.extend_from_slice(extra);
+        let o = wait(spawn(&args), "a refused rollout host", Duration::from_secs(90));
+        let e = stderr(&o);
+        assert!(!o.status.success(), "{extra:?} was admitted: {e}");
+        assert!(e.contains("refused this rollout host") && e.contains(needle), "{extra:?}: {e}");
+        assert_eq!(e.lines().filter(|l| l.contains("refused")).count(), 1, "one line: {e}");
+    }
+    // The right host completes the run; the learner said why it refused the others.
+    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60"]);
+    let ho = wait(host, "the rollout host", Duration::from_secs(300));
+    let lo = wait(learner, "the learner", Duration::from_secs(60));
+    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
+    assert!(lo.status.success(), "learner: {}", stderr(&lo));
+    let ls = stderr(&lo);
+    assert_eq!(ls.matches("refused rollout host").count(), 3, "learner: {ls}");
+    assert!(ckpt(&out, 1).is_file());
+}
+
+#[test]
+fn cluster_settings_are_checked_and_name_the_field() {
+    let d = scratch("cluster-bad-settings");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let c = cfg.to_str().unwrap();
+    let cases: [(&[&str], &str); 4] = [
+        (&["--listen", "udp/0.0.0.0:7447", "--local-env-actors", "1"], "runtime.cluster.listen"),
+        (&["--listen", "tcp/127.0.0.1:notaport", "--local-env-actors", "1"], "runtime.cluster.listen"),
+        (&["--listen", "tcp/127.0.0.1:7447"], "runtime.cluster.local_env_actors"),
+        (&["--listen", "tcp/127.0.0.1:7447", "--local-env-actors", "2"], "leaves no env actor"),
+    ];
+    for (extra, needle) in cases {
+        let out = d.join("never");
+        let mut args = vec!["train", c, "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1"];
+        args.extend_from_slice(extra);
+        let o = colonav(&args);
+        let e = stderr(&o);
+        assert!(!o.status.success(), "{extra:?} was accepted");
+        assert!(e.contains(needle), "{extra:?}: {e}");
+        assert!(!e.contains("panicked"), "{e}");
+    }
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, format!("{TINY}[runtime.cluster]\nlisten = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 5\n")).unwrap();
+    let o = colonav(&["train", bad.to_str().unwrap(), "--quiet", "--out", d.join("never2").to_str().unwrap()]);
+    assert!(!o.status.success());
+    assert!(stderr(&o).contains("runtime.cluster.local_env_actors"), "{}", stderr(&o));
+    let o = colonav(&["rollout-host", "--connect", "127.0.0.1:7447", "--env-actors", "1", "--envs-per-actor", "2"]);
+    assert!(!o.status.success() && stderr(&o).contains("--connect"), "{}", stderr(&o));
+}
