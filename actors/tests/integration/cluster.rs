@@ -62,13 +62,17 @@ fn spawn(args: &[&str]) -> Child {
 
 /// The checkpoint's bytes without the `update_row` blob (that update's
 /// wall times and steps/s, which differ between any two runs), and that
-/// row's training numbers (losses, rewards, counters).
+/// row's training numbers (losses, rewards, counters; not its timings).
 fn comparable(path: &Path) -> (Vec<u8>, serde_json::Value) {
     let mut c = Checkpoint::load(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let row = c.blobs.iter().position(|(name, _)| name == "update_row").expect("update_row blob");
     let (_, bytes) = c.blobs.remove(row);
     let mut v: serde_json::Value = serde_json::from_slice(&bytes).unwrap();
-    let it = v["it"].take();
+    let mut it = v["it"].take();
+    // The update's own timing.
+    for timing in ["wall_s", "samples_per_s"] {
+        it["update"].as_object_mut().expect("update stats").remove(timing);
+    }
     let numbers = serde_json::json!({
         "update": it["update"], "steps": it["rollout"]["steps"], "episodes": it["rollout"]["episodes"],
         "mean_reward": it["rollout"]["mean_reward"], "env_steps": it["env_steps"], "window": it["window"],
