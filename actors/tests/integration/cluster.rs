@@ -188,3 +188,89 @@ fn cluster_settings_are_checked_and_name_the_field() {
     let o = colonav(&["rollout-host", "--connect", "127.0.0.1:7447", "--env-actors", "1", "--envs-per-actor", "2"]);
     assert!(!o.status.success() && stderr(&o).contains("--connect"), "{}", stderr(&o));
 }
+
+/// A child whose stderr goes to a file the test can read while it runs.
+fn spawn_logged(args: &[&str], log: &Path) -> Child {
+    let f = std::fs::File::create(log).unwrap();
+    colonav_cmd(args).stdout(Stdio::null()).stderr(Stdio::from(f)).spawn().expect("start colonav")
+}
+
+/// Waits until `log` contains `needle`; fails after `limit` with the log.
+fn await_line(log: &Path, needle: &str, limit: Duration) -> String {
+    let t0 = Instant::now();
+    loop {
+        let text = std::fs::read_to_string(log).unwrap_or_default();
+        if text.contains(needle) {
+            return text;
+        }
+        assert!(t0.elapsed() < limit, "no `{needle}` within {limit:?}: {text}");
+        std::thread::sleep(Duration::from_millis(100));
+    }
+}
+
+fn signal(child: &Child, sig: &str) {
+    let ok = std::process::Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success();
+    assert!(ok, "kill {sig}");
+}
+
+/// Starts a long split run (heartbeat timeout 3 s) and waits until it checkpointed update 2.
+fn long_split_run(d: &Path, tag: &str) -> (Child, Child, PathBuf, PathBuf, PathBuf) {
+    let cfg = crate::common::write_tiny_config(d, TINY);
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let out = d.join(tag);
+    let (llog, hlog) = (d.join(format!("{tag}-learner.log")), d.join(format!("{tag}-host.log")));
+    let learner = spawn_logged(
+        &[
+            "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "100000", "--listen", &listen,
+            "--local-env-actors", "1", "--set", "runtime.heartbeat_timeout_s=3",
+        ],
+        &llog,
+    );
+    let host = spawn_logged(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"], &hlog);
+    let t0 = Instant::now();
+    while !ckpt(&out, 2).is_file() {
+        assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    (learner, host, out, llog, hlog)
+}
+
+#[test]
+fn a_killed_rollout_host_is_reported_lost_and_a_killed_learner_stops_its_host() {
+    let d = scratch("cluster-loss");
+    // kill -9 of the rollout host: the learner says so within the heartbeat timeout.
+    let (mut learner, mut host, _, llog, _) = long_split_run(&d, "host-dies");
+    signal(&host, "-9");
+    let _ = host.wait();
+    let text = await_line(&llog, "lost: env actor 1 sent no heartbeat for 3 s", Duration::from_secs(30));
+    assert!(text.contains("rollout host ") && text.contains("the learner waits for its fragments"), "{text}");
+    let _ = learner.kill();
+    let _ = learner.wait();
+
+    // kill -9 of the learner: the host stops by itself, with one clear line.
+    let (mut learner, host, _, _, hlog) = long_split_run(&d, "learner-dies");
+    signal(&learner, "-9");
+    let _ = learner.wait();
+    let o = wait(host, "the orphaned rollout host", Duration::from_secs(30));
+    assert!(!o.status.success());
+    let text = std::fs::read_to_string(&hlog).unwrap();
+    assert!(text.contains("lost the learner at tcp/127.0.0.1:") && text.contains("runtime.heartbeat_timeout_s"), "{text}");
+}
+
+#[test]
+fn ctrl_c_on_the_learner_checkpoints_and_stops_its_rollout_host() {
+    let d = scratch("cluster-ctrl-c");
+    let (learner, host, out, _, hlog) = long_split_run(&d, "drain");
+    signal(&learner, "-INT");
+    let lo = wait(learner, "the interrupted learner", Duration::from_secs(120));
+    let ho = wait(host, "the rollout host", Duration::from_secs(30));
+    assert!(lo.status.success(), "learner exit {:?}", lo.status);
+    assert!(ho.status.success(), "host: {}", std::fs::read_to_string(&hlog).unwrap_or_default());
+    // The drain's checkpoint (after update 2) holds every env's state, the host's included.
+    let latest = std::fs::read_dir(out.join("checkpoints")).unwrap().filter_map(|e| e.ok()).map(|e| e.path()).max().unwrap();
+    assert!(latest.file_name().unwrap().to_str().unwrap() > "ckpt-0000000002.cnav", "no drain checkpoint after update 2: {}", latest.display());
+    let c = Checkpoint::load(&latest).unwrap();
+    let tasks: Vec<serde_json::Value> = serde_json::from_slice(c.blob("tasks").expect("env states")).unwrap();
+    assert_eq!(tasks.len(), 4, "env states of all 4 envs");
+    assert!(c.rng("actions/3").is_some(), "the host's env 3 action stream");
+}

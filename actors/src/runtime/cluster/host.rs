@@ -195,6 +195,10 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
     }
 
     // Watch: env actors end on the learner's Stop; a silent learner ends the host.
+    // The watch's own Control publisher exists from the start (a publisher
+    // created at the moment of need may reach nobody with its first send).
+    let watch_ep = transport.endpoint(ActorId::Supervisor)?;
+    let mut control = watch_ep.publisher(Topic::Control, 16)?;
     let beat_ep = session.endpoint(&prefix);
     let mut beats = beat_ep.subscriber_on("beat")?;
     let mut last_beat = Instant::now();
@@ -226,8 +230,7 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
     }
     if failure.is_some() {
         // Stop the local actors ourselves.
-        let ep = transport.endpoint(ActorId::Supervisor)?;
-        ep.publisher(Topic::Control, 16)?.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
+        control.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
     }
     let mut errors = Vec::new();
     for (k, h) in envs {
@@ -240,7 +243,20 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
     // Let net_out send the last fragments and statistics, then stop the gateway.
     std::thread::sleep(Duration::from_millis(300));
     stop.store(true, Ordering::SeqCst);
-    for (name, h) in [("net_out", net_out), ("net_in", net_in), ("inference", inference)] {
+    // Inference stops on the same Stop; repeat it for a while in case it missed it.
+    let t0 = Instant::now();
+    while !inference.is_finished() && t0.elapsed() < Duration::from_secs(10) {
+        control.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    if !inference.is_finished() {
+        errors.push("the inference actor did not stop within 10 s".into());
+    }
+    let mut threads = vec![("net_out", net_out), ("net_in", net_in)];
+    if inference.is_finished() {
+        threads.push(("inference", inference));
+    }
+    for (name, h) in threads {
         match h.join() {
             Ok(Ok(())) => {}
             Ok(Err(e)) => errors.push(format!("{name}: {e:#}")),
