@@ -274,3 +274,73 @@ fn ctrl_c_on_the_learner_checkpoints_and_stops_its_rollout_host() {
     assert_eq!(tasks.len(), 4, "env states of all 4 envs");
     assert!(c.rng("actions/3").is_some(), "the host's env 3 action stream");
 }
+
+/// Bytes from the network that are not the run's messages — garbage on the
+/// fragment, statistics and heartbeat keys, a malformed hello — are dropped
+/// and counted: the learner neither panics nor stops, and the run's
+/// checkpoint is still the one-host run's byte for byte.
+#[test]
+fn malformed_messages_from_the_network_are_dropped_and_counted() {
+    use zenoh::Wait;
+    let d = scratch("cluster-malformed");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let c = cfg.to_str().unwrap();
+    let one = d.join("one-host");
+    let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "2"]);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let out = d.join("split");
+    let llog = d.join("learner.log");
+    let learner = spawn_logged(
+        &["train", c, "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "2", "--listen", &listen, "--local-env-actors", "1"],
+        &llog,
+    );
+    let text = await_line(&llog, "(run id ", Duration::from_secs(120));
+    let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
+
+    // A rogue peer on the learner's endpoint.
+    let mut config = zenoh::Config::default();
+    config.insert_json5("mode", "\"peer\"").unwrap();
+    config.insert_json5("connect/endpoints", &format!("[\"{listen}\"]")).unwrap();
+    config.insert_json5("listen/endpoints", "[]").unwrap();
+    config.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let rogue = zenoh::open(config).wait().expect("rogue session");
+    let garbage: [(&str, Vec<u8>); 5] = [
+        ("fragments", vec![0xFF; 13]),
+        ("fragments", Vec::new()),
+        ("stats", b"\x00\x01not json".to_vec()),
+        ("heartbeat", vec![1, 2, 3]),
+        ("heartbeat", vec![0; 24]), // env actor 0 is local: no host runs it
+    ];
+    let t0 = Instant::now();
+    // Until the learner's subscriptions are known here, puts go nowhere: repeat until counted.
+    loop {
+        for (leaf, bytes) in &garbage {
+            rogue.put(format!("colonav/run/{run_id}/{leaf}"), bytes.clone()).wait().unwrap();
+        }
+        rogue.put("colonav/join/hello", b"{\"not\": \"a hello\"}".to_vec()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+        let text = std::fs::read_to_string(&llog).unwrap_or_default();
+        if text.contains("dropped a message on heartbeat") && text.contains("dropped a join message") {
+            break;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "garbage not reported: {text}");
+    }
+    let _ = std::thread::spawn(move || rogue.close().wait()).join();
+
+    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60"]);
+    let ho = wait(host, "the rollout host", Duration::from_secs(300));
+    let lo = wait(learner, "the learner", Duration::from_secs(60));
+    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
+    assert!(lo.status.success(), "learner failed");
+    let text = std::fs::read_to_string(&llog).unwrap();
+    for needle in ["dropped a message on fragments (fragment does not decode", "dropped a message on stats (statistics are not JSON", "dropped a message on heartbeat"] {
+        assert!(text.contains(needle), "{needle}: {text}");
+    }
+    assert!(!text.contains("panicked"), "{text}");
+    let (a, an) = comparable(&ckpt(&one, 2));
+    let (b, bn) = comparable(&ckpt(&out, 2));
+    assert_eq!(an, bn, "training numbers differ");
+    assert!(a == b, "the checkpoint differs from the one-host run's");
+}
