@@ -54,7 +54,7 @@ pub struct RuntimeConfig {
     /// Channel implementation.
     pub transport: TransportKind,
     /// Most env frames the inference actor batches into one forward pass,
-    /// in [1, 4096]; 0 = all envs of the run.
+    /// in [1, 4096]; 0 = all envs of the run (of this host, when rollout hosts run some).
     pub max_batch: usize,
     /// Longest the inference actor waits for more frames once it has some, µs, ≤ 1 s.
     pub max_wait_us: u64,

@@ -60,8 +60,9 @@ pub struct InferenceStats {
 /// Runs the inference actor until `Stop`.
 pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> anyhow::Result<()> {
     let cfg = &plan.cfg;
-    let total_envs = cfg.train.envs;
-    let max_batch = if cfg.runtime.max_batch == 0 { total_envs } else { cfg.runtime.max_batch };
+    // This host's envs: in a run split over hosts the others' frames go to their own inference actor.
+    let host_envs = (plan.host_env_actors * plan.envs_per_actor).max(1);
+    let max_batch = if cfg.runtime.max_batch == 0 { host_envs } else { cfg.runtime.max_batch };
     let max_wait = Duration::from_micros(cfg.runtime.max_wait_us);
     let n_actors = cfg.runtime.env_actors as u32;
 
@@ -130,7 +131,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
             pending.iter().filter(|r| version.is_some_and(|v| v >= r.min_version)).map(|r| r.actor).collect();
         waiting_actors.sort_unstable();
         waiting_actors.dedup();
-        let all_in = waiting_actors.len() as u32 >= n_actors;
+        let all_in = waiting_actors.len() >= plan.host_env_actors;
         let due = ready_rows > 0 && (ready_rows >= max_batch || all_in || oldest.is_some_and(|t| t.elapsed() >= max_wait));
         if due {
             let policy = policy.as_mut().expect("ready rows need weights");

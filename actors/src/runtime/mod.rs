@@ -48,6 +48,11 @@ pub struct RunPlan {
     pub prefix: String,
     /// The resumed checkpoint's [`learner::UPDATE_ROW_BLOB`], if it has one.
     pub resume_row: Option<Vec<u8>>,
+    /// Env actors on this host, whose requests this host's inference actor
+    /// answers: all of `runtime.env_actors` on one host, fewer in a run split
+    /// over rollout hosts ([`cluster`]). The inference actor batches over them
+    /// (it does not wait for frames that come to another host's inference).
+    pub host_env_actors: usize,
 }
 
 impl RunPlan {
@@ -57,6 +62,7 @@ impl RunPlan {
         let config_toml = cfg.to_toml_string();
         let t = wire::now_ns();
         let prefix = format!("{}-{}", std::process::id(), t % 1_000_000_000_000);
-        Self { cfg, config_toml, envs_per_actor, total_updates, start_updates, run_dir, prefix, resume_row: None }
+        let host_env_actors = cfg.runtime.cluster.local_actors(cfg.runtime.env_actors);
+        Self { cfg, config_toml, envs_per_actor, total_updates, start_updates, run_dir, prefix, resume_row: None, host_env_actors }
     }
 }

@@ -115,7 +115,9 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
     std::fs::create_dir_all(&opts.work_dir).with_context(|| format!("cannot create {}", opts.work_dir.display()))?;
     colonav::checkpoint::write_atomic(&opts.work_dir.join("config.toml"), w.config_toml.as_bytes())?;
     let n = cfg.runtime.env_actors;
-    let plan = Arc::new(RunPlan::new(cfg, opts.work_dir.clone(), w.start_updates, w.total_updates));
+    let mut plan = RunPlan::new(cfg, opts.work_dir.clone(), w.start_updates, w.total_updates);
+    plan.host_env_actors = opts.env_actors;
+    let plan = Arc::new(plan);
     if plan.envs_per_actor != opts.envs_per_actor {
         bail!("the learner's run has {} envs per env actor, this host was started with --envs-per-actor {}", plan.envs_per_actor, opts.envs_per_actor);
     }
