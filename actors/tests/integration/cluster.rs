@@ -131,10 +131,16 @@ fn a_rollout_host_with_the_wrong_layout_or_run_is_refused_on_both_sides() {
     let port = free_port();
     let listen = format!("tcp/127.0.0.1:{port}");
     let out = d.join("run");
-    let learner = spawn(&[
-        "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1", "--listen", &listen, "--local-env-actors", "1",
-    ]);
-    let cases: [(&[&str], &str); 3] = [
+    let lo_log = d.join("learner.log");
+    let learner = spawn_logged(
+        &["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1", "--listen", &listen, "--local-env-actors", "1"],
+        &lo_log,
+    );
+    let other = d.join("other.toml");
+    std::fs::write(&other, TINY.replace("seed = 7", "seed = 8")).unwrap();
+    let other_arg = format!("{}", other.display());
+    let cases: [(&[&str], &str); 4] = [
+        (&["--env-actors", "1", "--envs-per-actor", "2", "--config", &other_arg], "--config"),
         (&["--env-actors", "1", "--envs-per-actor", "3"], "--envs-per-actor"),
         (&["--env-actors", "2", "--envs-per-actor", "2"], "--env-actors"),
         (&["--env-actors", "1", "--envs-per-actor", "2", "--run-id", "another-run"], "--run-id"),
@@ -148,14 +154,19 @@ fn a_rollout_host_with_the_wrong_layout_or_run_is_refused_on_both_sides() {
         assert!(e.contains("refused this rollout host") && e.contains(needle), "{extra:?}: {e}");
         assert_eq!(e.lines().filter(|l| l.contains("refused")).count(), 1, "one line: {e}");
     }
-    // The right host completes the run; the learner said why it refused the others.
-    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60"]);
+    // The right host (asking for this config and run) completes the run; the learner said why it refused the others.
+    let text = await_line_in(&lo_log, "(run id ");
+    let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
+    let host = spawn(&[
+        "rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60", "--config",
+        cfg.to_str().unwrap(), "--run-id", &run_id,
+    ]);
     let ho = wait(host, "the rollout host", Duration::from_secs(300));
     let lo = wait(learner, "the learner", Duration::from_secs(60));
     assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
-    assert!(lo.status.success(), "learner: {}", stderr(&lo));
-    let ls = stderr(&lo);
-    assert_eq!(ls.matches("refused rollout host").count(), 3, "learner: {ls}");
+    assert!(lo.status.success(), "learner failed");
+    let ls = std::fs::read_to_string(&lo_log).unwrap();
+    assert_eq!(ls.matches("refused rollout host").count(), 4, "learner: {ls}");
     assert!(ckpt(&out, 1).is_file());
 }
 
@@ -206,6 +217,10 @@ fn await_line(log: &Path, needle: &str, limit: Duration) -> String {
         assert!(t0.elapsed() < limit, "no `{needle}` within {limit:?}: {text}");
         std::thread::sleep(Duration::from_millis(100));
     }
+}
+
+fn await_line_in(log: &Path, needle: &str) -> String {
+    await_line(log, needle, Duration::from_secs(120))
 }
 
 fn signal(child: &Child, sig: &str) {
@@ -343,4 +358,38 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
     let (b, bn) = comparable(&ckpt(&out, 2));
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the checkpoint differs from the one-host run's");
+}
+
+/// A split run stopped at update 2 resumes with a (new) rollout host and
+/// reaches update 4 byte for byte like the one-host run: the host's envs
+/// continue from the checkpoint's env states sent in the welcome.
+#[test]
+fn a_split_run_resumes_with_its_rollout_host_bitwise() {
+    let d = scratch("cluster-resume");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let c = cfg.to_str().unwrap();
+    let one = d.join("one-host");
+    let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "4"]);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let split = d.join("split");
+    for (updates, resume) in [("2", false), ("4", true)] {
+        let listen = format!("tcp/127.0.0.1:{}", free_port());
+        let mut args = vec!["train", c, "--quiet", "--out", split.to_str().unwrap(), "--max-updates", updates, "--listen", &listen, "--local-env-actors", "1"];
+        if resume {
+            args.extend_from_slice(&["--resume", "latest"]);
+        }
+        let learner = spawn(&args);
+        let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"]);
+        let lo = wait(learner, "the learner", Duration::from_secs(300));
+        let ho = wait(host, "the rollout host", Duration::from_secs(60));
+        assert!(lo.status.success(), "learner to {updates}: {}", stderr(&lo));
+        assert!(ho.status.success(), "host to {updates}: {}", stderr(&ho));
+        if resume {
+            assert!(stderr(&ho).contains("from update 2"), "{}", stderr(&ho));
+        }
+    }
+    let (a, an) = comparable(&ckpt(&one, 4));
+    let (b, bn) = comparable(&ckpt(&split, 4));
+    assert_eq!(an, bn, "training numbers differ");
+    assert!(a == b, "the resumed split run's checkpoint differs from the one-host run's");
 }
