@@ -937,6 +937,26 @@ mod tests {
     }
 
     #[test]
+    fn runtime_cluster_is_checked_and_never_written() {
+        let base = "[train]\nenvs = 4\n[ppo]\nminibatch_size = 64\n[runtime]\nenv_actors = 2\n";
+        let split = parse(&format!("{base}[runtime.cluster]\nlisten = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 1\n")).unwrap();
+        assert_eq!(split.runtime.cluster.local_actors(2), 1);
+        // A launch setting: the resolved config (and so checkpoints) of a split run is the one-host run's.
+        assert_eq!(split.to_toml_string(), parse(base).unwrap().to_toml_string());
+        assert!(!split.to_toml_string().contains("cluster"));
+        for (table, field) in [
+            ("listen = \"udp/0.0.0.0:7447\"\nlocal_env_actors = 1", "runtime.cluster.listen"),
+            ("listen = \"tcp/host\"\nlocal_env_actors = 1", "runtime.cluster.listen"),
+            ("listen = \"tcp/0.0.0.0:7447\"", "runtime.cluster.local_env_actors"),
+            ("listen = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 2", "runtime.cluster.local_env_actors"),
+            ("local_env_actors = 1", "runtime.cluster.local_env_actors"),
+        ] {
+            let e = parse(&format!("{base}[runtime.cluster]\n{table}\n")).unwrap_err();
+            assert_eq!(e.field, field, "{table}: {e}");
+        }
+    }
+
+    #[test]
     fn the_old_runtime_depth_source_loads_or_points_to_nav() {
         // Older checkpoints hold `runtime.depth_source = "ground_truth"`: it loads, and is not written.
         let old = parse("[runtime]\ndepth_source = \"ground_truth\"\n").unwrap();
