@@ -14,7 +14,7 @@ use serde::{Deserialize, Serialize};
 pub mod overrides;
 mod runtime;
 pub use overrides::Override;
-pub use runtime::{Engine, Isolation, RuntimeConfig, TransportKind};
+pub use runtime::{ClusterConfig, Engine, Isolation, RuntimeConfig, TransportKind, check_tcp_endpoint};
 
 /// What `--set` needs to know about the experiment schema: the spellings of
 /// one setting that replace each other, and the keys that hold paths.
@@ -934,6 +934,26 @@ mod tests {
         let e = parse("[camera]\nfov = 90.0\n").unwrap_err();
         assert!(e.field.starts_with("camera"), "{e}");
         assert!(e.message.contains("unknown field `fov`"), "{e}");
+    }
+
+    #[test]
+    fn runtime_cluster_is_checked_and_never_written() {
+        let base = "[train]\nenvs = 4\n[ppo]\nminibatch_size = 64\n[runtime]\nenv_actors = 2\n";
+        let split = parse(&format!("{base}[runtime.cluster]\nlisten = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 1\n")).unwrap();
+        assert_eq!(split.runtime.cluster.local_actors(2), 1);
+        // A launch setting: the resolved config (and so checkpoints) of a split run is the one-host run's.
+        assert_eq!(split.to_toml_string(), parse(base).unwrap().to_toml_string());
+        assert!(!split.to_toml_string().contains("cluster"));
+        for (table, field) in [
+            ("listen = \"udp/0.0.0.0:7447\"\nlocal_env_actors = 1", "runtime.cluster.listen"),
+            ("listen = \"tcp/host\"\nlocal_env_actors = 1", "runtime.cluster.listen"),
+            ("listen = \"tcp/0.0.0.0:7447\"", "runtime.cluster.local_env_actors"),
+            ("listen = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 2", "runtime.cluster.local_env_actors"),
+            ("local_env_actors = 1", "runtime.cluster.local_env_actors"),
+        ] {
+            let e = parse(&format!("{base}[runtime.cluster]\n{table}\n")).unwrap_err();
+            assert_eq!(e.field, field, "{table}: {e}");
+        }
     }
 
     #[test]
