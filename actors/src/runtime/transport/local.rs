@@ -158,8 +158,11 @@ impl Subscriber for LocalSubscriber {
     }
 }
 
-struct LocalWaiter {
-    rx: Receiver<()>,
+/// A waiter on a crossbeam bell: every ring sends `()`; a wake-up drains
+/// the rings that piled up, so one wait answers all of them (also the
+/// Zenoh endpoint's waiter, whose subscribers ring such a bell).
+pub(super) struct LocalWaiter {
+    pub(super) rx: Receiver<()>,
 }
 
 impl Waiter for LocalWaiter {

@@ -11,7 +11,6 @@
 //! actor waits for new weights at each rollout boundary).
 
 use std::sync::Arc;
-use std::time::Duration;
 
 use crossbeam_channel::{Receiver, Sender, bounded, unbounded};
 use ::zenoh::Wait;
@@ -128,7 +127,7 @@ impl Endpoint for ZenohEndpoint {
     }
 
     fn waiter(&self) -> Result<Box<dyn Waiter>, TransportError> {
-        Ok(Box::new(ZenohWaiter { rx: self.bell.1.clone() }))
+        Ok(Box::new(super::local::LocalWaiter { rx: self.bell.1.clone() }))
     }
 }
 
@@ -169,17 +168,5 @@ impl Subscriber for ZenohSubscriber {
             }
             Err(_) => Ok(false),
         }
-    }
-}
-
-struct ZenohWaiter {
-    rx: Receiver<()>,
-}
-
-impl Waiter for ZenohWaiter {
-    fn wait(&mut self, timeout: Duration) -> Result<bool, TransportError> {
-        let rung = self.rx.recv_timeout(timeout).is_ok();
-        while self.rx.try_recv().is_ok() {}
-        Ok(rung)
     }
 }
