@@ -14,13 +14,13 @@ use serde::{Deserialize, Serialize};
 pub mod overrides;
 mod runtime;
 pub use overrides::Override;
-pub use runtime::{ClusterConfig, Engine, Isolation, RuntimeConfig, TransportKind, check_tcp_endpoint};
+pub use runtime::{ClusterConfig, Engine, Isolation, OnHostLoss, RuntimeConfig, TransportKind, check_tcp_endpoint};
 
 /// What `--set` needs to know about the experiment schema: the spellings of
 /// one setting that replace each other, and the keys that hold paths.
 pub const OVERRIDE_RULES: overrides::OverrideRules<'static> = overrides::OverrideRules {
     alternatives: &[&["ppo.minibatch_size", "ppo.num_minibatches"], &["colon.model", "colon.procedural", "colon.mesh"]],
-    paths: &["colon.mesh.path", "colon.mesh.centerline", "nav.depth_weights"],
+    paths: &["colon.mesh.path", "colon.mesh.centerline", "nav.depth_weights", "runtime.cluster.credentials"],
     defining: &["colon.mesh.path"],
 };
 
@@ -814,6 +814,31 @@ impl ExperimentConfig {
             ));
         }
         self.runtime.validate(t.envs)?;
+        self.check_host_loss_layout()?;
+        Ok(())
+    }
+
+    /// With `runtime.cluster.on_host_loss = "continue"` an update after a
+    /// host loss trains on the envs left, in the same number of minibatches
+    /// `k = train.envs × ppo.horizon / ppo.minibatch_size`: `k` must divide one
+    /// env actor's share `envs_per_actor × ppo.horizon`, so that the batch of
+    /// any number of remaining env actors splits into `k` equal minibatches.
+    fn check_host_loss_layout(&self) -> Result<(), (String, String)> {
+        let c = &self.runtime.cluster;
+        if c.listen.is_none() || c.on_host_loss != OnHostLoss::Continue || self.ppo.minibatch_size == 0 {
+            return Ok(());
+        }
+        let k = self.train.envs * self.ppo.horizon / self.ppo.minibatch_size;
+        let share = self.runtime.envs_per_actor(self.train.envs) * self.ppo.horizon;
+        if k == 0 || share % k != 0 {
+            return Err((
+                "runtime.cluster.on_host_loss".into(),
+                format!(
+                    "= \"continue\" trains on fewer envs after a host loss, in the same {k} minibatches; {k} must divide one env actor's \
+                     share of the batch (envs per actor × ppo.horizon = {share}); choose ppo.num_minibatches dividing {share}, or \"wait\""
+                ),
+            ));
+        }
         Ok(())
     }
 
@@ -954,6 +979,30 @@ mod tests {
             let e = parse(&format!("{base}[runtime.cluster]\n{table}\n")).unwrap_err();
             assert_eq!(e.field, field, "{table}: {e}");
         }
+        // Credentials and the loss policy are launch settings too.
+        let with = parse(&format!(
+            "{base}[runtime.cluster]\nlisten = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 1\ncredentials = \"c.txt\"\non_host_loss = \"continue\"\n"
+        ))
+        .unwrap();
+        assert_eq!(with.runtime.cluster.on_host_loss, OnHostLoss::Continue);
+        assert_eq!(with.to_toml_string(), parse(base).unwrap().to_toml_string());
+    }
+
+    #[test]
+    fn on_host_loss_continue_needs_minibatches_that_divide_one_env_actors_share() {
+        // 4 envs × horizon 16 = 64 steps; 4 env actors of 1 env: a share of 16 steps.
+        let cfg = |mb: usize| {
+            parse(&format!(
+                "[train]\nenvs = 4\n[ppo]\nhorizon = 16\nminibatch_size = {mb}\n[runtime]\nenv_actors = 4\n[runtime.cluster]\nlisten = \"tcp/0.0.0.0:7447\"\nlocal_env_actors = 1\non_host_loss = \"continue\"\n"
+            ))
+        };
+        for ok in [64, 16, 4] {
+            assert!(cfg(ok).is_ok(), "minibatch {ok}: {:?}", cfg(ok).err());
+        }
+        // 64 / 2 = 32 minibatches do not divide 16 steps.
+        let e = cfg(2).unwrap_err();
+        assert_eq!(e.field, "runtime.cluster.on_host_loss", "{e}");
+        assert!(e.message.contains("32 minibatches") && e.message.contains("= 16"), "{e}");
     }
 
     #[test]

@@ -105,6 +105,30 @@ pub struct ClusterConfig {
     /// Env actors of the learner's own host, in [0, runtime.env_actors − 1];
     /// required with `listen`.
     pub local_env_actors: Option<usize>,
+    /// A file of `user:password` lines (relative to the working directory):
+    /// only rollout hosts that authenticate with one of them get a Zenoh
+    /// session (Zenoh user/password). Unset = no authentication. The
+    /// passwords are read from the file, never written anywhere.
+    pub credentials: Option<std::path::PathBuf>,
+    /// What the learner does when a rollout host is lost (no heartbeat for
+    /// `runtime.heartbeat_timeout_s`): see [`OnHostLoss`].
+    pub on_host_loss: OnHostLoss,
+}
+
+/// `runtime.cluster.on_host_loss`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum OnHostLoss {
+    /// Roll the run back to its last checkpoint and wait until rollout hosts
+    /// run every env actor again (a host started again with the same
+    /// `--connect` takes over the lost ones); the run stays bitwise the run
+    /// resumed from that checkpoint (default).
+    #[default]
+    Wait,
+    /// Go on with the env actors left: each later update trains on their
+    /// envs only (the same number of minibatches, each smaller); a host that
+    /// joins later takes over the lost env actors from their last saved states.
+    Continue,
 }
 
 impl ClusterConfig {
@@ -116,7 +140,10 @@ impl ClusterConfig {
         }
     }
 
-    /// Checks `listen` and `local_env_actors` against `env_actors`.
+    /// Checks `listen` and `local_env_actors` against `env_actors`
+    /// (`credentials` and `on_host_loss` are inert without `listen`: the
+    /// listen flag may come later; `colonav train` refuses credentials
+    /// without it).
     pub(crate) fn validate(&self, env_actors: usize) -> Result<(), (String, String)> {
         let Some(listen) = &self.listen else {
             if self.local_env_actors.is_some() {
@@ -202,12 +229,6 @@ impl RuntimeConfig {
         super::check_range("runtime.heartbeat_timeout_s", self.heartbeat_timeout_s, 0.0, 3600.0, false)?;
         check_count("runtime.max_restarts", self.max_restarts as usize, 0, 1000)?;
         self.cluster.validate(self.env_actors)?;
-        if self.cluster.listen.is_some() && self.isolation == Isolation::Process {
-            return Err((
-                "runtime.isolation".into(),
-                "= \"process\" is not supported with runtime.cluster.listen yet; use \"thread\"".into(),
-            ));
-        }
         if self.isolation == Isolation::Process && self.transport == TransportKind::Crossbeam {
             return Err((
                 "runtime.transport".into(),

@@ -31,6 +31,11 @@ pub struct RolloutHostArgs {
     /// Where this host keeps its files (default: a directory under the system's temporary directory).
     #[arg(long)]
     work_dir: Option<PathBuf>,
+    /// A file holding this host's `user:password` (one line), when the
+    /// learner requires credentials (its runtime.cluster.credentials); the
+    /// password is never given on the command line.
+    #[arg(long, value_name = "FILE")]
+    credentials: Option<PathBuf>,
     /// Give up if no learner answers within this many seconds.
     #[arg(long, default_value_t = 300.0)]
     join_timeout: f64,
@@ -65,11 +70,15 @@ pub fn run(a: RolloutHostArgs) -> anyhow::Result<()> {
         config_hash,
         work_dir,
         join_timeout: Duration::from_secs_f64(a.join_timeout),
+        auth: match &a.credentials {
+            Some(p) => crate::runtime::cluster::auth::open(p, "--credentials")?,
+            None => crate::runtime::cluster::auth::Auth::None,
+        },
     };
     let s = host::run(&opts).with_context(|| format!("rollout host for {}", a.connect))?;
     println!(
-        "run {} done: env actors {}..{}; sent {} messages ({} bytes) to the learner, received {} ({} bytes)",
-        s.run_id, s.actors.start, s.actors.end, s.sent.0, s.sent.1, s.received.0, s.received.1
+        "run {} done: env actors {}..{}; sent {} messages ({} bytes) to the learner, received {} ({} bytes); joined {} time(s)",
+        s.run_id, s.actors.start, s.actors.end, s.sent.0, s.sent.1, s.received.0, s.received.1, s.joins
     );
     Ok(())
 }

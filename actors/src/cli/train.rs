@@ -99,6 +99,10 @@ pub struct TrainArgs {
     /// runtime.env_actors (overrides runtime.cluster.local_env_actors).
     #[arg(long, value_name = "N")]
     local_env_actors: Option<usize>,
+    /// Only rollout hosts that authenticate with a `user:password` line of
+    /// this file get in (overrides runtime.cluster.credentials; with --listen).
+    #[arg(long, value_name = "FILE")]
+    credentials: Option<PathBuf>,
 }
 
 /// The commit the binary runs from (`git rev-parse HEAD` in the working
@@ -178,7 +182,7 @@ fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
     }
     let mut cfg = ExperimentConfig::load_with(&a.config, &sets)?;
     a.colon.apply(&mut cfg)?;
-    if a.listen.is_some() || a.local_env_actors.is_some() {
+    if a.listen.is_some() || a.local_env_actors.is_some() || a.credentials.is_some() {
         // runtime.cluster is a launch setting, not part of the resolved config: set it here.
         if let Some(l) = &a.listen {
             cfg.runtime.cluster.listen = Some(l.clone());
@@ -186,14 +190,25 @@ fn resolved_config(a: &TrainArgs) -> anyhow::Result<ExperimentConfig> {
         if let Some(k) = a.local_env_actors {
             cfg.runtime.cluster.local_env_actors = Some(k);
         }
+        if let Some(c) = &a.credentials {
+            cfg.runtime.cluster.credentials = Some(c.clone());
+        }
         cfg.validate().map_err(|(field, msg)| {
             let flag = match field.as_str() {
                 "runtime.cluster.listen" => " (from --listen)",
                 "runtime.cluster.local_env_actors" => " (from --local-env-actors)",
+                "runtime.cluster.credentials" => " (from --credentials)",
                 _ => "",
             };
             anyhow::anyhow!("{}: field `{field}`: {msg}{flag}", a.config.display())
         })?;
+    }
+    if cfg.runtime.cluster.credentials.is_some() && cfg.runtime.cluster.listen.is_none() {
+        bail!(
+            "{}: field `runtime.cluster.credentials`: is set but runtime.cluster.listen is not (credentials are for rollout hosts joining a run){}",
+            a.config.display(),
+            if a.credentials.is_some() { " (from --credentials)" } else { "" }
+        );
     }
     if a.colon.model.is_some() {
         cfg.validate().map_err(|(field, msg)| anyhow::anyhow!("{}: field `{field}`: {msg} (from --model)", a.config.display()))?;
@@ -249,7 +264,6 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let ckpts = CheckpointDir::new(out.join("checkpoints"), cfg.train.keep_checkpoints)?;
     let n = cfg.train.envs;
     let init = a.init_from.as_deref().map(InitSource::load).transpose()?;
-    let mut resume_row = None;
     let start = match &a.resume {
         Some(r) => {
             let path = ckpts.resolve(r)?;
@@ -257,35 +271,83 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
             if let Some(diff) = differs_beyond_runtime(&ckpt.config_toml, &cfg)? {
                 bail!("cannot resume from {}: the config differs from the checkpoint's; changed: {diff}", path.display());
             }
-            let plan = RunPlan::new(cfg.clone(), out.clone(), 0, 0);
-            let (learner, counters, recent, snaps) =
-                learner::restore(&plan, &ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
-            eprintln!("resumed {} at update {} ({} env steps)", path.display(), learner.updates(), counters.env_steps);
-            resume_row = ckpt.blob(learner::UPDATE_ROW_BLOB).map(<[u8]>::to_vec);
-            RunStart { learner, counters, recent, snapshots: Some(snaps) }
+            let s = resume_start(&cfg, &out, &path, &ckpt)?;
+            eprintln!("resumed {} at update {} ({} env steps)", path.display(), s.0.learner.updates(), s.0.counters.env_steps);
+            s
         }
         None => {
             refuse_existing(&ckpts)?;
-            let mut learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
-            if let Some(src) = &init {
-                let state = colonav::ppo::warm_start(learner.state(), &src.ckpt.learner).map_err(|e| src.error(e))?;
-                learner = PpoLearner::from_state(&cfg.ppo, n, state)?;
-            }
-            RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None }
+            (fresh_start(&cfg, init.as_ref())?, None)
         }
+    };
+    // Rollout hosts: one Zenoh session for the whole process (a rollback keeps it).
+    let mut link = match &cfg.runtime.cluster.listen {
+        Some(listen) => {
+            use crate::runtime::cluster::auth;
+            let field = if a.credentials.is_some() { "--credentials" } else { "runtime.cluster.credentials" };
+            let auth = match &cfg.runtime.cluster.credentials {
+                Some(p) => auth::accept(p, field)?,
+                None => auth::Auth::None,
+            };
+            if let auth::Auth::Accept { dictionary, entries } = &auth {
+                eprintln!("rollout hosts must authenticate: {entries} user(s) of {}", dictionary.display());
+            }
+            Some(crate::runtime::cluster::gateway::ClusterLink::listen(listen, &auth)?)
+        }
+        None => None,
     };
     recover_logs(&out);
     write_run_files(&out, &cfg, "actors", init.as_ref(), a.resume.is_some())?;
     let per_update = (n * cfg.ppo.horizon) as u64;
     let total_updates = a.max_updates.unwrap_or(cfg.train.total_steps.div_ceil(per_update));
-    let start_updates = start.learner.updates();
-    if start_updates >= total_updates {
-        println!("the run is already at update {start_updates} of {total_updates}; nothing to do");
-        return Ok(());
+    let (mut start, mut resume_row) = start;
+    let mut rollbacks = 0u32;
+    let s = loop {
+        let start_updates = start.learner.updates();
+        if start_updates >= total_updates {
+            println!("the run is already at update {start_updates} of {total_updates}; nothing to do");
+            if let Some(l) = link {
+                l.close();
+            }
+            return Ok(());
+        }
+        let mut plan = RunPlan::new(cfg.clone(), out.clone(), start_updates, total_updates);
+        plan.resume_row = resume_row.take();
+        let opts = SupervisorOptions { quiet: a.quiet, fault, cluster: link.clone(), ..Default::default() };
+        let s = supervisor::run(plan, start, CheckpointDir::new(out.join("checkpoints"), cfg.train.keep_checkpoints)?, opts);
+        let s = match s {
+            Ok(s) => s,
+            Err(e) => {
+                if let Some(l) = link {
+                    l.close();
+                }
+                return Err(e);
+            }
+        };
+        let Some(_) = &s.host_lost else { break s };
+        // `on_host_loss = "wait"`: the run goes on from its last checkpoint, as `--resume latest` would.
+        rollbacks += 1;
+        if let Some(l) = link.as_mut() {
+            l.epoch += 1;
+        }
+        let latest = ckpts.latest()?;
+        (start, resume_row) = match &latest {
+            Some(path) => {
+                let ckpt = Checkpoint::load(path)?;
+                let s = resume_start(&cfg, &out, path, &ckpt)?;
+                eprintln!("rolled back to {} (update {}); waiting for rollout hosts (rollback {rollbacks})", path.display(), s.0.learner.updates());
+                s
+            }
+            None => {
+                eprintln!("no checkpoint yet: starting the run again from its beginning; waiting for rollout hosts (rollback {rollbacks})");
+                (fresh_start(&cfg, init.as_ref())?, None)
+            }
+        };
+        recover_logs(&out);
+    };
+    if let Some(l) = link {
+        l.close();
     }
-    let mut plan = RunPlan::new(cfg, out, start_updates, total_updates);
-    plan.resume_row = resume_row;
-    let s = supervisor::run(plan, start, ckpts, SupervisorOptions { quiet: a.quiet, fault, ..Default::default() })?;
     if s.outcome.interrupted {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
     }
@@ -304,6 +366,26 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         s.outcome.last_checkpoint.as_ref().map_or("none".into(), |p| p.display().to_string())
     );
     Ok(())
+}
+
+/// A new run's start: a fresh learner from the seed, or warm-started from `init`.
+fn fresh_start(cfg: &ExperimentConfig, init: Option<&InitSource>) -> anyhow::Result<RunStart> {
+    let n = cfg.train.envs;
+    let mut learner = PpoLearner::new(&cfg.ppo, OBS_DIM, ACT_DIM, n, derive_seed(cfg.seed, "learner", 0))?;
+    if let Some(src) = init {
+        let state = colonav::ppo::warm_start(learner.state(), &src.ckpt.learner).map_err(|e| src.error(e))?;
+        learner = PpoLearner::from_state(&cfg.ppo, n, state)?;
+    }
+    Ok(RunStart { learner, counters: Default::default(), recent: Default::default(), snapshots: None })
+}
+
+/// The start of a run resumed from the checkpoint `ckpt` (read from `path`),
+/// and its update row.
+fn resume_start(cfg: &ExperimentConfig, out: &Path, path: &Path, ckpt: &Checkpoint) -> anyhow::Result<(RunStart, Option<Vec<u8>>)> {
+    let plan = RunPlan::new(cfg.clone(), out.to_path_buf(), 0, 0);
+    let (learner, counters, recent, snaps) = learner::restore(&plan, ckpt).with_context(|| format!("cannot resume from {}", path.display()))?;
+    let row = ckpt.blob(learner::UPDATE_ROW_BLOB).map(<[u8]>::to_vec);
+    Ok((RunStart { learner, counters, recent, snapshots: Some(snaps) }, row))
 }
 
 /// The synchronous trainer (`--deterministic`).

@@ -108,6 +108,7 @@ impl RolloutStore {
             n_envs: m as u32,
             horizon: horizon as u32,
             rollout,
+            sent_ns: 0,
             obs: vec![0.0; hm * OBS_DIM],
             actions: vec![0.0; hm * ACT],
             log_probs: vec![0.0; hm],
@@ -149,6 +150,44 @@ struct Half {
     seq: u64,
 }
 
+/// The tasks and action generators of env actor `k`'s envs as it starts:
+/// from `restore`, else fresh (generation 0: the run's own starts; a
+/// restarted actor's generation draws new ones).
+fn build_envs(plan: &RunPlan, k: u32, generation: u32, restore: Option<&[EnvSnapshot]>) -> anyhow::Result<Vec<(NavTask, ChaCha8Rng)>> {
+    let cfg = &plan.cfg;
+    let m = plan.envs_per_actor;
+    let first = k as usize * m;
+    let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).context("colon model")?);
+    let wall = wall_shape(&model).context("colon wall")?;
+    let mut envs = Vec::with_capacity(m);
+    for i in 0..m {
+        let g = (first + i) as u64;
+        let seed = if generation == 0 {
+            derive_seed(cfg.seed, "env", g)
+        } else {
+            derive_seed(cfg.seed, &format!("env-restart-{generation}"), g)
+        };
+        let mut task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), seed, true)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(cfg.seed, "actions", g));
+        if let Some(states) = restore {
+            let s = states.get(i).with_context(|| format!("env actor {k}: no saved state for env {}", first + i))?;
+            if !task.restore(s.task.clone())? {
+                bail!("env {}: saved state has an empty robot trail", first + i);
+            }
+            rng = s.rng.restore();
+        }
+        envs.push((task, rng));
+    }
+    Ok(envs)
+}
+
+/// The states of env actor `k`'s envs before their first step (what a
+/// checkpoint holds for an env actor that never reported states, e.g. one
+/// dropped after a host loss before the run's first checkpoint).
+pub fn initial_snapshots(plan: &RunPlan, k: u32) -> anyhow::Result<Vec<EnvSnapshot>> {
+    Ok(build_envs(plan, k, 0, None)?.iter().map(|(task, rng)| EnvSnapshot { task: task.state(), rng: RngState::capture(rng) }).collect())
+}
+
 /// Runs env actor `spec.actor` until a `Stop` control message; see the module docs.
 pub fn run(plan: &RunPlan, spec: EnvActorSpec, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> anyhow::Result<()> {
     let cfg: &ExperimentConfig = &plan.cfg;
@@ -159,27 +198,9 @@ pub fn run(plan: &RunPlan, spec: EnvActorSpec, ep: &dyn Endpoint, on_ready: &mut
     let horizon = cfg.ppo.horizon;
     let lag = cfg.runtime.max_policy_lag;
 
-    let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).context("colon model")?);
-    let wall = wall_shape(&model).context("colon wall")?;
-    let mut envs = Vec::with_capacity(m);
-    for i in 0..m {
-        let g = (first + i) as u64;
-        let seed = if spec.generation == 0 {
-            derive_seed(cfg.seed, "env", g)
-        } else {
-            derive_seed(cfg.seed, &format!("env-restart-{}", spec.generation), g)
-        };
-        let mut task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), seed, true)?;
-        let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(cfg.seed, "actions", g));
-        if let Some(states) = &spec.restore {
-            let s = states.get(i).with_context(|| format!("env actor {k}: no saved state for env {}", first + i))?;
-            if !task.restore(s.task.clone())? {
-                bail!("env {}: saved state has an empty robot trail", first + i);
-            }
-            rng = s.rng.restore();
-        }
-        envs.push(EnvSlot { task, rng, pending: Pending::None, current: None, version: 0 });
-    }
+    let envs = build_envs(plan, k, spec.generation, spec.restore.as_deref())?;
+    let mut envs: Vec<EnvSlot> =
+        envs.into_iter().map(|(task, rng)| EnvSlot { task, rng, pending: Pending::None, current: None, version: 0 }).collect();
 
     let half_len = m.div_ceil(2);
     // Sequence numbers carry the actor's generation: a restarted actor
@@ -283,6 +304,7 @@ pub fn run(plan: &RunPlan, spec: EnvActorSpec, ep: &dyn Endpoint, on_ready: &mut
                     states_budget = states_budget.saturating_sub(1);
                 }
                 // Encoding copies the rollout into a buffer, send_bytes copies that into the loan.
+                store.frag.sent_ns = wire::now_ns();
                 let encoded = store.frag.to_bytes();
                 fragment_copies += encoded.len() as u64;
                 fragments_pub.send_bytes(&encoded)?;

@@ -5,7 +5,7 @@
 //! the rollout carries its env states.
 
 use std::collections::BTreeMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
@@ -34,19 +34,59 @@ pub const UPDATE_ROW_BLOB: &str = "update_row";
 /// The actor engine's value of [`ENGINE_BLOB`].
 pub const ENGINE_ACTORS: &[u8] = b"actors";
 
-/// Progress the supervisor reads to restart an env actor where the learner needs it.
+/// Progress the supervisor reads to restart an env actor where the learner
+/// needs it, and the run's membership (which env actors' fragments a rollout
+/// needs) that the supervisor and the rollout-host gateway change after a
+/// host loss with `on_host_loss = "continue"`.
 #[derive(Debug)]
 pub struct LearnerProgress {
     /// PPO updates done.
     pub updates: AtomicU64,
     /// Per env actor: 1 + the newest rollout index received from it (0 = none).
     pub received: Vec<AtomicU64>,
+    /// Which env actors each rollout needs.
+    pub members: Mutex<Membership>,
+    /// Per env actor: its envs' states (JSON `[EnvSnapshot]`) at the newest
+    /// rollout boundary the learner has them for (the start's on resume,
+    /// then those of every fragment that carries states); checkpoints take
+    /// a lost env actor's envs from here.
+    pub parked: Mutex<Vec<Option<Vec<u8>>>>,
+}
+
+/// Which env actors' fragments make a rollout complete. Invariant: the
+/// membership of rollout `r` is fixed once the learner took it (`r < open`);
+/// changes apply to rollouts `open ..` only.
+#[derive(Debug, Clone)]
+pub struct Membership {
+    /// Per env actor: dropped from the run (its host was lost, `on_host_loss = "continue"`).
+    pub lost: Vec<bool>,
+    /// Per env actor: the first rollout it (again) contributes to.
+    pub active_from: Vec<u64>,
+    /// The first rollout whose membership is not fixed yet.
+    pub open: u64,
+}
+
+impl Membership {
+    /// Whether rollout `r` needs env actor `k`'s fragment.
+    pub fn needs(&self, k: usize, r: u64) -> bool {
+        !self.lost[k] && self.active_from[k] <= r
+    }
+
+    /// Env actors still in the run.
+    pub fn in_run(&self) -> usize {
+        self.lost.iter().filter(|l| !**l).count()
+    }
 }
 
 impl LearnerProgress {
-    /// Progress of a run at `updates` updates with `env_actors` actors.
+    /// Progress of a run at `updates` updates with `env_actors` actors, all of them members.
     pub fn new(updates: u64, env_actors: usize) -> Arc<Self> {
-        Arc::new(Self { updates: AtomicU64::new(updates), received: (0..env_actors).map(|_| AtomicU64::new(updates)).collect() })
+        Arc::new(Self {
+            updates: AtomicU64::new(updates),
+            received: (0..env_actors).map(|_| AtomicU64::new(updates)).collect(),
+            members: Mutex::new(Membership { lost: vec![false; env_actors], active_from: vec![0; env_actors], open: updates }),
+            parked: Mutex::new(vec![None; env_actors]),
+        })
     }
 
     /// The rollout a restarted env actor `k` must collect next.
@@ -85,8 +125,9 @@ pub fn run(
     let cfg = &plan.cfg;
     let n_actors = cfg.runtime.env_actors;
     let m = plan.envs_per_actor;
-    let n = cfg.train.envs;
     let horizon = cfg.ppo.horizon;
+    // Minibatches per epoch, kept when fewer env actors remain.
+    let minibatches = cfg.train.envs * horizon / cfg.ppo.minibatch_size;
 
     let mut fragments_sub = ep.subscriber(Topic::Fragments, 2 * n_actors + 2)?;
     let mut control_sub = ep.subscriber(Topic::Control, 16)?;
@@ -111,14 +152,21 @@ pub fn run(
     let mut learner_s = 0.0;
     // Fragment payload bytes copied by the learner (decode + batch assembly) since the last update message.
     let mut copied_bytes = 0u64;
+    // Fragment latencies (µs) since the last update message: this host's env actors, rollout hosts'.
+    let local_actors = cfg.runtime.cluster.local_actors(n_actors);
+    let mut latency: (Vec<u32>, Vec<u32>) = (Vec::new(), Vec::new());
 
     loop {
         while let Some(msg) = control_sub.recv_bytes()? {
             match Control::from_bytes(&msg) {
                 Some(Control::Drain) => draining = true,
                 Some(Control::CheckpointNow) => want_checkpoint = true,
-                // The learner itself sends Stop.
-                _ => {}
+                // The supervisor's Stop (a second Ctrl-C, a rollback after a
+                // host loss): end now; the last checkpoint written stays.
+                Some(Control::Stop) => {
+                    return Ok(LearnerOutcome { updates: learner.updates(), counters, last_checkpoint, window: recent.window(), interrupted: true });
+                }
+                None => {}
             }
         }
         let mut err = None;
@@ -127,7 +175,13 @@ pub fn run(
                 // Decoding copies the message out of the transport.
                 copied_bytes += buf.len() as u64;
                 let k = f.actor as usize;
+                let us = (wire::now_ns().saturating_sub(f.sent_ns) / 1000).min(u32::MAX as u64) as u32;
+                if k < local_actors { latency.0.push(us) } else { latency.1.push(us) }
                 if k < n_actors && f.n_envs as usize == m && f.horizon as usize == horizon && f.first_env as usize == k * m {
+                    // A fragment from before env actor k (re)joined (its lost host's) is stale.
+                    if f.rollout < progress.members.lock().expect("members lock").active_from[k] {
+                        return;
+                    }
                     progress.received[k].fetch_max(f.rollout + 1, Ordering::SeqCst);
                     let slot = pending.entry(f.rollout).or_insert_with(|| vec![None; n_actors]);
                     slot[k] = Some(f);
@@ -144,22 +198,39 @@ pub fn run(
         // Stale fragments (of rollouts already trained on, e.g. from a restarted actor) are dropped.
         let next = learner.updates();
         pending.retain(|&r, _| r >= next);
-        let complete = pending.get(&next).is_some_and(|v| v.iter().all(Option::is_some));
-        if !complete {
-            waiter.wait(Duration::from_millis(100))?;
-            continue;
+        // The env actors this rollout needs; taking it fixes its membership.
+        let frags: Vec<Fragment> = {
+            let mut members = progress.members.lock().expect("members lock");
+            let needed: Vec<usize> = (0..n_actors).filter(|&k| members.needs(k, next)).collect();
+            let complete = !needed.is_empty() && pending.get(&next).is_some_and(|v| needed.iter().all(|&k| v[k].is_some()));
+            if !complete {
+                drop(members);
+                waiter.wait(Duration::from_millis(100))?;
+                continue;
+            }
+            members.open = next + 1;
+            let mut all = pending.remove(&next).expect("complete");
+            needed.iter().map(|&k| all[k].take().expect("complete")).collect()
+        };
+        // Fewer env actors after a host loss (`on_host_loss = "continue"`):
+        // the same number of minibatches over the smaller batch.
+        let n = frags.len() * m;
+        if n != learner.n_envs() {
+            let mut ppo = cfg.ppo.clone();
+            ppo.minibatch_size = n * horizon / minibatches;
+            learner = PpoLearner::from_state(&ppo, n, learner.state()).context("the learner over the env actors left")?;
+            buffer = learner.new_buffer();
         }
-        let frags: Vec<Fragment> = pending.remove(&next).expect("complete").into_iter().map(|f| f.expect("complete")).collect();
 
         // One batch, envs in global order: row (t, g) with g = k·M + e.
         let t0 = Instant::now();
         let mut reward_sum = 0.0f64;
         let mut episodes = 0u64;
         let mut max_lag = 0;
-        for (k, f) in frags.iter().enumerate() {
+        for (j, f) in frags.iter().enumerate() {
             for t in 0..horizon {
                 for e in 0..m {
-                    let (src, dst) = (t * m + e, t * n + k * m + e);
+                    let (src, dst) = (t * m + e, t * n + j * m + e);
                     buffer.obs[dst * OBS_DIM..(dst + 1) * OBS_DIM].copy_from_slice(&f.obs[src * OBS_DIM..(src + 1) * OBS_DIM]);
                     buffer.actions[dst * ACT..(dst + 1) * ACT].copy_from_slice(&f.actions[src * ACT..(src + 1) * ACT]);
                     buffer.mus[dst * ACT..(dst + 1) * ACT].copy_from_slice(&f.mus[src * ACT..(src + 1) * ACT]);
@@ -173,7 +244,7 @@ pub fn run(
                     reward_sum += f.rewards[src] as f64;
                 }
             }
-            buffer.last_values[k * m..(k + 1) * m].copy_from_slice(&f.last_values);
+            buffer.last_values[j * m..(j + 1) * m].copy_from_slice(&f.last_values);
             // The batch assembly above copied every per-step field and the last values.
             copied_bytes += (horizon * m * ((OBS_DIM + 3 * ACT + 4) * 4 + 2) + m * 4) as u64;
             for e in &f.episodes {
@@ -213,9 +284,10 @@ pub fn run(
             }
         };
         let msg = serde_json::json!({
-            "kind": "update", "it": it, "sps": sps,
+            "kind": "update", "it": it, "sps": sps, "env_actors": frags.len(),
             "learner_share": learner_s / wall, "max_policy_lag": max_lag, "total_updates": plan.total_updates,
             "fragment_bytes_copied": copied_bytes,
+            "fragment_local_us": std::mem::take(&mut latency.0), "fragment_remote_us": std::mem::take(&mut latency.1),
         });
         copied_bytes = 0;
         let update_row = msg.to_string();
@@ -223,10 +295,17 @@ pub fn run(
 
         let updates = learner.updates();
         let has_states = frags.iter().all(|f| f.states.is_some());
+        if has_states {
+            let mut parked = progress.parked.lock().expect("parked lock");
+            for f in &frags {
+                parked[f.actor as usize] = f.states.clone();
+            }
+        }
         let last = updates >= plan.total_updates;
         let scheduled = updates % cfg.train.checkpoint_every == 0;
         if has_states && (scheduled || last || want_checkpoint || draining) {
-            let ckpt = checkpoint(plan, &learner, counters, &recent, &frags, update_row.as_bytes())?;
+            let states = all_states(plan, progress)?;
+            let ckpt = checkpoint(plan, &learner, counters, &recent, &states, update_row.as_bytes())?;
             let w = it.window;
             let is_best = w.n > 0 && w.mean_return > best;
             if is_best {
@@ -257,21 +336,36 @@ fn publish_weights(learner: &PpoLearner, publ: &mut dyn Publisher) -> anyhow::Re
     Ok(())
 }
 
+/// Every env actor's env states (JSON `[EnvSnapshot]`) in global order for
+/// a checkpoint: those of this rollout's fragments (just parked), and for an
+/// env actor dropped after a host loss its newest parked ones, else its
+/// envs' initial states.
+fn all_states(plan: &RunPlan, progress: &LearnerProgress) -> anyhow::Result<Vec<Vec<u8>>> {
+    let parked = progress.parked.lock().expect("parked lock").clone();
+    parked
+        .into_iter()
+        .enumerate()
+        .map(|(k, s)| match s {
+            Some(s) => Ok(s),
+            None => Ok(serde_json::to_vec(&super::env_actor::initial_snapshots(plan, k as u32)?)?),
+        })
+        .collect()
+}
+
 /// The run's state after this update: learner, counters, and every env's
-/// state at the rollout boundary (from the fragments, in global env order).
+/// state at the rollout boundary (`states`: per env actor, in global env order).
 fn checkpoint(
     plan: &RunPlan,
     learner: &PpoLearner,
     counters: Counters,
     recent: &RecentEpisodes,
-    frags: &[Fragment],
+    states: &[Vec<u8>],
     update_row: &[u8],
 ) -> anyhow::Result<Checkpoint> {
     let mut tasks: Vec<TaskState> = Vec::with_capacity(plan.cfg.train.envs);
     let mut rngs = Vec::with_capacity(plan.cfg.train.envs);
-    for f in frags {
-        let snaps: Vec<EnvSnapshot> =
-            serde_json::from_slice(f.states.as_deref().expect("checked")).context("env states of a fragment do not decode")?;
+    for s in states {
+        let snaps: Vec<EnvSnapshot> = serde_json::from_slice(s).context("env states of a fragment do not decode")?;
         for s in snaps {
             tasks.push(s.task);
             rngs.push(s.rng);

@@ -61,6 +61,10 @@ pub struct LoggerSummary {
     pub episodes: u64,
     /// Frames logged to MCAP.
     pub frames_logged: u64,
+    /// Fragment latency, env actor send → learner receive, µs: env actors of the learner's host.
+    pub fragment_local_us: Vec<u32>,
+    /// The same for env actors on rollout hosts (iceoryx2, Zenoh over TCP, iceoryx2).
+    pub fragment_remote_us: Vec<u32>,
 }
 
 /// Runs the logger until `Stop`; the MCAP file is complete when it returns.
@@ -115,6 +119,8 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
                     sum.learner_share = v["learner_share"].as_f64().unwrap_or(0.0);
                     sum.fragment_bytes_copied += v["fragment_bytes_copied"].as_u64().unwrap_or(0);
                     sum.max_policy_lag = sum.max_policy_lag.max(v["max_policy_lag"].as_u64().unwrap_or(0));
+                    extend_u32(&mut sum.fragment_local_us, &v["fragment_local_us"]);
+                    extend_u32(&mut sum.fragment_remote_us, &v["fragment_remote_us"]);
                     bar.set_position(it.updates);
                     let w = it.window;
                     bar.set_message(format!(
@@ -172,6 +178,17 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, quiet: bool, on_ready: &mut dyn Fn
                     r["timestamp"] = stamp(ns);
                     r.as_object_mut().map(|o| o.remove("frames_transport_us"));
                     log.write("/metrics/runtime", ns, &r);
+                }
+                Some("note") => {
+                    // The supervisor's word on the run's hosts (lost, back, rolled back).
+                    let text = v["text"].as_str().unwrap_or_default().to_string();
+                    if quiet {
+                        eprintln!("{text}");
+                    } else {
+                        bar.println(&text);
+                        bar.set_message(text.split(';').next().unwrap_or_default().to_string());
+                    }
+                    log.write("/metrics/runtime", ns, &json!({"timestamp": stamp(ns), "kind": "note", "text": text}));
                 }
                 Some("checkpoint") => {
                     if quiet {

@@ -15,11 +15,11 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, bail};
 use colonav::checkpoint::{CheckpointDir, Counters};
-use colonav::config::{Isolation, TransportKind};
+use colonav::config::{Isolation, OnHostLoss, TransportKind};
 use colonav::ppo::PpoLearner;
 
 use super::RunPlan;
-use super::cluster::gateway::Gateway;
+use super::cluster::gateway::{ClusterLink, Gateway};
 use super::env_actor::{self, EnvActorSpec, EnvSnapshot, FaultMode};
 use super::learner::{self, LearnerOutcome, LearnerProgress};
 use super::logger::{self, LoggerSummary};
@@ -52,6 +52,9 @@ pub struct SupervisorOptions {
     pub memory_log: Option<PathBuf>,
     /// Faults on a timer (soak runs).
     pub chaos: Option<Chaos>,
+    /// The learner's Zenoh session for rollout hosts (`runtime.cluster.listen`);
+    /// opened here without authentication when unset.
+    pub cluster: Option<ClusterLink>,
 }
 
 /// Faults injected on a timer by the supervisor (`colonav bench --soak-minutes`):
@@ -99,6 +102,10 @@ pub struct RunSummary {
     pub restarts: u32,
     /// Wall time, s.
     pub wall_s: f64,
+    /// Set when the run stopped for a rollback after a rollout host was lost
+    /// (`on_host_loss = "wait"`): what happened, as one line. The caller
+    /// starts it again from its last checkpoint.
+    pub host_lost: Option<String>,
 }
 
 enum EnvHandle {
@@ -172,11 +179,24 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
         Some(all) => all.chunks(m).map(|c| Some(c.to_vec())).collect(),
         None => vec![None; n],
     };
+    let progress = LearnerProgress::new(start.learner.updates(), n);
+    {
+        // Env states the run starts from (resume): what a checkpoint holds for an env actor dropped before it reports states.
+        let mut parked = progress.parked.lock().expect("parked lock");
+        for (k, s) in snapshots.iter().enumerate() {
+            parked[k] = s.as_ref().map(|s| serde_json::to_vec(s)).transpose()?;
+        }
+    }
     // The gateway subscribes to the weights before the learner publishes its first.
+    let mut own_link = None;
     let gateway = match &rt.cluster.listen {
         Some(listen) => {
+            let link = match &opts.cluster {
+                Some(l) => l.clone(),
+                None => own_link.insert(ClusterLink::listen(listen, &super::cluster::auth::Auth::None)?).clone(),
+            };
             let remote: Vec<Option<Vec<EnvSnapshot>>> = (0..n).map(|k| if k >= local { snapshots[k].take() } else { None }).collect();
-            let gw = Gateway::start(&plan, &transport, listen, local, remote)?;
+            let gw = Gateway::start(&plan, &transport, &link, local, remote, &progress)?;
             eprintln!(
                 "listening on {listen} for rollout hosts (run id {}): env actors {local}..{n} of {n} run there; start them with `colonav rollout-host --connect tcp/<this host>:<port> --env-actors {} --envs-per-actor {m}`",
                 gw.run_id,
@@ -186,7 +206,6 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
         }
         None => None,
     };
-    let progress = LearnerProgress::new(start.learner.updates(), n);
     let (out_tx, out_rx) = mpsc::channel::<LearnerOutcome>();
     let learner_handle = {
         let (plan, t, ready, progress) = (Arc::clone(&plan), Arc::clone(&transport), ready_tx.clone(), Arc::clone(&progress));
@@ -225,6 +244,9 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let ep = transport.endpoint(ActorId::Supervisor)?;
     let mut control = ep.publisher(Topic::Control, 16)?;
     let mut heartbeats = ep.subscriber(Topic::Heartbeat, 8 * n + 8)?;
+    // What happened to the run's hosts goes to the logger: the progress line, the log, run.mcap.
+    let mut notes = ep.publisher(Topic::Stats, 8192)?;
+    let mut host_lost: Option<String> = None;
 
     // Env actors (the local ones).
     let mut generations = vec![0u32; n];
@@ -242,7 +264,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let mut restarts = 0u32;
     let mut draining = false;
     // Remote env actors currently lost (no heartbeat within the timeout), and when waiting for hosts was last said.
-    let mut lost: Vec<Option<bool>> = vec![None; n];
+    let mut lost: Vec<Option<(bool, Instant)>> = vec![None; n];
     let mut last_wait_note = Instant::now();
 
     let result: anyhow::Result<()> = rt_runtime.block_on(async {
@@ -332,7 +354,41 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
                     control.send_bytes(&[Control::Stop.to_byte()])?;
                     bail!("the rollout-host gateway ended; stopping the run");
                 }
-                watch_hosts(gw, &mut last_beat, &mut lost, local, timeout, &mut last_wait_note);
+                for (host, actors) in watch_hosts(gw, &mut last_beat, &mut lost, local, timeout, &mut last_wait_note, &mut |m| note(&mut *notes, m)) {
+                    if draining {
+                        note(&mut *notes, &format!("rollout host {host} lost while draining: env actors {}..{}; stop with a second Ctrl-C (the last checkpoint is kept)", actors.start, actors.end));
+                        continue;
+                    }
+                    let t = timeout.as_secs_f32();
+                    match plan.cfg.runtime.cluster.on_host_loss {
+                        OnHostLoss::Wait => {
+                            let line = format!(
+                                "rollout host {host} lost: env actors {}..{} sent no heartbeat for {t:.0} s; rolling the run back to its last checkpoint and waiting for rollout hosts (start one again with the same --connect; on_host_loss = \"wait\")",
+                                actors.start, actors.end
+                            );
+                            note(&mut *notes, &line);
+                            // Every host stops and joins the next epoch; this epoch's actors stop.
+                            gw.drop_all_hosts();
+                            control.send_bytes(&[Control::Stop.to_byte()])?;
+                            host_lost = Some(line);
+                            return Ok(());
+                        }
+                        OnHostLoss::Continue => {
+                            gw.status.drop_host_of(actors.start);
+                            let left = {
+                                let mut members = progress.members.lock().expect("members lock");
+                                for k in actors.clone() {
+                                    members.lost[k as usize] = true;
+                                }
+                                members.in_run()
+                            };
+                            note(&mut *notes, &format!(
+                                "rollout host {host} lost: env actors {}..{} sent no heartbeat for {t:.0} s; continuing with {left} of {n} env actors (on_host_loss = \"continue\"); a rollout host that joins takes them over",
+                                actors.start, actors.end
+                            ));
+                        }
+                    }
+                }
             }
             for k in 0..local {
                 let dead = match &mut envs[k] {
@@ -389,6 +445,13 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let logger_result = logger_handle.join();
     let video_result = video_handle.map(JoinHandle::join);
     let gateway_result = gateway.map(Gateway::stop);
+    // An env actor thread still building its envs subscribes to Control
+    // later and would miss one Stop: repeat it until every thread ended.
+    let t0 = Instant::now();
+    while envs.iter().any(|h| matches!(h, EnvHandle::Thread(h) if !h.is_finished())) && t0.elapsed() < Duration::from_secs(120) {
+        control.send_bytes(&[Control::Stop.to_byte()])?;
+        std::thread::sleep(Duration::from_millis(200));
+    }
     for (k, h) in envs.into_iter().enumerate() {
         match h {
             EnvHandle::Thread(h) => match h.join() {
@@ -415,45 +478,72 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     if let Some(r) = gateway_result {
         r.context("rollout-host gateway")?;
     }
+    if let Some(l) = own_link {
+        l.close();
+    }
     let outcome = out_rx.try_recv().context("the learner ended without a result")?;
     let log = log_rx.try_recv().unwrap_or_default();
-    Ok(RunSummary { outcome, log, restarts, wall_s: started.elapsed().as_secs_f64() })
+    Ok(RunSummary { outcome, log, restarts, wall_s: started.elapsed().as_secs_f64(), host_lost })
+}
+
+/// Sends `line` to the logger, which prints it (above the progress bar) and
+/// logs it; a note that cannot be sent is printed here.
+fn note(notes: &mut dyn super::transport::Publisher, line: &str) {
+    let msg = serde_json::json!({"kind": "note", "text": line}).to_string();
+    if notes.send_bytes(msg.as_bytes()).is_err() {
+        eprintln!("{line}");
+    }
 }
 
 /// Says once when the env actors of a joined rollout host fall silent for
 /// `timeout` (and when they are back), and every 10 s which env actors no
-/// host has joined for yet. The learner waits for their fragments meanwhile.
-fn watch_hosts(gw: &Gateway, last_beat: &mut [Instant], lost: &mut [Option<bool>], local: usize, timeout: Duration, last_note: &mut Instant) {
+/// host has joined for yet. Returns the hosts newly lost (name and env
+/// actors), each once; the caller decides what the run does
+/// (`runtime.cluster.on_host_loss`).
+fn watch_hosts(
+    gw: &Gateway,
+    last_beat: &mut [Instant],
+    lost: &mut [Option<(bool, Instant)>],
+    local: usize,
+    timeout: Duration,
+    last_note: &mut Instant,
+    say: &mut dyn FnMut(&str),
+) -> Vec<(String, std::ops::Range<u32>)> {
     let unassigned = *gw.status.unassigned.lock().expect("gateway lock");
     if unassigned > 0 && last_note.elapsed() >= Duration::from_secs(10) {
-        eprintln!("waiting for rollout hosts on {}: {unassigned} env actor(s) of the run have no host yet", gw.listen);
+        say(&format!("waiting for rollout hosts on {}: {unassigned} env actor(s) of the run have no host yet", gw.listen));
         *last_note = Instant::now();
     }
     let joined = gw.status.remote_joined.lock().expect("gateway lock").clone();
+    let mut newly_lost: Vec<(String, std::ops::Range<u32>)> = Vec::new();
     for k in local..last_beat.len() {
         if !joined[k] {
+            // Dropped or never joined: watched again from its next join.
+            lost[k] = None;
             continue;
         }
-        let Some(was_lost) = lost[k] else {
+        let Some((was_lost, joined_at)) = lost[k] else {
             // Just joined: its heartbeats count from now.
             last_beat[k] = Instant::now();
-            lost[k] = Some(false);
+            lost[k] = Some((false, Instant::now()));
             continue;
         };
-        let silent = last_beat[k].elapsed() > timeout;
+        // Before its first heartbeat a host is starting up (its colon, its
+        // inference actor): allow it a minute at least.
+        let silent = if last_beat[k] > joined_at { last_beat[k].elapsed() > timeout } else { joined_at.elapsed() > timeout.max(Duration::from_secs(60)) };
         if silent != was_lost {
-            lost[k] = Some(silent);
-            let host = gw.status.host_of(k as u32).map_or_else(|| "?".into(), |h| h.host);
+            lost[k] = Some((silent, joined_at));
+            let Some(h) = gw.status.host_of(k as u32) else { continue };
             if silent {
-                eprintln!(
-                    "rollout host {host} lost: env actor {k} sent no heartbeat for {:.0} s; the learner waits for its fragments",
-                    timeout.as_secs_f32()
-                );
+                if !newly_lost.iter().any(|(_, a)| a.contains(&(k as u32))) {
+                    newly_lost.push((h.host, h.actors));
+                }
             } else {
-                eprintln!("rollout host {host} is back: env actor {k} sends heartbeats again");
+                say(&format!("rollout host {} is back: env actor {k} sends heartbeats again", h.host));
             }
         }
     }
+    newly_lost
 }
 
 fn joined(name: &str, r: std::thread::Result<anyhow::Result<()>>) -> anyhow::Result<()> {

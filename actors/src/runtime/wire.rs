@@ -403,6 +403,8 @@ pub struct Fragment {
     pub horizon: u32,
     /// Rollout index (0-based; the learner's update `rollout + 1` consumes it).
     pub rollout: u64,
+    /// When the env actor sent it (ns since the Unix epoch; fragment latency in `colonav bench`).
+    pub sent_ns: u64,
     /// `o_t`, `[H·M·OBS_DIM]`.
     pub obs: Vec<f32>,
     /// Sampled (unclipped) actions, `[H·M·ACT]`.
@@ -447,6 +449,7 @@ impl Fragment {
         w.u32(self.n_envs);
         w.u32(self.horizon);
         w.u64(self.rollout);
+        w.u64(self.sent_ns);
         w.f32s(&self.obs);
         w.f32s(&self.actions);
         w.f32s(&self.log_probs);
@@ -490,6 +493,7 @@ impl Fragment {
             n_envs: r.u32("n_envs")?,
             horizon: r.u32("horizon")?,
             rollout: r.u64("rollout")?,
+            sent_ns: r.u64("sent_ns")?,
             ..Default::default()
         };
         f.obs = r.f32s("obs")?;
@@ -668,6 +672,7 @@ mod tests {
             n_envs: 2,
             horizon: 1,
             rollout: 5,
+            sent_ns: 77,
             obs: vec![0.5; 8],
             actions: vec![0.1; 6],
             log_probs: vec![-1.0; 2],

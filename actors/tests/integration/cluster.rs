@@ -122,6 +122,30 @@ fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
         assert_eq!(an, bn, "update {updates}: training numbers differ");
         assert!(a == b, "update {updates}: the split run's checkpoint differs from the one-host run's ({} vs {} bytes)", b.len(), a.len());
     }
+
+    // The learner's own env actor as a child process (`--isolation process`): the same run again.
+    let procs = d.join("split-process");
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let learner = spawn(&[
+        "train", cfg_s, "--quiet", "--out", procs.to_str().unwrap(), "--max-updates", "3", "--listen", &listen, "--local-env-actors", "1",
+        "--isolation", "process",
+    ]);
+    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"]);
+    let lo = wait(learner, "the learner (process isolation)", Duration::from_secs(300));
+    let ho = wait(host, "the rollout host", Duration::from_secs(60));
+    assert!(lo.status.success(), "learner (process isolation): {}", stderr(&lo));
+    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
+    // Only the resolved config's runtime.isolation differs from the thread runs.
+    let text = std::fs::read_to_string(procs.join("config.toml")).unwrap();
+    assert!(text.contains("isolation = \"process\""), "{text}");
+    let (a, an) = comparable(&ckpt(&one, 3));
+    let (b, bn) = comparable(&ckpt(&procs, 3));
+    assert_eq!(an, bn, "process isolation: training numbers differ");
+    let (ca, cb) = (Checkpoint::load(&ckpt(&one, 3)).unwrap(), Checkpoint::load(&ckpt(&procs, 3)).unwrap());
+    assert_eq!(ca.learner, cb.learner, "process isolation: learner state differs");
+    assert_eq!(ca.blob("tasks"), cb.blob("tasks"), "process isolation: env states differ");
+    assert_eq!((ca.rngs, ca.counters), (cb.rngs, cb.counters), "process isolation: action streams or counters differ");
+    let _ = (a, b);
 }
 
 #[test]
@@ -257,8 +281,8 @@ fn a_killed_rollout_host_is_reported_lost_and_a_killed_learner_stops_its_host() 
     let (mut learner, mut host, _, llog, _) = long_split_run(&d, "host-dies");
     signal(&host, "-9");
     let _ = host.wait();
-    let text = await_line(&llog, "lost: env actor 1 sent no heartbeat for 3 s", Duration::from_secs(30));
-    assert!(text.contains("rollout host ") && text.contains("the learner waits for its fragments"), "{text}");
+    let text = await_line(&llog, "lost: env actors 1..2 sent no heartbeat for 3 s", Duration::from_secs(30));
+    assert!(text.contains("rollout host ") && text.contains("rolling the run back to its last checkpoint"), "{text}");
     let _ = learner.kill();
     let _ = learner.wait();
 
@@ -321,6 +345,11 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
     config.insert_json5("listen/endpoints", "[]").unwrap();
     config.insert_json5("scouting/multicast/enabled", "false").unwrap();
     let rogue = zenoh::open(config).wait().expect("rogue session");
+    // The run's data keys are below its epoch, which the learner's beat names.
+    let beats = rogue.declare_subscriber(format!("colonav/run/{run_id}/beat")).wait().unwrap();
+    let beat = beats.recv_timeout(Duration::from_secs(30)).expect("a beat").expect("a beat within 30 s");
+    let beat: serde_json::Value = serde_json::from_slice(&beat.payload().to_bytes()).unwrap();
+    let epoch = beat["epoch"].as_u64().expect("the beat's epoch");
     let garbage: [(&str, Vec<u8>); 5] = [
         ("fragments", vec![0xFF; 13]),
         ("fragments", Vec::new()),
@@ -332,7 +361,7 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
     // Until the learner's subscriptions are known here, puts go nowhere: repeat until counted.
     loop {
         for (leaf, bytes) in &garbage {
-            rogue.put(format!("colonav/run/{run_id}/{leaf}"), bytes.clone()).wait().unwrap();
+            rogue.put(format!("colonav/run/{run_id}/e{epoch:x}/{leaf}"), bytes.clone()).wait().unwrap();
         }
         rogue.put("colonav/join/hello", b"{\"not\": \"a hello\"}".to_vec()).wait().unwrap();
         std::thread::sleep(Duration::from_millis(200));
@@ -392,4 +421,227 @@ fn a_split_run_resumes_with_its_rollout_host_bitwise() {
     let (b, bn) = comparable(&ckpt(&split, 4));
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the resumed split run's checkpoint differs from the one-host run's");
+}
+
+/// A credentials file with `text`, readable only by its owner.
+fn credentials(d: &Path, name: &str, text: &str) -> PathBuf {
+    use std::os::unix::fs::PermissionsExt;
+    let p = d.join(name);
+    std::fs::write(&p, text).unwrap();
+    std::fs::set_permissions(&p, std::fs::Permissions::from_mode(0o600)).unwrap();
+    p
+}
+
+/// With `--credentials` on the learner, a rollout host with the wrong
+/// password or none gets no Zenoh session: it says so (the credentials are
+/// the likely cause) and the learner logs the refused attempts; a rogue peer
+/// with the wrong password cannot put a single message through; the host
+/// with the right credentials joins and the run completes.
+#[test]
+fn only_rollout_hosts_with_the_right_credentials_get_in() {
+    use zenoh::Wait;
+    let d = scratch("cluster-auth");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let good = credentials(&d, "run.credentials", "colonav-host:correct horse\n");
+    let wrong = credentials(&d, "wrong.credentials", "colonav-host:battery staple\n");
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let out = d.join("run");
+    let llog = d.join("learner.log");
+    let learner = spawn_logged(
+        &[
+            "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1", "--listen", &listen,
+            "--local-env-actors", "1", "--credentials", good.to_str().unwrap(),
+        ],
+        &llog,
+    );
+    let text = await_line(&llog, "(run id ", Duration::from_secs(120));
+    let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
+    assert!(text.contains("rollout hosts must authenticate: 1 user(s)"), "{text}");
+
+    let wrong_arg = wrong.to_str().unwrap().to_string();
+    let cases: [(&[&str], &str); 2] =
+        [(&["--credentials", &wrong_arg], "the user/password of --credentials are not among the learner's"), (&[], "the learner requires credentials")];
+    for (extra, needle) in cases {
+        let mut args = vec!["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "8"];
+        args.extend_from_slice(extra);
+        let o = wait(spawn(&args), "a host with wrong credentials", Duration::from_secs(90));
+        let e = stderr(&o);
+        assert!(!o.status.success(), "{extra:?} got in: {e}");
+        assert!(e.contains("refuses a Zenoh session") && e.contains(needle), "{extra:?}: {e}");
+        assert_eq!(e.lines().filter(|l| l.starts_with("error")).count(), 1, "one error line: {e}");
+        assert!(!e.contains("correct horse") && !e.contains("battery staple"), "a password was printed: {e}");
+    }
+    let text = std::fs::read_to_string(&llog).unwrap();
+    assert!(text.contains("refused a Zenoh session on") && text.contains("runtime.cluster.credentials"), "{text}");
+    assert!(!text.contains("joined:"), "a host with wrong credentials joined: {text}");
+
+    // A rogue peer with the wrong password: its garbage reaches no gateway (nothing is even dropped).
+    let mut config = zenoh::Config::default();
+    for (k, v) in [
+        ("mode", "\"peer\"".to_string()),
+        ("connect/endpoints", format!("[\"{listen}\"]")),
+        ("listen/endpoints", "[]".into()),
+        ("scouting/multicast/enabled", "false".into()),
+        ("transport/auth/usrpwd/user", "\"colonav-host\"".into()),
+        ("transport/auth/usrpwd/password", "\"battery staple\"".into()),
+    ] {
+        config.insert_json5(k, &v).unwrap();
+    }
+    let rogue = zenoh::open(config).wait().expect("rogue session");
+    for _ in 0..15 {
+        rogue.put(format!("colonav/run/{run_id}/fragments"), vec![0xFF; 13]).wait().unwrap();
+        rogue.put("colonav/join/hello", b"{\"not\": \"a hello\"}".to_vec()).wait().unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    assert_eq!(rogue.info().peers_zid().wait().count(), 0, "the rogue peer got a session");
+    let _ = std::thread::spawn(move || rogue.close().wait()).join();
+
+    let host = spawn(&[
+        "rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60", "--credentials",
+        good.to_str().unwrap(),
+    ]);
+    let ho = wait(host, "the rollout host", Duration::from_secs(300));
+    let lo = wait(learner, "the learner", Duration::from_secs(60));
+    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
+    assert!(lo.status.success(), "learner failed");
+    let text = std::fs::read_to_string(&llog).unwrap();
+    assert_eq!(text.matches("joined: env actors 1..2").count(), 1, "{text}");
+    assert!(!text.contains("dropped a message") && !text.contains("dropped a join message"), "the rogue peer's messages arrived: {text}");
+    assert!(!text.contains("correct horse"), "the password was printed");
+    assert!(ckpt(&out, 1).is_file());
+    assert!(!std::fs::read_to_string(out.join("config.toml")).unwrap().contains("credentials"), "the resolved config names the credentials");
+}
+
+#[test]
+fn a_missing_or_malformed_credentials_file_is_one_line_naming_file_and_field() {
+    let d = scratch("cluster-bad-credentials");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let c = cfg.to_str().unwrap();
+    let missing = d.join("missing.credentials");
+    let no_colon = credentials(&d, "no-colon.credentials", "just-a-user\n");
+    let empty_pw = credentials(&d, "empty.credentials", "user:\n");
+    let two = credentials(&d, "two.credentials", "a:b\nc:d\n");
+    let listen = ["--listen", "tcp/127.0.0.1:1", "--local-env-actors", "1"];
+    let never = d.join("never");
+    for (file, needle) in [(&missing, "cannot read the credentials file"), (&no_colon, "line 1: expected `user:password`"), (&empty_pw, "line 1: the password")] {
+        let f = file.to_str().unwrap();
+        let mut args = vec!["train", c, "--quiet", "--out", never.to_str().unwrap(), "--max-updates", "1", "--credentials", f];
+        args.extend_from_slice(&listen);
+        let o = colonav(&args);
+        let e = stderr(&o);
+        assert!(!o.status.success(), "{f} was accepted");
+        assert!(e.contains(f) && e.contains(needle) && e.contains("--credentials"), "{f}: {e}");
+        assert_eq!(e.trim().lines().count(), 1, "{e}");
+        let o = colonav(&["rollout-host", "--connect", "tcp/127.0.0.1:1", "--env-actors", "1", "--envs-per-actor", "2", "--credentials", f]);
+        let e = stderr(&o);
+        assert!(!o.status.success() && e.contains(f) && e.contains(needle) && e.contains("--credentials"), "host, {f}: {e}");
+    }
+    let o = colonav(&["rollout-host", "--connect", "tcp/127.0.0.1:1", "--env-actors", "1", "--envs-per-actor", "2", "--credentials", two.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("holds 2 `user:password` lines"), "{}", stderr(&o));
+    // In the config: the field's name; without --listen it is refused.
+    let bad = d.join("bad.toml");
+    std::fs::write(&bad, format!("{TINY}[runtime.cluster]\nlisten = \"tcp/127.0.0.1:1\"\nlocal_env_actors = 1\ncredentials = \"{}\"\n", no_colon.display())).unwrap();
+    let o = colonav(&["train", bad.to_str().unwrap(), "--quiet", "--out", d.join("never2").to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("runtime.cluster.credentials"), "{}", stderr(&o));
+    let o = colonav(&["train", c, "--quiet", "--out", d.join("never3").to_str().unwrap(), "--credentials", two.to_str().unwrap()]);
+    assert!(!o.status.success() && stderr(&o).contains("runtime.cluster.credentials") && stderr(&o).contains("--credentials"), "{}", stderr(&o));
+}
+
+/// Starts a split run of `updates` updates (heartbeat timeout 3 s, `extra`
+/// learner arguments) with one rollout host per entry of `hosts` (its
+/// `--env-actors`, 2 envs per actor unless `extra` says otherwise via
+/// `m`), started one after the other; once checkpoint 2 is written, kills
+/// the last host with `kill -9`. Returns the learner, the surviving hosts,
+/// the run directory, the learner's log and the endpoint.
+fn split_run_losing_a_host(d: &Path, tag: &str, updates: &str, m: &str, hosts: &[&str], extra: &[&str]) -> (Child, Vec<Child>, PathBuf, PathBuf, String) {
+    let cfg = crate::common::write_tiny_config(d, TINY);
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let out = d.join(tag);
+    let llog = d.join(format!("{tag}-learner.log"));
+    let mut args = vec![
+        "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", updates, "--listen", &listen,
+        "--local-env-actors", "1", "--set", "runtime.heartbeat_timeout_s=3",
+    ];
+    args.extend_from_slice(extra);
+    let learner = spawn_logged(&args, &llog);
+    let mut children = Vec::new();
+    for (i, n) in hosts.iter().enumerate() {
+        let log = d.join(format!("{tag}-host{i}.log"));
+        children.push(spawn_logged(&["rollout-host", "--connect", &listen, "--env-actors", n, "--envs-per-actor", m, "--join-timeout", "120"], &log));
+        // Joined in this order.
+        await_line(&llog, &format!("{} env actor(s) still unassigned", hosts[i + 1..].iter().map(|h| h.parse::<usize>().unwrap()).sum::<usize>()), Duration::from_secs(120));
+    }
+    let t0 = Instant::now();
+    while !ckpt(&out, 2).is_file() {
+        assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let mut last = children.pop().unwrap();
+    signal(&last, "-9");
+    let _ = last.wait();
+    (learner, children, out, llog, listen)
+}
+
+/// `on_host_loss = "wait"` (default), 4 env actors of 1 env: one on the
+/// learner's host, two on host A, one on host B. After a `kill -9` of B
+/// mid-run the learner rolls back to its last checkpoint; A stops its env
+/// actors and joins again by itself, a new host C started with the same
+/// `--connect` takes over B's env actor, and the run finishes with the
+/// checkpoint of the one-host run, byte for byte (the rollback is a resume
+/// from that checkpoint).
+#[test]
+fn a_rollout_host_killed_mid_run_is_replaced_and_the_run_finishes_bitwise() {
+    let d = scratch("cluster-rejoin");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let one = d.join("one-host");
+    let layout = ["--env-actors", "4", "--envs-per-actor", "1"];
+    // The split run's config differs by its heartbeat timeout only, which is part of the resolved config.
+    let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"];
+    args.extend_from_slice(&layout);
+    let o = colonav(&args);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+
+    let (learner, mut survivors, out, llog, listen) = split_run_losing_a_host(&d, "split", "30", "1", &["2", "1"], &layout);
+    let text = await_line(&llog, "rolled back to", Duration::from_secs(60));
+    assert!(text.contains("sent no heartbeat for 3 s; rolling the run back to its last checkpoint"), "{text}");
+    let host_c = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "1", "--join-timeout", "120"]);
+    let lo = wait(learner, "the learner", Duration::from_secs(300));
+    let hc = wait(host_c, "host C", Duration::from_secs(60));
+    let ha = wait(survivors.pop().unwrap(), "host A", Duration::from_secs(60));
+    let text = std::fs::read_to_string(&llog).unwrap();
+    assert!(lo.status.success(), "learner: {text}");
+    assert!(hc.status.success(), "host C: {}", stderr(&hc));
+    assert!(ha.status.success(), "host A: {}", std::fs::read_to_string(d.join("split-host0.log")).unwrap_or_default());
+    let a_log = std::fs::read_to_string(d.join("split-host0.log")).unwrap();
+    assert!(a_log.contains("the learner rolled the run back to its last checkpoint (a rollout host was lost); joining again"), "{a_log}");
+    assert_eq!(text.matches(" joined: env actors ").count(), 4, "{text}");
+    let (a, an) = comparable(&ckpt(&one, 30));
+    let (b, bn) = comparable(&ckpt(&out, 30));
+    assert_eq!(an, bn, "training numbers differ");
+    assert!(a == b, "the run with a replaced host differs from the one-host run's checkpoint");
+}
+
+/// `on_host_loss = "continue"`: after a `kill -9` of the only rollout host
+/// the run goes on with the learner's own env actor and finishes; its
+/// checkpoints still hold every env (the lost ones from their last states),
+/// and the updates after the loss count only the envs left.
+#[test]
+fn with_on_host_loss_continue_the_run_finishes_without_its_lost_host() {
+    let d = scratch("cluster-continue");
+    let (learner, _, out, llog, _) = split_run_losing_a_host(&d, "continue", "30", "2", &["1"], &["--set", "runtime.cluster.on_host_loss=\"continue\""]);
+    let lo = wait(learner, "the learner", Duration::from_secs(300));
+    let text = std::fs::read_to_string(&llog).unwrap();
+    assert!(lo.status.success(), "learner: {text}");
+    assert!(text.contains("lost: env actors 1..2 sent no heartbeat for 3 s; continuing with 1 of 2 env actors"), "{text}");
+    assert!(!text.contains("rolled back"), "{text}");
+    let c = Checkpoint::load(&ckpt(&out, 30)).unwrap();
+    let tasks: Vec<serde_json::Value> = serde_json::from_slice(c.blob("tasks").expect("env states")).unwrap();
+    assert_eq!(tasks.len(), 4, "env states of all 4 envs");
+    // 64 env steps per update with both env actors, 32 with one.
+    let steps = c.counters.env_steps;
+    assert!(steps < 30 * 64 && steps >= 30 * 32 && steps % 32 == 0, "env steps {steps}");
+    // The run resumes (one host, all envs) from that checkpoint.
+    let cfg = d.join("tiny.toml");
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "31", "--resume", "latest"]);
+    assert!(o.status.success(), "resume: {}", stderr(&o));
 }

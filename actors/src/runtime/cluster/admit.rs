@@ -106,6 +106,7 @@ mod tests {
             n_envs: 2,
             horizon: 3,
             rollout: 0,
+            sent_ns: 0,
             obs: vec![0.5; hm * OBS_DIM],
             actions: vec![0.1; hm * ACT],
             mus: vec![0.0; hm * ACT],

@@ -4,7 +4,10 @@
 //! local transport, exactly as they run on the learner's host; a gateway
 //! forwards weights and control in and fragments, statistics and heartbeats
 //! out. It ends when the learner's `Stop` arrives, or — with a clear message
-//! — when the learner's beat stops for `runtime.heartbeat_timeout_s`.
+//! — when the learner's beat stops for `runtime.heartbeat_timeout_s`. When
+//! the learner's beat stops listing it (a rollback after another host was
+//! lost starts a new epoch; `on_host_loss = "continue"` dropped it), it stops
+//! its actors and joins again, on the same connection.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -15,9 +18,10 @@ use std::time::{Duration, Instant};
 use anyhow::{Context, bail};
 use colonav::config::{ExperimentConfig, Isolation, TransportKind};
 
-use super::join::{Hello, JoinReply, Welcome};
+use super::auth::Auth;
+use super::join::{Beat, Hello, JoinReply, Welcome};
 use super::pipe::{self, PipeCounters};
-use super::{CLUSTER_WIRE_VERSION, JOIN_PREFIX, TO_HOSTS, TO_LEARNER, run_prefix};
+use super::{CLUSTER_WIRE_VERSION, JOIN_PREFIX, TO_HOSTS, TO_LEARNER, epoch_prefix, run_prefix};
 use crate::runtime::RunPlan;
 use crate::runtime::env_actor::{self, EnvActorSpec, FaultMode};
 use crate::runtime::transport::ice::{IceTransport, remove_stale_nodes};
@@ -42,6 +46,8 @@ pub struct HostOptions {
     pub work_dir: PathBuf,
     /// Give up joining after this long.
     pub join_timeout: Duration,
+    /// Credentials the host authenticates with (`--credentials`).
+    pub auth: Auth,
 }
 
 /// What a finished rollout host reports.
@@ -53,21 +59,54 @@ pub struct HostSummary {
     pub actors: std::ops::Range<u32>,
     /// Messages and bytes it sent to the learner.
     pub sent: (u64, u64),
+    /// Of those bytes, rollout fragments'.
+    pub sent_fragment_bytes: u64,
     /// Messages and bytes it received from the learner.
     pub received: (u64, u64),
+    /// Times it joined (1 + rejoins after being dropped or a rollback).
+    pub joins: u32,
+}
+
+/// How one stint of serving the run ended.
+enum Served {
+    /// The learner stopped the run.
+    Done(HostSummary),
+    /// The learner's beat no longer lists this host: join again.
+    Dropped(String, HostSummary),
 }
 
 /// Joins the learner at `opts.connect` and serves its run until it stops.
 pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
-    let session = ZenohSession::connect(&opts.connect).with_context(|| format!("--connect {}", opts.connect))?;
-    let welcome = join(&session, opts)?;
-    let r = serve(&session, opts, welcome);
-    session.close();
+    let session = ZenohSession::connect(&opts.connect, &opts.auth).with_context(|| format!("--connect {}", opts.connect))?;
+    let mut total: Option<HostSummary> = None;
+    let r = loop {
+        let (welcome, nonce) = match join(&session, opts) {
+            Ok(w) => w,
+            Err(e) => break Err(e),
+        };
+        let (served, why) = match serve(&session, opts, welcome, &nonce) {
+            Ok(Served::Done(s)) => (s, None),
+            Ok(Served::Dropped(why, s)) => (s, Some(why)),
+            Err(e) => break Err(e),
+        };
+        let t = total.get_or_insert(HostSummary { joins: 0, sent: (0, 0), received: (0, 0), sent_fragment_bytes: 0, ..served.clone() });
+        t.sent_fragment_bytes += served.sent_fragment_bytes;
+        t.joins += 1;
+        t.actors = served.actors.clone();
+        t.sent = (t.sent.0 + served.sent.0, t.sent.1 + served.sent.1);
+        t.received = (t.received.0 + served.received.0, t.received.1 + served.received.1);
+        match why {
+            None => break Ok(total.take().expect("set")),
+            Some(why) => eprintln!("{why}; joining again"),
+        }
+    };
+    let s = session;
+    let _ = std::thread::spawn(move || s.close()).join();
     r
 }
 
-/// The handshake: hello every 500 ms until the learner answers.
-fn join(session: &ZenohSession, opts: &HostOptions) -> anyhow::Result<Welcome> {
+/// The handshake: hello every 500 ms until the learner answers; the welcome and this hello's nonce.
+fn join(session: &ZenohSession, opts: &HostOptions) -> anyhow::Result<(Welcome, String)> {
     let nonce = format!("{}-{}", std::process::id(), crate::runtime::wire::now_ns());
     let host = format!("{}:{}", hostname(), std::process::id());
     let hello = Hello {
@@ -91,23 +130,43 @@ fn join(session: &ZenohSession, opts: &HostOptions) -> anyhow::Result<Welcome> {
         waiter.wait(Duration::from_millis(500))?;
         if let Some(msg) = replies.recv_bytes()? {
             return match serde_json::from_slice::<JoinReply>(&msg) {
-                Ok(JoinReply::Welcome(w)) => Ok(w),
+                Ok(JoinReply::Welcome(w)) => Ok((w, nonce)),
                 Ok(JoinReply::Refused(why)) => bail!("the learner at {} refused this rollout host: {why}", opts.connect),
                 Err(e) => bail!("the learner at {} sent a reply this build cannot read ({e}); run the same colonav build on every host", opts.connect),
             };
         }
         if started.elapsed() > opts.join_timeout {
-            bail!("no learner answered at {} within {:.0} s (--join-timeout)", opts.connect, opts.join_timeout.as_secs_f64());
+            bail!("no learner answered at {} within {:.0} s (--join-timeout){}", opts.connect, opts.join_timeout.as_secs_f64(), why_no_session(session, opts));
         }
         if !said_waiting && started.elapsed() > Duration::from_secs(5) {
-            eprintln!("waiting for the learner at {} …", opts.connect);
+            eprintln!("waiting for the learner at {} …{}", opts.connect, why_no_session(session, opts));
             said_waiting = true;
         }
     }
 }
 
-/// Runs the host's actors and gateway for the run of `w`.
-fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Result<HostSummary> {
+/// Zenoh gives an unauthenticated peer no session and says nothing: when
+/// this host has no session but the learner's port takes TCP connections,
+/// the credentials are the likely cause (a sentence to append, else "").
+fn why_no_session(session: &ZenohSession, opts: &HostOptions) -> String {
+    if session.peers() > 0 {
+        return String::new();
+    }
+    let Some(addr) = opts.connect.strip_prefix("tcp/") else { return String::new() };
+    let open = std::net::ToSocketAddrs::to_socket_addrs(addr)
+        .ok()
+        .and_then(|mut a| a.next())
+        .is_some_and(|a| std::net::TcpStream::connect_timeout(&a, Duration::from_secs(2)).is_ok());
+    if !open {
+        return format!("; nothing accepts connections at {addr} yet");
+    }
+    let creds = if opts.auth.is_on() { "the user/password of --credentials are not among the learner's" } else { "the learner requires credentials (--credentials FILE)" };
+    format!("; {addr} takes TCP connections but refuses a Zenoh session: likely {creds} (runtime.cluster.credentials)")
+}
+
+/// Runs the host's actors and gateway for the run of `w` until the learner
+/// stops the run or drops this host (`nonce`).
+fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) -> anyhow::Result<Served> {
     let mut cfg = ExperimentConfig::from_toml_str(&w.config_toml, std::path::Path::new("(the learner's config)"))
         .context("the learner's config does not load in this build; run the same colonav build on every host")?;
     // Actors of this host are threads of this process.
@@ -141,7 +200,7 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready_rx) = mpsc::channel::<&'static str>();
     let (out, inn) = (Arc::new(PipeCounters::default()), Arc::new(PipeCounters::default()));
-    let prefix = run_prefix(&w.run_id);
+    let prefix = epoch_prefix(&w.run_id, w.epoch);
 
     // Inference first (it subscribes to weights), then the gateway, then the env actors.
     let inference = {
@@ -161,7 +220,7 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
             let remote = s.endpoint(&prefix);
             let mut topics = TO_LEARNER.to_vec();
             topics.push(Topic::Heartbeat);
-            pipe::run("rollout host", &*local, &remote, &topics, &mut |_, _| Ok(()), &stop, &out, &[], &mut || {
+            pipe::run("rollout host", &*local, &remote, &topics, &mut |_, _| Ok(true), &stop, &out, &[], &mut || {
                 let _ = ready.send("net_out");
             })?;
             Ok(())
@@ -201,16 +260,26 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
     // created at the moment of need may reach nobody with its first send).
     let watch_ep = transport.endpoint(ActorId::Supervisor)?;
     let mut control = watch_ep.publisher(Topic::Control, 16)?;
-    let beat_ep = session.endpoint(&prefix);
+    let beat_ep = session.endpoint(&run_prefix(&w.run_id));
     let mut beats = beat_ep.subscriber_on("beat")?;
     let mut last_beat = Instant::now();
     let timeout = Duration::from_secs_f32(plan.cfg.runtime.heartbeat_timeout_s);
     let mut failure = None;
+    let mut dropped = None;
     let mut inference_done: Option<Instant> = None;
     while !envs.iter().all(|(_, h)| h.is_finished()) {
         std::thread::sleep(Duration::from_millis(100));
-        while beats.recv_bytes()?.is_some() {
+        while let Some(msg) = beats.recv_bytes()? {
             last_beat = Instant::now();
+            match serde_json::from_slice::<Beat>(&msg) {
+                Ok(b) if b.keeps(nonce, w.epoch, w.beat_seq) => {}
+                Ok(b) if b.epoch != w.epoch => dropped = Some("the learner rolled the run back to its last checkpoint (a rollout host was lost)".to_string()),
+                Ok(_) => dropped = Some("the learner dropped this host from the run".to_string()),
+                Err(_) => {}
+            }
+        }
+        if dropped.is_some() {
+            break;
         }
         if last_beat.elapsed() > timeout {
             failure = Some(format!(
@@ -230,9 +299,17 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
             break;
         }
     }
-    if failure.is_some() {
+    if failure.is_some() || dropped.is_some() {
         // Stop the local actors ourselves.
         control.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
+    }
+    // Env actors end on Stop; one still starting up (building its envs)
+    // subscribes later and would miss a single Stop, so repeat it.
+    if failure.is_some() || dropped.is_some() {
+        while !envs.iter().all(|(_, h)| h.is_finished()) {
+            control.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
+            std::thread::sleep(Duration::from_millis(200));
+        }
     }
     let mut errors = Vec::new();
     for (k, h) in envs {
@@ -272,15 +349,26 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome) -> anyhow::Resu
         bail!("{}", errors.join("; "));
     }
     let load = |c: &PipeCounters| (c.forwarded.load(Ordering::SeqCst), c.bytes.load(Ordering::SeqCst));
-    Ok(HostSummary { run_id: w.run_id, actors, sent: load(&out), received: load(&inn) })
+    let summary = HostSummary {
+        run_id: w.run_id,
+        actors,
+        sent: load(&out),
+        received: load(&inn),
+        joins: 1,
+        sent_fragment_bytes: out.fragment_bytes.load(Ordering::SeqCst),
+    };
+    Ok(match dropped {
+        Some(why) => Served::Dropped(why, summary),
+        None => Served::Done(summary),
+    })
 }
 
 /// What the host accepts from the learner: weights that decode, known control messages.
-fn learner_message_refusal(topic: Topic, msg: &[u8]) -> Result<(), String> {
+fn learner_message_refusal(topic: Topic, msg: &[u8]) -> Result<bool, String> {
     match topic {
-        Topic::Weights if msg.len() >= 8 => colonav::ppo::PolicyWeights::from_bytes(&msg[8..]).map(|_| ()).map_err(|e| format!("weights do not decode: {e}")),
+        Topic::Weights if msg.len() >= 8 => colonav::ppo::PolicyWeights::from_bytes(&msg[8..]).map(|_| true).map_err(|e| format!("weights do not decode: {e}")),
         Topic::Weights => Err(format!("weights message of {} bytes", msg.len())),
-        Topic::Control if msg.len() == 1 && crate::runtime::wire::Control::from_bytes(msg).is_some() => Ok(()),
+        Topic::Control if msg.len() == 1 && crate::runtime::wire::Control::from_bytes(msg).is_some() => Ok(true),
         Topic::Control => Err("unknown control message".into()),
         other => Err(format!("topic {} does not come from the learner", other.name())),
     }

@@ -54,8 +54,37 @@ pub struct Welcome {
     pub total_updates: u64,
     /// The current weights message ([`crate::runtime::wire::weights_message`]), base64.
     pub weights_b64: String,
-    /// On resume: each of the host's env actors' env states, in order.
+    /// Each of the host's env actors' env states, in order, when they
+    /// continue from saved states (a resume, or env actors taken over after
+    /// a host loss with `on_host_loss = "continue"`).
     pub snapshots: Option<Vec<Vec<EnvSnapshot>>>,
+    /// The learner's epoch: the run's data topics live below
+    /// [`super::epoch_prefix`]`(run_id, epoch)`; a rollback starts a new one.
+    pub epoch: u64,
+    /// The [`Beat::seq`] of the last beat before this welcome: later beats
+    /// must list the host's nonce, else the learner dropped it.
+    pub beat_seq: u64,
+}
+
+/// The learner's beat, published every second on `<run>/beat`: it is alive,
+/// in `epoch`, and these hosts (nonces) run env actors of the run. A host
+/// that is not listed in a beat after its welcome (or sees another epoch)
+/// stops its actors and joins again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Beat {
+    /// The learner's epoch.
+    pub epoch: u64,
+    /// Increases with every beat.
+    pub seq: u64,
+    /// Nonces of the hosts that hold env actors now.
+    pub hosts: Vec<String>,
+}
+
+impl Beat {
+    /// Whether the host `nonce`, welcomed in `epoch` after beat `since`, is still in the run.
+    pub fn keeps(&self, nonce: &str, epoch: u64, since: u64) -> bool {
+        self.epoch == epoch && (self.seq <= since || self.hosts.iter().any(|h| h == nonce))
+    }
 }
 
 impl Welcome {
@@ -160,10 +189,21 @@ mod tests {
             total_updates: 3,
             weights_b64: encode_weights(&[1, 2, 3]),
             snapshots: None,
+            epoch: 5,
+            beat_seq: 9,
         });
         let back: JoinReply = serde_json::from_slice(&serde_json::to_vec(&w).unwrap()).unwrap();
         assert_eq!(back, w);
         let JoinReply::Welcome(b) = back else { unreachable!() };
         assert_eq!(b.weights().unwrap(), vec![1, 2, 3]);
+    }
+
+    #[test]
+    fn a_host_is_kept_while_beats_of_its_epoch_list_it() {
+        let beat = |epoch, seq, hosts: &[&str]| Beat { epoch, seq, hosts: hosts.iter().map(|h| h.to_string()).collect() };
+        assert!(beat(1, 3, &[]).keeps("a", 1, 3), "a beat from before the welcome");
+        assert!(beat(1, 4, &["b", "a"]).keeps("a", 1, 3));
+        assert!(!beat(1, 4, &["b"]).keeps("a", 1, 3), "dropped");
+        assert!(!beat(2, 1, &["a"]).keeps("a", 1, 3), "another epoch (a rollback)");
     }
 }

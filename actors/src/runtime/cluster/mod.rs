@@ -11,6 +11,7 @@
 //! the rest on rollout hosts in the order they join, so the learner sees the
 //! same fragments as on one host and a split run is bitwise the same run.
 //!
+//! - [`auth`]: Zenoh user/password credentials.
 //! - [`join`]: the handshake (a host's hello, the learner's welcome or refusal).
 //! - [`admit`]: what the learner accepts from the network (malformed → dropped, counted).
 //! - [`pipe`]: a thread that forwards topics from one endpoint to another.
@@ -18,6 +19,7 @@
 //! - [`host`]: a rollout host (connect, join, run its actors, forward).
 
 pub mod admit;
+pub mod auth;
 pub mod gateway;
 pub mod host;
 pub mod join;
@@ -30,7 +32,7 @@ use super::transport::Topic;
 /// Version of the messages that cross hosts (join handshake, fragments,
 /// weights, control, statistics); hosts of another version are refused.
 /// Bump it with any change to [`super::wire`] or [`join`].
-pub const CLUSTER_WIRE_VERSION: u32 = 1;
+pub const CLUSTER_WIRE_VERSION: u32 = 2;
 
 /// Zenoh key prefix of the join handshake (shared by every run on a learner's endpoint).
 pub const JOIN_PREFIX: &str = "colonav/join";
@@ -49,7 +51,14 @@ pub fn run_id(name: &str, run_dir: &Path) -> String {
     format!("{clean}-{:08x}", colonav::ppo::codec::fnv1a64(dir.to_string_lossy().as_bytes()) as u32)
 }
 
-/// Zenoh key prefix of the run's topics.
+/// Zenoh key prefix of the run (its beat: `<prefix>/beat`).
 pub fn run_prefix(run_id: &str) -> String {
     format!("colonav/run/{run_id}")
+}
+
+/// Zenoh key prefix of the run's data topics in one epoch of the learner
+/// (a rollback after a host loss starts a new one, so messages of an older
+/// epoch still on the way reach nobody).
+pub fn epoch_prefix(run_id: &str, epoch: u64) -> String {
+    format!("colonav/run/{run_id}/e{epoch:x}")
 }

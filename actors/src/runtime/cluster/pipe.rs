@@ -17,14 +17,18 @@ pub struct PipeCounters {
     pub forwarded: AtomicU64,
     /// Payload bytes forwarded.
     pub bytes: AtomicU64,
+    /// Of those, bytes of rollout fragments.
+    pub fragment_bytes: AtomicU64,
     /// Messages refused by the gate (dropped).
     pub dropped: AtomicU64,
     /// Nanoseconds since the Unix epoch of the last message that arrived (forwarded or not), 0 = none.
     pub last_seen_ns: AtomicU64,
 }
 
-/// What a gate says about one message.
-pub type Gate<'a> = dyn FnMut(Topic, &[u8]) -> Result<(), String> + 'a;
+/// What a gate says about one message: forward it (`Ok(true)`), hold it
+/// back silently (`Ok(false)`, e.g. the learner's `Stop` of a rollback, which
+/// must not end the hosts), or refuse it (`Err(why)`: dropped and counted).
+pub type Gate<'a> = dyn FnMut(Topic, &[u8]) -> Result<bool, String> + 'a;
 
 /// Forwards `topics` from `from` to `to` until `stop` is set (then drains what
 /// is queued once more and returns). `from`'s waiter must be rung by these
@@ -70,11 +74,15 @@ pub fn run(
                 any = true;
                 counters.last_seen_ns.store(crate::runtime::wire::now_ns(), Ordering::SeqCst);
                 match gate(*topic, &msg) {
-                    Ok(()) => {
+                    Ok(false) => {}
+                    Ok(true) => {
                         publ.send_bytes(&msg)?;
                         repeat.retain(|(t, _)| t != topic);
                         counters.forwarded.fetch_add(1, Ordering::Relaxed);
                         counters.bytes.fetch_add(msg.len() as u64, Ordering::Relaxed);
+                        if *topic == Topic::Fragments {
+                            counters.fragment_bytes.fetch_add(msg.len() as u64, Ordering::Relaxed);
+                        }
                     }
                     Err(why) => {
                         let n = counters.dropped.fetch_add(1, Ordering::Relaxed) + 1;

@@ -141,8 +141,8 @@ fn zenoh_delivers_every_message_in_order_between_two_sessions() {
     use super::{Endpoint, Topic};
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     let ep = format!("tcp/127.0.0.1:{port}");
-    let server = ZenohSession::listen(&ep).expect("listen");
-    let client = ZenohSession::connect(&ep).expect("connect");
+    let server = ZenohSession::listen(&ep, &crate::runtime::cluster::auth::Auth::None).expect("listen");
+    let client = ZenohSession::connect(&ep, &crate::runtime::cluster::auth::Auth::None).expect("connect");
     let prefix = unique_prefix("zenoh");
     let rx = server.endpoint(&prefix);
     let mut sub = rx.subscriber(Topic::Fragments, 4).unwrap();
@@ -186,4 +186,46 @@ fn zenoh_delivers_every_message_in_order_between_two_sessions() {
     assert_eq!(got, (0..200).collect::<Vec<_>>());
     client.close();
     server.close();
+}
+
+/// Zenoh user/password: a client with the learner's entry gets a session
+/// (and its messages through), one with a wrong password or none gets no
+/// session at all, and the refusals are counted from Zenoh's traces.
+#[test]
+fn zenoh_sessions_need_a_user_and_password_of_the_dictionary() {
+    use super::zenoh_link::ZenohSession;
+    use crate::runtime::cluster::auth;
+    let dir = std::env::temp_dir().join(format!("colonav-zenoh-auth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let (dict, right, wrong) = (dir.join("dict"), dir.join("right"), dir.join("wrong"));
+    std::fs::write(&dict, "host-a:pw-a\nhost-b:pw-b\n").unwrap();
+    std::fs::write(&right, "host-b:pw-b\n").unwrap();
+    std::fs::write(&wrong, "host-b:pw-a\n").unwrap();
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let ep = format!("tcp/127.0.0.1:{port}");
+    let refusals = auth::refusal_watch();
+    let before = refusals.count.load(std::sync::atomic::Ordering::SeqCst);
+    let server = ZenohSession::listen(&ep, &auth::accept(&dict, "test").unwrap()).expect("listen");
+    let peers_within = |s: &ZenohSession, limit: Duration| {
+        let t0 = Instant::now();
+        while t0.elapsed() < limit {
+            if s.peers() > 0 {
+                return true;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        false
+    };
+    for creds in [Some(&wrong), None] {
+        let auth = creds.map_or(auth::Auth::None, |p| auth::open(p, "test").unwrap());
+        let client = ZenohSession::connect(&ep, &auth).expect("connect");
+        assert!(!peers_within(&client, Duration::from_secs(3)), "{creds:?}: got a session");
+        client.close();
+    }
+    assert!(refusals.count.load(std::sync::atomic::Ordering::SeqCst) >= before + 2, "refusals not counted");
+    let client = ZenohSession::connect(&ep, &auth::open(&right, "test").unwrap()).expect("connect");
+    assert!(peers_within(&client, Duration::from_secs(20)), "the right credentials got no session");
+    client.close();
+    server.close();
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -17,6 +17,7 @@ use ::zenoh::Wait;
 use ::zenoh::qos::CongestionControl;
 
 use super::{Endpoint, Publisher, Subscriber, Topic, TransportError, Waiter};
+use crate::runtime::cluster::auth::Auth;
 
 /// One Zenoh session of this process: the learner listens, a rollout host
 /// connects. Cloning shares the session.
@@ -29,17 +30,20 @@ impl ZenohSession {
     /// A peer session listening on `endpoint` (`tcp/HOST:PORT`), with
     /// multicast and gossip scouting off: only hosts that connect to it
     /// explicitly take part.
-    pub fn listen(endpoint: &str) -> Result<Self, TransportError> {
-        Self::open(endpoint, "listen/endpoints")
+    /// With `auth` ([`crate::runtime::cluster::auth`]) only peers that
+    /// authenticate get a session.
+    pub fn listen(endpoint: &str, auth: &Auth) -> Result<Self, TransportError> {
+        Self::open(endpoint, "listen/endpoints", auth)
     }
 
     /// A peer session connecting to `endpoint` (`tcp/HOST:PORT`); Zenoh
     /// retries the connection in the background, so the learner may start later.
-    pub fn connect(endpoint: &str) -> Result<Self, TransportError> {
-        Self::open(endpoint, "connect/endpoints")
+    /// With `auth` it authenticates with the learner's user/password.
+    pub fn connect(endpoint: &str, auth: &Auth) -> Result<Self, TransportError> {
+        Self::open(endpoint, "connect/endpoints", auth)
     }
 
-    fn open(endpoint: &str, key: &str) -> Result<Self, TransportError> {
+    fn open(endpoint: &str, key: &str, auth: &Auth) -> Result<Self, TransportError> {
         let err = |reason: String| TransportError::new("open zenoh session", endpoint, reason);
         let mut config = ::zenoh::Config::default();
         let endpoints = serde_json::to_string(&[endpoint]).map_err(|e| err(e.to_string()))?;
@@ -50,6 +54,10 @@ impl ZenohSession {
             ("scouting/gossip/enabled", "false".to_string()),
         ] {
             config.insert_json5(k, &v).map_err(|e| err(format!("config {k}: {e}")))?;
+        }
+        for (k, v) in crate::runtime::cluster::auth::zenoh_settings(auth) {
+            // The message never shows the value (it may be a password).
+            config.insert_json5(k, &v).map_err(|e| err(format!("config {k}: {}", e.to_string().replace(&v, "***"))))?;
         }
         if key == "listen/endpoints" {
             // A peer listens on a random port by default too; only ours.
@@ -65,6 +73,12 @@ impl ZenohSession {
     pub fn endpoint(&self, prefix: &str) -> ZenohEndpoint {
         let (tx, rx) = bounded(1);
         ZenohEndpoint { session: self.session.clone(), prefix: prefix.to_string(), bell: (tx, rx) }
+    }
+
+    /// Zenoh peers this session is connected to (0 until a connection was
+    /// established and authenticated).
+    pub fn peers(&self) -> usize {
+        self.session.info().peers_zid().wait().count()
     }
 
     /// Closes the session after the queued publications went out.
