@@ -43,7 +43,9 @@ pub struct BenchArgs {
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
-    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2), or
+    /// Only these variants (comma-separated: bare, sync, t1, t2, p1, p2, x2,
+    /// h2 = the t2 layout on one host, then split over a rollout host on
+    /// 127.0.0.1, back to back), or
     /// `ppo` alone: the PPO update and policy forward of the config's network
     /// (`experiments/perf/bench_ppo_torch.py` is its PyTorch side).
     #[arg(long)]
@@ -184,10 +186,12 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     for (suffix, base) in &bases {
         variant_rows(&a, base, suffix, m, ice_rtt, xb_rtt, &mut rows)?;
     }
+    let (two_host_text, two_host_json) = if want("h2") { two_host(&base, m, a.updates)? } else { (String::new(), serde_json::Value::Null) };
 
     let mut text = format!("load average: {}\n", crate::cli::load_average());
     text.push_str(&markdown(&rows, &base, a.updates));
     text.push_str(&split_text);
+    text.push_str(&two_host_text);
     text.push_str(&lat_text);
     println!("{text}");
     if let Some(p) = &a.json {
@@ -198,6 +202,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
             "config": a.config,
             "updates": a.updates,
             "rows": rows,
+            "two_host": two_host_json,
         });
         colonav::checkpoint::write_atomic(p, serde_json::to_string_pretty(&doc)?.as_bytes())?;
     }
@@ -384,6 +389,85 @@ impl StageSum {
         self.contacts.touch_time += c.touch_time - cb.touch_time;
         self.contacts.bound_time += c.bound_time - cb.bound_time;
     }
+}
+
+/// `h2`: the layout of `t2` (2 env actor threads of `m` envs, iceoryx2) on
+/// one host, then the same envs split over the learner's host (env actor 0)
+/// and a rollout host (env actor 1: a thread of this process with its own
+/// iceoryx2 services, its own inference actor and its own Zenoh session)
+/// joined over Zenoh on 127.0.0.1 — back to back, so both see the same
+/// machine load. Reports steps/s of both, fragment latency (env actor send
+/// → learner receive) p50/p99 of each host's env actors, and the payload
+/// bytes the rollout host sent per env step of its envs (Zenoh's own framing
+/// not counted).
+fn two_host(base: &ExperimentConfig, m: usize, updates: u64) -> anyhow::Result<(String, serde_json::Value)> {
+    use crate::runtime::cluster::host::{self, HostOptions};
+    let mut cfg = base.clone();
+    cfg.runtime.env_actors = 2;
+    cfg.runtime.isolation = Isolation::Thread;
+    cfg.runtime.transport = TransportKind::Iceoryx2;
+    cfg.train.envs = 2 * m;
+    cfg.train.checkpoint_every = 1_000_000;
+    fix_minibatch(&mut cfg);
+    cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("bench config: field `{f}`: {msg}"))?;
+    let one = actors_run(&cfg, updates)?;
+    eprintln!("h2, one host: {:.0} steps/s", one.log.sps);
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?.local_addr()?.port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut split = cfg.clone();
+    split.runtime.cluster.listen = Some(listen.clone());
+    split.runtime.cluster.local_env_actors = Some(1);
+    let opts = HostOptions {
+        connect: listen,
+        env_actors: 1,
+        envs_per_actor: m,
+        run_id: None,
+        config_hash: None,
+        work_dir: std::env::temp_dir().join(format!("colonav-bench-host-{}", std::process::id())),
+        join_timeout: std::time::Duration::from_secs(120),
+        auth: crate::runtime::cluster::auth::Auth::None,
+    };
+    let work = opts.work_dir.clone();
+    let host = std::thread::Builder::new().name("bench-host".into()).spawn(move || host::run(&opts))?;
+    let two = actors_run(&split, updates);
+    let hs = host.join().map_err(|_| anyhow::anyhow!("the bench's rollout host panicked"))?;
+    let _ = std::fs::remove_dir_all(&work);
+    let (two, hs) = (two?, hs.context("the bench's rollout host")?);
+    eprintln!("h2, two hosts: {:.0} steps/s", two.log.sps);
+    let host_steps = (two.outcome.counters.env_steps / 2).max(1) as f64;
+    let cost = 1.0 - two.log.sps / one.log.sps.max(1e-9);
+    let p = |xs: &[u32], q| percentile(xs, q);
+    let (l1, l2, r2) = (&one.log.fragment_local_us, &two.log.fragment_local_us, &two.log.fragment_remote_us);
+    let json = serde_json::json!({
+        "envs": 2 * m, "updates": updates,
+        "one_host_steps_per_s": one.log.sps, "two_host_steps_per_s": two.log.sps, "network_cost": cost,
+        "fragment_latency_one_host_us": [p(l1, 0.5), p(l1, 0.99)],
+        "fragment_latency_learner_host_us": [p(l2, 0.5), p(l2, 0.99)],
+        "fragment_latency_rollout_host_us": [p(r2, 0.5), p(r2, 0.99)],
+        "host_sent_bytes_per_env_step": hs.sent.1 as f64 / host_steps,
+        "host_fragment_bytes_per_env_step": hs.sent_fragment_bytes as f64 / host_steps,
+        "learner_sent_bytes_per_update": hs.received.1 as f64 / updates as f64,
+    });
+    let text = format!(
+        "\nTwo hosts over loopback (`h2`: {} envs as 2 env actor threads, {updates} updates; the same layout on one host first, back to back):\n\n\
+         | layout | steps/s | fragment latency p50 / p99, µs | bytes sent per env step of the rollout host (all / fragments) | learner → host bytes per update |\n|---|---|---|---|---|\n\
+         | one host, iceoryx2 | {:.0} | {} / {} | – | – |\n\
+         | learner's host + rollout host, Zenoh on 127.0.0.1 | {:.0} ({:+.1} %) | learner's host {} / {}; rollout host {} / {} | {:.0} / {:.0} | {:.0} |\n",
+        2 * m,
+        one.log.sps,
+        p(l1, 0.5),
+        p(l1, 0.99),
+        two.log.sps,
+        -100.0 * cost,
+        p(l2, 0.5),
+        p(l2, 0.99),
+        p(r2, 0.5),
+        p(r2, 0.99),
+        hs.sent.1 as f64 / host_steps,
+        hs.sent_fragment_bytes as f64 / host_steps,
+        hs.received.1 as f64 / updates as f64,
+    );
+    Ok((text, json))
 }
 
 fn actors_run(cfg: &ExperimentConfig, updates: u64) -> anyhow::Result<RunSummary> {
