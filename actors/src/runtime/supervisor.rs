@@ -375,6 +375,10 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
                         }
                         OnHostLoss::Continue => {
                             gw.status.drop_host_of(actors.start);
+                            // Watched again from the next host that takes them over.
+                            for k in actors.clone() {
+                                lost[k as usize] = None;
+                            }
                             let left = {
                                 let mut members = progress.members.lock().expect("members lock");
                                 for k in actors.clone() {

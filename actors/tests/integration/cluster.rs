@@ -645,3 +645,32 @@ fn with_on_host_loss_continue_the_run_finishes_without_its_lost_host() {
     let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "31", "--resume", "latest"]);
     assert!(o.status.success(), "resume: {}", stderr(&o));
 }
+
+/// `on_host_loss = "continue"`, then a new rollout host: it takes over the
+/// lost env actor from its parked states at the next open rollout, and the
+/// updates after that train on all four envs again.
+#[test]
+fn with_on_host_loss_continue_a_new_host_takes_over_the_lost_env_actors() {
+    let d = scratch("cluster-continue-rejoin");
+    let (learner, _, out, llog, listen) =
+        split_run_losing_a_host(&d, "continue", "400", "2", &["1"], &["--set", "runtime.cluster.on_host_loss=\"continue\""]);
+    await_line(&llog, "continuing with 1 of 2 env actors", Duration::from_secs(60));
+    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"]);
+    let text = await_line(&llog, "still unassigned", Duration::from_secs(120));
+    let lo = wait(learner, "the learner", Duration::from_secs(600));
+    let ho = wait(host, "the new rollout host", Duration::from_secs(60));
+    let text = std::fs::read_to_string(&llog).unwrap_or(text);
+    assert!(lo.status.success(), "learner: {text}");
+    assert!(ho.status.success(), "new host: {}", stderr(&ho));
+    let rejoin = text.lines().filter(|l| l.contains("joined: env actors 1..2")).nth(1).unwrap_or_else(|| panic!("no second join: {text}"));
+    let from: u64 = rejoin.split("from rollout ").nth(1).unwrap().split(';').next().unwrap().parse().unwrap();
+    assert!((2..400).contains(&from), "{rejoin}");
+    assert!(!text.contains("is back"), "the taken-over env actor was reported as back: {text}");
+    // Updates of both env actors count 64 env steps, those of one 32: both
+    // until the loss (at update 2 or later), one until `from`, both after.
+    let c = Checkpoint::load(&ckpt(&out, 400)).unwrap();
+    let steps = c.counters.env_steps;
+    assert!(steps % 32 == 0 && steps <= 400 * 64 && steps >= 400 * 64 - (from - 2) * 32, "env steps {steps}, back from rollout {from}");
+    assert!(steps >= (400 - from) * 64, "env steps {steps}: fewer than the updates after the rejoin with both env actors");
+    assert!(stderr(&ho).contains("from update"), "{}", stderr(&ho));
+}
