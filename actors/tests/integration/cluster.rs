@@ -457,6 +457,10 @@ fn only_rollout_hosts_with_the_right_credentials_get_in() {
     let text = await_line(&llog, "(run id ", Duration::from_secs(120));
     let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
     assert!(text.contains("rollout hosts must authenticate: 1 user(s)"), "{text}");
+    // No host tried yet: nothing refused (Zenoh's own traces of its set-up are not refusals).
+    std::thread::sleep(Duration::from_millis(1500));
+    let text = std::fs::read_to_string(&llog).unwrap();
+    assert!(!text.contains("refused a Zenoh session"), "{text}");
 
     let wrong_arg = wrong.to_str().unwrap().to_string();
     let cases: [(&[&str], &str); 2] =
@@ -473,6 +477,7 @@ fn only_rollout_hosts_with_the_right_credentials_get_in() {
     }
     let text = std::fs::read_to_string(&llog).unwrap();
     assert!(text.contains("refused a Zenoh session on") && text.contains("runtime.cluster.credentials"), "{text}");
+    assert!(text.contains(": wrong password —") || text.contains(": no user/password sent —"), "no reason named: {text}");
     assert!(!text.contains("joined:"), "a host with wrong credentials joined: {text}");
 
     // A rogue peer with the wrong password: its garbage reaches no gateway (nothing is even dropped).

@@ -162,8 +162,9 @@ pub fn refusal_watch() -> &'static Refusals {
     &REFUSALS
 }
 
-/// Target of Zenoh's session-establishment traces (`zenoh_transport::unicast::establishment::accept`).
-const ESTABLISHMENT: &str = "zenoh_transport::unicast::establishment";
+/// Target of Zenoh's traces of a failed accept handshake (its own
+/// user/password module also traces its configuration, which is no refusal).
+const ACCEPT: &str = "zenoh_transport::unicast::establishment::accept";
 
 struct RefusalSubscriber;
 
@@ -179,7 +180,7 @@ impl tracing::field::Visit for Message {
 
 impl tracing::Subscriber for RefusalSubscriber {
     fn enabled(&self, m: &tracing::Metadata<'_>) -> bool {
-        m.is_event() && m.target().starts_with(ESTABLISHMENT) && *m.level() <= tracing::Level::DEBUG
+        m.is_event() && m.target() == ACCEPT && *m.level() <= tracing::Level::DEBUG
     }
 
     fn new_span(&self, _: &tracing::span::Attributes<'_>) -> tracing::span::Id {
@@ -193,7 +194,7 @@ impl tracing::Subscriber for RefusalSubscriber {
     fn event(&self, event: &tracing::Event<'_>) {
         let mut msg = Message(String::new());
         event.record(&mut msg);
-        if msg.0.contains("UsrPwd") {
+        if event.metadata().target() == ACCEPT && msg.0.contains("UsrPwd") {
             REFUSALS.count.fetch_add(1, Ordering::SeqCst);
             let reason = if msg.0.contains("Invalid password") {
                 "wrong password".to_string()
