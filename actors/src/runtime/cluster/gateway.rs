@@ -309,7 +309,7 @@ impl Gateway {
     pub fn drop_all_hosts(&self) {
         self.status.dropping_all.store(true, Ordering::SeqCst);
         let t0 = Instant::now();
-        while self.status.hosts.lock().expect("gateway lock").len() > 0 && t0.elapsed() < Duration::from_secs(3) {
+        while !self.status.hosts.lock().expect("gateway lock").is_empty() && t0.elapsed() < Duration::from_secs(3) {
             std::thread::sleep(Duration::from_millis(50));
         }
     }
