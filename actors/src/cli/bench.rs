@@ -425,6 +425,7 @@ fn two_host(base: &ExperimentConfig, m: usize, updates: u64) -> anyhow::Result<(
         config_hash: None,
         work_dir: std::env::temp_dir().join(format!("colonav-bench-host-{}", std::process::id())),
         join_timeout: std::time::Duration::from_secs(120),
+        rejoin_timeout: std::time::Duration::from_secs(10),
         auth: crate::runtime::cluster::auth::Auth::None,
     };
     let work = opts.work_dir.clone();

@@ -39,6 +39,11 @@ pub struct RolloutHostArgs {
     /// Give up if no learner answers within this many seconds.
     #[arg(long, default_value_t = 300.0)]
     join_timeout: f64,
+    /// After losing the learner (its beat stopped), stop this host's env
+    /// actors and wait this many seconds for the learner to answer again
+    /// (restarted with --resume, connection back) before giving up.
+    #[arg(long, default_value_t = 600.0)]
+    rejoin_timeout: f64,
 }
 
 /// Runs the rollout host until the learner stops the run.
@@ -50,8 +55,10 @@ pub fn run(a: RolloutHostArgs) -> anyhow::Result<()> {
     if !(1..=4096).contains(&a.envs_per_actor) {
         anyhow::bail!("--envs-per-actor = {} is outside [1, 4096]", a.envs_per_actor);
     }
-    if !(a.join_timeout.is_finite() && a.join_timeout > 0.0) {
-        anyhow::bail!("--join-timeout = {} must be a positive number of seconds", a.join_timeout);
+    for (flag, v) in [("--join-timeout", a.join_timeout), ("--rejoin-timeout", a.rejoin_timeout)] {
+        if !(v.is_finite() && v > 0.0) {
+            anyhow::bail!("{flag} = {v} must be a positive number of seconds");
+        }
     }
     let config_hash = match &a.config {
         Some(p) => {
@@ -70,6 +77,7 @@ pub fn run(a: RolloutHostArgs) -> anyhow::Result<()> {
         config_hash,
         work_dir,
         join_timeout: Duration::from_secs_f64(a.join_timeout),
+        rejoin_timeout: Duration::from_secs_f64(a.rejoin_timeout),
         auth: match &a.credentials {
             Some(p) => crate::runtime::cluster::auth::open(p, "--credentials")?,
             None => crate::runtime::cluster::auth::Auth::None,

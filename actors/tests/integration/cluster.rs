@@ -265,7 +265,10 @@ fn long_split_run(d: &Path, tag: &str) -> (Child, Child, PathBuf, PathBuf, PathB
         ],
         &llog,
     );
-    let host = spawn_logged(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"], &hlog);
+    let host = spawn_logged(
+        &["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120", "--rejoin-timeout", "3"],
+        &hlog,
+    );
     let t0 = Instant::now();
     while !ckpt(&out, 2).is_file() {
         assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
@@ -294,6 +297,7 @@ fn a_killed_rollout_host_is_reported_lost_and_a_killed_learner_stops_its_host() 
     assert!(!o.status.success());
     let text = std::fs::read_to_string(&hlog).unwrap();
     assert!(text.contains("lost the learner at tcp/127.0.0.1:") && text.contains("runtime.heartbeat_timeout_s"), "{text}");
+    assert!(text.contains("no learner answered") && text.contains("(--rejoin-timeout)"), "{text}");
 }
 
 #[test]
@@ -678,4 +682,102 @@ fn with_on_host_loss_continue_a_new_host_takes_over_the_lost_env_actors() {
     assert!(steps % 32 == 0 && steps <= 400 * 64 && steps >= 400 * 64 - (from - 2) * 32, "env steps {steps}, back from rollout {from}");
     assert!(steps >= (400 - from) * 64, "env steps {steps}: fewer than the updates after the rejoin with both env actors");
     assert!(stderr(&ho).contains("from update"), "{}", stderr(&ho));
+}
+
+/// A TCP relay on 127.0.0.1 to a port, that can cut every connection and
+/// drop new ones (a network partition) and heal.
+struct Relay {
+    port: u16,
+    cut: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    conns: std::sync::Arc<std::sync::Mutex<Vec<std::net::TcpStream>>>,
+}
+
+impl Relay {
+    fn start(target: u16) -> Self {
+        use std::sync::atomic::Ordering;
+        let l = TcpListener::bind("127.0.0.1:0").unwrap();
+        let port = l.local_addr().unwrap().port();
+        let cut = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let conns = std::sync::Arc::new(std::sync::Mutex::new(Vec::<std::net::TcpStream>::new()));
+        let (c2, k2) = (cut.clone(), conns.clone());
+        std::thread::spawn(move || {
+            for client in l.incoming() {
+                let Ok(client) = client else { continue };
+                if c2.load(Ordering::SeqCst) {
+                    continue; // dropped: refused by the partition
+                }
+                let Ok(server) = std::net::TcpStream::connect(("127.0.0.1", target)) else { continue };
+                for (mut a, mut b) in [(client.try_clone().unwrap(), server.try_clone().unwrap()), (server.try_clone().unwrap(), client.try_clone().unwrap())] {
+                    std::thread::spawn(move || {
+                        let _ = std::io::copy(&mut a, &mut b);
+                        let _ = b.shutdown(std::net::Shutdown::Both);
+                    });
+                }
+                k2.lock().unwrap().extend([client, server]);
+            }
+        });
+        Self { port, cut, conns }
+    }
+
+    fn cut(&self) {
+        self.cut.store(true, std::sync::atomic::Ordering::SeqCst);
+        for c in self.conns.lock().unwrap().drain(..) {
+            let _ = c.shutdown(std::net::Shutdown::Both);
+        }
+    }
+
+    fn heal(&self) {
+        self.cut.store(false, std::sync::atomic::Ordering::SeqCst);
+    }
+}
+
+/// A dropped connection: the rollout host reaches the learner through a
+/// relay that cuts every connection mid-run. Both sides notice within the
+/// heartbeat timeout; the learner rolls back to its last checkpoint and
+/// waits, the host stops its env actors and waits for the learner; once the
+/// network is back the same host joins again by itself, and the run ends
+/// with the one-host run's checkpoint, byte for byte.
+#[test]
+fn after_a_dropped_connection_the_host_rejoins_by_itself_and_the_run_is_bitwise() {
+    let d = scratch("cluster-partition");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let c = cfg.to_str().unwrap();
+    let one = d.join("one-host");
+    let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"]);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+
+    let port = free_port();
+    let listen = format!("tcp/127.0.0.1:{port}");
+    let relay = Relay::start(port);
+    let out = d.join("split");
+    let (llog, hlog) = (d.join("learner.log"), d.join("host.log"));
+    let learner = spawn_logged(
+        &[
+            "train", c, "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "30", "--listen", &listen, "--local-env-actors", "1",
+            "--set", "runtime.heartbeat_timeout_s=3",
+        ],
+        &llog,
+    );
+    let via = format!("tcp/127.0.0.1:{}", relay.port);
+    let host = spawn_logged(&["rollout-host", "--connect", &via, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"], &hlog);
+    let t0 = Instant::now();
+    while !ckpt(&out, 2).is_file() {
+        assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    relay.cut();
+    await_line(&llog, "rolled back to", Duration::from_secs(60));
+    await_line(&hlog, "lost the learner at", Duration::from_secs(60));
+    relay.heal();
+    let lo = wait(learner, "the learner", Duration::from_secs(300));
+    let ho = wait(host, "the rollout host", Duration::from_secs(60));
+    let (ltext, htext) = (std::fs::read_to_string(&llog).unwrap(), std::fs::read_to_string(&hlog).unwrap());
+    assert!(lo.status.success(), "learner: {ltext}");
+    assert!(ho.status.success(), "host: {htext}");
+    assert!(htext.contains("waiting up to 600 s for it to answer again (--rejoin-timeout)"), "{htext}");
+    assert_eq!(ltext.matches("joined: env actors 1..2").count(), 2, "{ltext}");
+    let (a, an) = comparable(&ckpt(&one, 30));
+    let (b, bn) = comparable(&ckpt(&out, 30));
+    assert_eq!(an, bn, "training numbers differ");
+    assert!(a == b, "the run with a dropped connection differs from the one-host run's checkpoint");
 }

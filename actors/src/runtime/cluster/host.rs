@@ -46,6 +46,9 @@ pub struct HostOptions {
     pub work_dir: PathBuf,
     /// Give up joining after this long.
     pub join_timeout: Duration,
+    /// After losing the learner (its beat stopped: killed, restarted,
+    /// connection cut), wait this long for it to answer again before giving up.
+    pub rejoin_timeout: Duration,
     /// Credentials the host authenticates with (`--credentials`).
     pub auth: Auth,
 }
@@ -73,20 +76,28 @@ enum Served {
     Done(HostSummary),
     /// The learner's beat no longer lists this host: join again.
     Dropped(String, HostSummary),
+    /// The learner's beat stopped: join again on a new connection, within `rejoin_timeout`.
+    LostLearner(String, HostSummary),
 }
 
 /// Joins the learner at `opts.connect` and serves its run until it stops.
 pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
-    let session = ZenohSession::connect(&opts.connect, &opts.auth).with_context(|| format!("--connect {}", opts.connect))?;
+    let connect = || ZenohSession::connect(&opts.connect, &opts.auth).with_context(|| format!("--connect {}", opts.connect));
+    let close = |s: ZenohSession| {
+        let _ = std::thread::spawn(move || s.close()).join();
+    };
+    let mut session = connect()?;
     let mut total: Option<HostSummary> = None;
+    let mut timeout = (opts.join_timeout, "--join-timeout");
     let r = loop {
-        let (welcome, nonce) = match join(&session, opts) {
+        let (welcome, nonce) = match join(&session, opts, timeout) {
             Ok(w) => w,
             Err(e) => break Err(e),
         };
-        let (served, why) = match serve(&session, opts, welcome, &nonce) {
-            Ok(Served::Done(s)) => (s, None),
-            Ok(Served::Dropped(why, s)) => (s, Some(why)),
+        let (served, why, lost) = match serve(&session, opts, welcome, &nonce) {
+            Ok(Served::Done(s)) => (s, None, false),
+            Ok(Served::Dropped(why, s)) => (s, Some(why), false),
+            Ok(Served::LostLearner(why, s)) => (s, Some(why), true),
             Err(e) => break Err(e),
         };
         let t = total.get_or_insert(HostSummary { joins: 0, sent: (0, 0), received: (0, 0), sent_fragment_bytes: 0, ..served.clone() });
@@ -97,16 +108,24 @@ pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
         t.received = (t.received.0 + served.received.0, t.received.1 + served.received.1);
         match why {
             None => break Ok(total.take().expect("set")),
-            Some(why) => eprintln!("{why}; joining again"),
+            Some(why) if lost => {
+                eprintln!("{why}; waiting up to {:.0} s for it to answer again (--rejoin-timeout)", opts.rejoin_timeout.as_secs_f64());
+                // A new connection: the old one may be half dead.
+                close(std::mem::replace(&mut session, connect()?));
+                timeout = (opts.rejoin_timeout, "--rejoin-timeout");
+            }
+            Some(why) => {
+                eprintln!("{why}; joining again");
+                timeout = (opts.join_timeout, "--join-timeout");
+            }
         }
     };
-    let s = session;
-    let _ = std::thread::spawn(move || s.close()).join();
+    close(session);
     r
 }
 
 /// The handshake: hello every 500 ms until the learner answers; the welcome and this hello's nonce.
-fn join(session: &ZenohSession, opts: &HostOptions) -> anyhow::Result<(Welcome, String)> {
+fn join(session: &ZenohSession, opts: &HostOptions, (limit, flag): (Duration, &str)) -> anyhow::Result<(Welcome, String)> {
     let nonce = format!("{}-{}", std::process::id(), crate::runtime::wire::now_ns());
     let host = format!("{}:{}", hostname(), std::process::id());
     let hello = Hello {
@@ -135,8 +154,8 @@ fn join(session: &ZenohSession, opts: &HostOptions) -> anyhow::Result<(Welcome, 
                 Err(e) => bail!("the learner at {} sent a reply this build cannot read ({e}); run the same colonav build on every host", opts.connect),
             };
         }
-        if started.elapsed() > opts.join_timeout {
-            bail!("no learner answered at {} within {:.0} s (--join-timeout){}", opts.connect, opts.join_timeout.as_secs_f64(), why_no_session(session, opts));
+        if started.elapsed() > limit {
+            bail!("no learner answered at {} within {:.0} s ({flag}){}", opts.connect, limit.as_secs_f64(), why_no_session(session, opts));
         }
         if !said_waiting && started.elapsed() > Duration::from_secs(5) {
             eprintln!("waiting for the learner at {} …{}", opts.connect, why_no_session(session, opts));
@@ -264,8 +283,9 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
     let mut beats = beat_ep.subscriber_on("beat")?;
     let mut last_beat = Instant::now();
     let timeout = Duration::from_secs_f32(plan.cfg.runtime.heartbeat_timeout_s);
-    let mut failure = None;
+    let mut failure: Option<String> = None;
     let mut dropped = None;
+    let mut lost_learner = None;
     let mut inference_done: Option<Instant> = None;
     while !envs.iter().all(|(_, h)| h.is_finished()) {
         std::thread::sleep(Duration::from_millis(100));
@@ -282,8 +302,8 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
             break;
         }
         if last_beat.elapsed() > timeout {
-            failure = Some(format!(
-                "lost the learner at {}: no beat for {:.0} s (runtime.heartbeat_timeout_s); stopping this host",
+            lost_learner = Some(format!(
+                "lost the learner at {}: no beat for {:.0} s (runtime.heartbeat_timeout_s); stopped this host's env actors",
                 opts.connect,
                 timeout.as_secs_f64()
             ));
@@ -298,6 +318,9 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
             failure = Some("the inference actor of this host ended while its env actors still run".into());
             break;
         }
+    }
+    if lost_learner.is_some() {
+        dropped = lost_learner.clone();
     }
     if failure.is_some() || dropped.is_some() {
         // Stop the local actors ourselves.
@@ -357,9 +380,10 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
         joins: 1,
         sent_fragment_bytes: out.fragment_bytes.load(Ordering::SeqCst),
     };
-    Ok(match dropped {
-        Some(why) => Served::Dropped(why, summary),
-        None => Served::Done(summary),
+    Ok(match (lost_learner, dropped) {
+        (Some(why), _) => Served::LostLearner(why, summary),
+        (None, Some(why)) => Served::Dropped(why, summary),
+        (None, None) => Served::Done(summary),
     })
 }
 
