@@ -538,15 +538,16 @@ fn every_command_names_a_colon_the_same_way() {
     assert!(o.status.success(), "{}", stderr(&o));
     let builtin_cfg = configs_dir().join("colon_builtin.toml");
     let tiny = tiny_config(&d);
-    for model in ["c1", builtin_cfg.to_str().unwrap(), mesh.to_str().unwrap()] {
+    // Directories by index: two of the paths may have the same length (it depends on the checkout's path).
+    for (i, model) in ["c1", builtin_cfg.to_str().unwrap(), mesh.to_str().unwrap()].into_iter().enumerate() {
         let png = d.join("r.png");
         let o = colonav(&["render", "--model", model, "--width", "16", "--height", "16", "--out", png.to_str().unwrap()]);
         assert!(o.status.success(), "render {model}: {}", stderr(&o));
         let o = colonav(&["inspect-model", model, "--png", png.to_str().unwrap(), "--size", "100"]);
         assert!(o.status.success(), "inspect-model {model}: {}", stderr(&o));
-        let o = colonav(&["datagen", "--model", model, "--count", "1", "--width", "16", "--height", "16", "--out", d.join(format!("set-{}", model.len())).to_str().unwrap()]);
+        let o = colonav(&["datagen", "--model", model, "--count", "1", "--width", "16", "--height", "16", "--out", d.join(format!("set-{i}")).to_str().unwrap()]);
         assert!(o.status.success(), "datagen {model}: {}", stderr(&o));
-        let run = d.join(format!("run-{}", model.len()));
+        let run = d.join(format!("run-{i}"));
         let o = colonav(&["train", tiny.to_str().unwrap(), "--model", model, "--deterministic", "--quiet", "--max-updates", "0", "--out", run.to_str().unwrap()]);
         assert!(o.status.success(), "train {model}: {}", stderr(&o));
         let resolved = fs::read_to_string(run.join("config.toml")).unwrap();

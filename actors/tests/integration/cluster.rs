@@ -781,3 +781,28 @@ fn after_a_dropped_connection_the_host_rejoins_by_itself_and_the_run_is_bitwise(
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the run with a dropped connection differs from the one-host run's checkpoint");
 }
+
+/// A learner waiting for rollout hosts that never come stops on a second
+/// Ctrl-C (the learner leaves on the supervisor's `Stop`; it used to wait for
+/// fragments forever).
+#[test]
+fn a_learner_waiting_for_rollout_hosts_stops_on_a_second_ctrl_c() {
+    let d = scratch("cluster-second-ctrl-c");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let listen = format!("tcp/127.0.0.1:{}", free_port());
+    let llog = d.join("learner.log");
+    let out = d.join("run");
+    let learner = spawn_logged(
+        &["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--listen", &listen, "--local-env-actors", "1"],
+        &llog,
+    );
+    // Printed from the supervisor's loop, where signals are handled.
+    await_line(&llog, "waiting for rollout hosts on", Duration::from_secs(120));
+    signal(&learner, "-INT");
+    await_line(&llog, "interrupt: finishing the current rollout", Duration::from_secs(30));
+    signal(&learner, "-INT");
+    let o = wait(learner, "the learner after a second Ctrl-C", Duration::from_secs(60));
+    let text = std::fs::read_to_string(&llog).unwrap();
+    assert!(o.status.success(), "{text}");
+    assert!(text.contains("second interrupt: stopping now"), "{text}");
+}
