@@ -174,7 +174,8 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         cfg.nav.depth_precision = match a.depth_precision.as_str() {
             "f32" => colonav::depth::engine::Precision::F32,
             "bf16" => colonav::depth::engine::Precision::Bf16,
-            other => anyhow::bail!("--depth-precision: {other:?} is neither f32 nor bf16"),
+            "int16" => colonav::depth::engine::Precision::Int16,
+            other => anyhow::bail!("--depth-precision: {other:?} is not f32, bf16 or int16"),
         };
         cfg.nav.depth_head_size = a.depth_head_size;
         cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("--depth-*: field `{f}`: {msg}"))?;

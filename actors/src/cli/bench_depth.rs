@@ -1,6 +1,6 @@
 //! `colonav bench-depth`: DepthColNet inference throughput on this machine —
 //! the burn reference against the engine (`colonav::depth::engine`, f32 and
-//! bf16), for the architectures the navigation and the PyTorch side-by-side
+//! bf16, int16), for the architectures the navigation and the PyTorch side-by-side
 //! use, on 64×64 RGB frames, with a batch split over `--threads` threads.
 //!
 //! Timing: after one warm-up call, repeated `predict` calls of the whole
@@ -34,7 +34,7 @@ pub struct BenchDepthArgs {
     /// Architectures (comma-separated): cpu_base, cpu, design_192x12_112, or a weight file.
     #[arg(long, default_value = "cpu_base,cpu,design_192x12_112")]
     models: String,
-    /// Implementations (comma-separated): burn, f32, bf16.
+    /// Implementations (comma-separated): burn, f32, bf16, int16.
     #[arg(long, default_value = "burn,f32,bf16")]
     impls: String,
     /// Measuring window per repeat, s.
@@ -156,17 +156,21 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
             isas.into_iter().map(move |i| (imp, i))
         }).collect();
         for (imp, isa) in runs {
-            if let Some(i) = isa.filter(|i| !i.is_available() || (*i == Isa::Amx && imp == "f32")) {
-                println!("| {name} | {imp} | {} | – | {} | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp == "f32" { " (AMX is bf16 only)" } else { "" });
+            if let Some(i) = isa.filter(|i| !i.is_available() || (*i == Isa::Amx && imp != "bf16")) {
+                println!("| {name} | {imp} | {} | – | {} | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp != "bf16" { " (AMX is bf16 only)" } else { "" });
                 continue;
             }
             let engine = match imp {
                 "burn" => None,
-                "f32" | "bf16" => {
-                    let precision = if imp == "f32" { Precision::F32 } else { Precision::Bf16 };
+                "f32" | "bf16" | "int16" => {
+                    let precision = match imp {
+                        "f32" => Precision::F32,
+                        "int16" => Precision::Int16,
+                        _ => Precision::Bf16,
+                    };
                     Some(DepthEngine::new(&m.model, EngineOptions { precision, isa, head_size: a.head_size })?)
                 }
-                other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16)"),
+                other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16, int16)"),
             };
             for &b in &batches {
                 let refs: Vec<&[u8]> = frames[..b].iter().map(|f| f.as_slice()).collect();

@@ -78,10 +78,10 @@ pub struct EvalArgs {
     #[arg(long)]
     json: Option<PathBuf>,
     /// Which forward pass: the burn reference, or the inference engine the
-    /// rollout loop runs (`f32` or `bf16`, as `nav.depth_precision`).
+    /// rollout loop runs (`f32`, `bf16` or `int16`, as `nav.depth_precision`).
     #[arg(long, default_value = "reference")]
     engine: EvalEngine,
-    /// The engine's head size (as `nav.depth_head_size`; needs `--engine f32|bf16`).
+    /// The engine's head size (as `nav.depth_head_size`; needs `--engine f32|bf16|int16`).
     #[arg(long)]
     head_size: Option<usize>,
 }
@@ -95,6 +95,8 @@ pub enum EvalEngine {
     F32,
     /// The engine, bf16 operands.
     Bf16,
+    /// The engine, int16 operands (quantized, exact i32 sums).
+    Int16,
 }
 
 /// RGB8 of a PNG file: alpha dropped, grey replicated, 16-bit reduced to 8.
@@ -240,11 +242,15 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let nav = NavConfig::default();
     let engine = match a.engine {
         EvalEngine::Reference => {
-            anyhow::ensure!(a.head_size.is_none(), "--head-size: needs --engine f32 or bf16");
+            anyhow::ensure!(a.head_size.is_none(), "--head-size: needs --engine f32, bf16 or int16");
             None
         }
         e => {
-            let precision = if e == EvalEngine::F32 { Precision::F32 } else { Precision::Bf16 };
+            let precision = match e {
+                EvalEngine::F32 => Precision::F32,
+                EvalEngine::Int16 => Precision::Int16,
+                _ => Precision::Bf16,
+            };
             Some(DepthEngine::new(&model.model, EngineOptions { precision, isa: None, head_size: a.head_size })?)
         }
     };

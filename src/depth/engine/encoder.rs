@@ -93,7 +93,7 @@ impl Encoder {
         assert_eq!(pos_embed.len(), (1 + hw) * d, "position embeddings for a {g}×{g} grid");
         let pw = tensor(t, "pretrained.patch_embed.proj.weight", &[d, 3, pp, pp])?;
         let pb = tensor(t, "pretrained.patch_embed.proj.bias", &[d])?.to_vec();
-        let patch_embed = Dense::from_parts(pw, pb, d, 3 * pp * pp, p);
+        let patch_embed = Dense::from_parts(pw, pb, d, 3 * pp * pp, p).map_err(|e| DepthError::Input { message: format!("engine: pretrained.patch_embed.proj: {e}") })?;
         let cls_tok = tensor(t, "pretrained.cls_token", &[1, 1, d])?;
         let cls: Vec<f32> = cls_tok.iter().zip(&pos_embed[..d]).map(|(a, b)| a + b).collect();
         let adapter = |pre: &str| -> Result<Option<Adapter>, DepthError> {

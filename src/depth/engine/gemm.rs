@@ -31,11 +31,19 @@
 //! [`Precision::Bf16`] on a CPU without AMX rounds both operands to bf16 and
 //! multiplies in f32, so the same model gives nearly (not bitwise) the same
 //! numbers everywhere.
+//!
+//! [`Precision::Int16`] weights carry integer panels instead
+//! ([`super::int16`]): dense rows are quantized per row in [`gemm`], the
+//! implicit-GEMM convolutions quantize their padded map per image and call
+//! [`super::int16::gemm`]. Integer sums are exact, so those results are
+//! the same bits on every CPU (AVX2 `vpmaddwd` or portable).
 
 use super::Precision;
 use super::amx;
+use super::int16::{self, QWeights};
 use super::isa::Isa;
 use super::math;
+use crate::depth::error::DepthError;
 
 /// Rows per register block.
 pub const MR: usize = 12;
@@ -62,6 +70,9 @@ pub struct PackedWeights {
     tiles: Vec<u16>,
     /// The operands are bf16-rounded ([`Precision::Bf16`]).
     pub bf16: bool,
+    /// Integer panels and column scales ([`Precision::Int16`]; `panels` is
+    /// then empty).
+    pub int16: Option<QWeights>,
 }
 
 impl PackedWeights {
@@ -75,10 +86,18 @@ impl PackedWeights {
 
     /// Packs row-major `w [segments·seg_len, n]` whose rows come in
     /// `segments` runs of `seg_len` (a convolution's taps).
+    ///
+    /// # Panics
+    /// As [`Self::new`]; for [`Precision::Int16`] also if `k` exceeds
+    /// [`int16::K_MAX`] ([`Self::from_out_in`] returns that as an error).
     pub fn segmented(w: &[f32], segments: usize, seg_len: usize, n: usize, isa: Isa, precision: Precision) -> Self {
         let k = segments * seg_len;
         assert_eq!(w.len(), k * n, "weights: expected {k}×{n} values");
         assert!(k > 0 && n > 0, "weights: empty {k}×{n}");
+        if precision == Precision::Int16 {
+            let q = QWeights::pack(w, segments, seg_len, n);
+            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int16: Some(q) };
+        }
         let bf16 = precision == Precision::Bf16;
         let round = |v: f32| if bf16 { math::bf16_round(v) } else { v };
         let mut panels = Vec::with_capacity(k * n.next_multiple_of(16));
@@ -93,21 +112,31 @@ impl PackedWeights {
             j0 += width;
         }
         let tiles = if isa == Isa::Amx && bf16 { amx::pack_tiles(w, segments, seg_len, n) } else { Vec::new() };
-        Self { k, n, segments, seg_len, panels, tiles, bf16 }
+        Self { k, n, segments, seg_len, panels, tiles, bf16, int16: None }
     }
 
     /// Packs PyTorch-layout weights `w [n, k]` (`out × in`, e.g. `nn.Linear`
     /// or a conv weight reordered to `[out, taps·in]`), transposing them.
-    pub fn from_out_in(w: &[f32], n: usize, segments: usize, seg_len: usize, isa: Isa, precision: Precision) -> Self {
+    ///
+    /// # Errors
+    /// For [`Precision::Int16`], a reduction longer than [`int16::K_MAX`]
+    /// (its i32 sums could overflow).
+    ///
+    /// # Panics
+    /// If `w.len() ≠ n·segments·seg_len` or that is 0.
+    pub fn from_out_in(w: &[f32], n: usize, segments: usize, seg_len: usize, isa: Isa, precision: Precision) -> Result<Self, DepthError> {
         let k = segments * seg_len;
         assert_eq!(w.len(), k * n, "weights: expected {n}×{k} values");
+        if precision == Precision::Int16 {
+            int16::check_k(k).map_err(|message| DepthError::Input { message })?;
+        }
         let mut t = vec![0.0; k * n];
         for o in 0..n {
             for i in 0..k {
                 t[i * n + o] = w[o * k + i];
             }
         }
-        Self::segmented(&t, segments, seg_len, n, isa, precision)
+        Ok(Self::segmented(&t, segments, seg_len, n, isa, precision))
     }
 
     /// The AMX tiles (`[n/16][k₃₂/32][16][16][2]` bf16).
@@ -272,6 +301,17 @@ pub struct GemmScratch {
     acc: Vec<f32>,
     /// `A` in bf16, `[m padded to 32][k padded to 32]` (AMX, dense rows).
     a_bf16: Vec<u16>,
+    /// `A` quantized, `[m][k rounded up to even]` ([`Precision::Int16`], dense rows).
+    a_i16: Vec<i16>,
+    /// The row scales of `a_i16`.
+    a_scale: Vec<f32>,
+}
+
+impl GemmScratch {
+    /// The accumulator buffer the kernels reuse.
+    pub(super) fn acc(&mut self) -> &mut Vec<f32> {
+        &mut self.acc
+    }
 }
 
 /// `C = ε(A·W)` with the kernels of `isa` (see the module docs).
@@ -282,6 +322,11 @@ pub struct GemmScratch {
 pub fn gemm(isa: Isa, a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue, s: &mut GemmScratch) {
     check(&a, w, &mut out, ep);
     if a.m == 0 {
+        return;
+    }
+    if let Some(q) = &w.int16 {
+        let rows = int16::quantize_rows(isa, &a, w.k, &mut s.a_i16, &mut s.a_scale);
+        int16::gemm(isa, rows, q, w.segments, out, ep, &mut s.acc);
         return;
     }
     match isa {
@@ -325,7 +370,7 @@ pub fn gemm_bf16(a: Rows<u16>, w: &PackedWeights, mut out: Out, ep: &Epilogue, s
     let segp = w.seg_len.next_multiple_of(32);
     let last = a.taps.iter().max().copied().unwrap_or(0) + segp;
     assert!(a.m == 0 || a.data.len() >= (a.m.next_multiple_of(32) - 1) * a.lda + last, "gemm_bf16: A is too short for its padded rows");
-    check_out(a.m, w, &mut out, ep);
+    check_out(a.m, w.n, &mut out, ep);
     if a.m > 0 {
         amx::gemm(a, w, out, ep, &mut s.acc);
     }
@@ -337,21 +382,22 @@ fn check(a: &Rows<f32>, w: &PackedWeights, out: &mut Out, ep: &Epilogue) {
         let last = a.taps.iter().max().copied().unwrap_or(0) + w.seg_len;
         assert!(a.data.len() >= (a.m - 1) * a.lda + last, "gemm: A is shorter than {} rows at stride {}", a.m, a.lda);
     }
-    check_out(a.m, w, out, ep);
+    check_out(a.m, w.n, out, ep);
 }
 
-fn check_out(m: usize, w: &PackedWeights, out: &mut Out, ep: &Epilogue) {
+/// Checks that `C` holds `m` rows of `n` columns and the epilogue `n` values.
+pub(super) fn check_out(m: usize, n: usize, out: &mut Out, ep: &Epilogue) {
     if let Some(b) = ep.bias {
-        assert_eq!(b.len(), w.n, "gemm: bias length");
+        assert_eq!(b.len(), n, "gemm: bias length");
     }
     if let Some(sc) = ep.scale {
-        assert_eq!(sc.len(), w.n, "gemm: scale length");
+        assert_eq!(sc.len(), n, "gemm: scale length");
     }
-    let need = (0..m).rev().find_map(|i| out.offset(i)).map_or(0, |o| o + w.n);
+    let need = (0..m).rev().find_map(|i| out.offset(i)).map_or(0, |o| o + n);
     let ldc = match *out {
         Out::Dense { ldc, .. } | Out::Padded { ldc, .. } => ldc,
     };
-    assert!(ldc >= w.n && out.buf().len() >= need, "gemm: C is too short for {m} rows of {}", w.n);
+    assert!(ldc >= n && out.buf().len() >= need, "gemm: C is too short for {m} rows of {n}");
 }
 
 /// `A` itself, or rounded to bf16 into `buf` for [`Precision::Bf16`] weights.
@@ -481,11 +527,18 @@ mod tests {
         (0..n).map(|i| (((i as u32).wrapping_mul(2654435761).wrapping_add(seed.wrapping_mul(40503)) >> 8) % 2001) as f32 / 1000.0 - 1.0).collect()
     }
 
+    /// The float kernels (the int16 product has its own bounds, `int16::tests`).
     fn isas() -> Vec<(Isa, Precision)> {
         [(Isa::Portable, Precision::F32), (Isa::Portable, Precision::Bf16), (Isa::Avx2, Precision::F32), (Isa::Avx2, Precision::Bf16), (Isa::Avx512, Precision::F32), (Isa::Avx512, Precision::Bf16), (Isa::Amx, Precision::Bf16)]
             .into_iter()
             .filter(|(i, _)| i.is_available())
             .collect()
+    }
+
+    /// Every kernel and precision, [`Precision::Int16`] included.
+    fn all_isas() -> Vec<(Isa, Precision)> {
+        let int16 = [(Isa::Portable, Precision::Int16), (Isa::Avx2, Precision::Int16), (Isa::Avx512, Precision::Int16)];
+        isas().into_iter().chain(int16.into_iter().filter(|(i, _)| i.is_available())).collect()
     }
 
     fn tolerance(p: Precision, k: usize) -> f64 {
@@ -568,7 +621,7 @@ mod tests {
 
     #[test]
     fn a_row_does_not_depend_on_the_rows_around_it() {
-        for (isa, precision) in isas() {
+        for (isa, precision) in all_isas() {
             let (k, n) = (96, 48);
             let w = values(k * n, 7);
             let bias = values(n, 8);
@@ -594,7 +647,7 @@ mod tests {
         let a = values(m * 8, 1); // lda = 8
         let w_out_in = values(n * k, 2);
         for (isa, _) in isas().into_iter().filter(|(_, p)| *p == Precision::F32) {
-            let packed = PackedWeights::from_out_in(&w_out_in, n, 1, k, isa, Precision::F32);
+            let packed = PackedWeights::from_out_in(&w_out_in, n, 1, k, isa, Precision::F32).unwrap();
             let mut c = vec![f32::NAN; m * 6]; // ldc = 6
             gemm(isa, Rows { data: &a, lda: 8, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: 6 }, &Epilogue::default(), &mut GemmScratch::default());
             for i in 0..m {

@@ -6,6 +6,7 @@
 
 use super::Precision;
 use super::gemm::{Act, Epilogue, GemmScratch, Out, PackedWeights, Rows, gemm, gemm_bf16};
+use super::int16::{self, QRows};
 use super::isa::Isa;
 use super::ops::{self, ConvGeom, gather_conv_rows};
 use crate::depth::error::DepthError;
@@ -43,12 +44,15 @@ impl Dense {
     pub fn load(t: &Tensors, prefix: &str, out: usize, inp: usize, p: Pack) -> Result<Self, DepthError> {
         let w = tensor(t, &format!("{prefix}.weight"), &[out, inp])?;
         let b = tensor(t, &format!("{prefix}.bias"), &[out])?.to_vec();
-        Ok(Self::from_parts(w, b, out, inp, p))
+        Self::from_parts(w, b, out, inp, p).map_err(|e| DepthError::Input { message: format!("engine: {prefix}: {e}") })
     }
 
     /// From raw `[out, in]` weights (e.g. a conv flattened to `[out, in·k·k]`).
-    pub fn from_parts(w: &[f32], b: Vec<f32>, out: usize, inp: usize, p: Pack) -> Self {
-        Self { w: PackedWeights::from_out_in(w, out, 1, inp, p.isa, p.precision), b }
+    ///
+    /// # Errors
+    /// A reduction the precision cannot sum exactly ([`PackedWeights::from_out_in`]).
+    pub fn from_parts(w: &[f32], b: Vec<f32>, out: usize, inp: usize, p: Pack) -> Result<Self, DepthError> {
+        Ok(Self { w: PackedWeights::from_out_in(w, out, 1, inp, p.isa, p.precision)?, b })
     }
 
     /// Output width.
@@ -84,6 +88,10 @@ pub struct ConvScratch {
     padded: Vec<f32>,
     /// The zero-padded input map in bf16 (AMX).
     padded_bf16: Vec<u16>,
+    /// The zero-padded input map quantized per image ([`Precision::Int16`]).
+    padded_i16: Vec<i16>,
+    /// The per-image scales of `padded_i16`.
+    scales: Vec<f32>,
     /// The product's buffers.
     pub gemm: GemmScratch,
 }
@@ -139,7 +147,7 @@ impl Conv {
         // Stride 1: one segment per kernel row — the `k` taps of a row are
         // `k` consecutive pixels of the padded map, `k·in` contiguous values.
         let (segments, seg_len) = if stride == 1 && k > 1 { (k, k * cin) } else { (1, kk * cin) };
-        let w = PackedWeights::from_out_in(&r, cout, segments, seg_len, p.isa, p.precision);
+        let w = PackedWeights::from_out_in(&r, cout, segments, seg_len, p.isa, p.precision).map_err(|e| DepthError::Input { message: format!("engine: {prefix}: {e}") })?;
         Ok(Self { w, b, cin, cout, k, stride, pad, isa: p.isa })
     }
 
@@ -185,7 +193,10 @@ impl Conv {
     /// output row `i` of the padded-width grid (`wp = w + 2p`) reads kernel
     /// row `ky` as the `k·in` values from pixel `i + ky·wp` of the padded map.
     /// (On AMX a segment is read rounded up to 32 values; the weights past
-    /// `k·in` are zero, so the extra values, from the next pixel, add nothing.)
+    /// `k·in` are zero, so the extra values, from the next pixel, add nothing.
+    /// [`Precision::Int16`] reads it rounded up to even the same way, and
+    /// quantizes the padded map per image, so stacked images keep their own
+    /// scales: row `i` of the stack uses image `i / (hp·wp)`'s.)
     #[allow(clippy::too_many_arguments)]
     fn implicit(&self, isa: Isa, x: &[f32], b: usize, h: usize, w: usize, relu: bool, ep: &Epilogue, y: &mut [f32], s: &mut ConvScratch) {
         let (p, k) = (self.pad, self.k);
@@ -199,6 +210,21 @@ impl Conv {
         let tail = (32 + 2 * wp + 2 * p) * c + 32;
         let len = b * hp * wp * c + tail;
         let taps: Vec<usize> = (0..k).map(|ky| ky * wp * c).collect();
+        if let Some(q) = &self.w.int16 {
+            let buf = ops::grow(&mut s.padded_i16, len);
+            let scales = ops::grow(&mut s.scales, b);
+            int16::pad_map(isa, x, b, h, w, c, p, relu, buf, scales);
+            buf[b * hp * wp * c..].fill(0);
+            let per_image = hp * wp;
+            // (first image, rows, output grid height) of each product.
+            let calls: Vec<(usize, usize, usize)> = if stacked { vec![(0, b * per_image, hp)] } else { (0..b).map(|img| (img, h * wp, h)).collect() };
+            for (first, m, grid_h) in calls {
+                let out = Out::Padded { c: &mut y[first * h * w * self.cout..], ldc: self.cout, wp, w, hp: grid_h, h };
+                let rows = QRows { data: &s.padded_i16[first * per_image * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: per_image };
+                int16::gemm(isa, rows, q, self.w.segments, out, ep, s.gemm.acc());
+            }
+            return;
+        }
         if amx {
             let buf = ops::grow(&mut s.padded_bf16, len);
             ops::pad_map_bf16(isa, x, b, h, w, c, c, p, relu, buf);
@@ -254,7 +280,8 @@ impl UpConv {
             }
         }
         let bias: Vec<f32> = (0..k * k).flat_map(|_| b.iter().copied()).collect();
-        Ok(Self { dense: Dense::from_parts(&r, bias, n, cin, p), cout, k })
+        let dense = Dense::from_parts(&r, bias, n, cin, p).map_err(|e| DepthError::Input { message: format!("engine: {prefix}: {e}") })?;
+        Ok(Self { dense, cout, k })
     }
 
     /// `x [b, h, w, in]` → `y [b, k·h, k·w, out]`; `tmp` is scratch.

@@ -7,8 +7,10 @@
 //! import, parity with transformers); an engine is built from it
 //! ([`DepthEngine::new`]) and computes the same function:
 //! [`Precision::F32`] to ≈ 1e-5 relative, [`Precision::Bf16`] (bf16 operands,
-//! f32 accumulation; AMX tiles where the CPU has them) to ≈ 1e-2 (tested in
-//! `tests` below, pixel-wise and on the navigation target).
+//! f32 accumulation; AMX tiles where the CPU has them) to ≈ 1e-2, and
+//! [`Precision::Int16`] (quantized 12-bit activations × 10-bit weights,
+//! exact i32 sums, [`int16`]) to ≈ 1e-2 as well (tested in `tests` below,
+//! pixel-wise and on the navigation target).
 //!
 //! # Pipeline of [`DepthEngine::predict`]
 //!
@@ -24,11 +26,13 @@
 
 pub mod amx;
 pub mod avx2;
+pub mod avx2_int16;
 pub mod avx512;
 pub mod decoder;
 pub mod encoder;
 pub mod gemm;
 pub mod input;
+pub mod int16;
 pub mod isa;
 pub mod layers;
 pub mod math;
@@ -54,6 +58,11 @@ pub enum Precision {
     /// bf16 operands, f32 accumulation (AMX-BF16 where available); all other
     /// operations (norms, softmax, resizes, epilogues) stay f32.
     Bf16,
+    /// Symmetric integer operands — 10-bit weights per output column, 12-bit
+    /// activations per row (dense layers) or per image (3 × 3 convolutions) —
+    /// with exact i32 sums (`vpmaddwd` on AVX2), dequantized in the f32
+    /// epilogue; all other operations stay f32. See [`int16`].
+    Int16,
 }
 
 /// How an engine is built.

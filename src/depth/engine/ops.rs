@@ -50,6 +50,7 @@ macro_rules! multiversion {
         }
     };
 }
+pub(super) use multiversion;
 
 multiversion! {
     /// LayerNorm of `rows` rows of width `d`: `y = (x − μ)/√(σ² + ε)·γ + β`

@@ -56,6 +56,10 @@ fn isas() -> Vec<(Isa, Precision)> {
     if Isa::Amx.is_available() {
         v.push((Isa::Amx, Precision::Bf16));
     }
+    v.push((Isa::Portable, Precision::Int16));
+    if Isa::Avx2.is_available() {
+        v.push((Isa::Avx2, Precision::Int16));
+    }
     v
 }
 
@@ -140,6 +144,32 @@ fn engines_that_cannot_run_are_refused() {
     let m = model(&DepthModelConfig::tiny(), 1);
     let err = DepthEngine::new(&m.model, EngineOptions { precision: Precision::F32, isa: Some(Isa::Amx), head_size: None });
     assert!(err.is_err());
+    let err = DepthEngine::new(&m.model, EngineOptions { precision: Precision::Int16, isa: Some(Isa::Amx), head_size: None });
+    assert!(err.is_err());
+    // An MLP longer than int16's exact i32 sums allow: one clear error naming the layer.
+    let long = model(&DepthModelConfig { ffn_dim: int16::K_MAX + 1, ..DepthModelConfig::tiny() }, 1);
+    let err = DepthEngine::new(&long.model, EngineOptions { precision: Precision::Int16, isa: Some(Isa::Portable), head_size: None }).unwrap_err().to_string();
+    assert!(err.contains("mlp.fc2") && err.contains("int16") && err.contains(&format!("k = {}", int16::K_MAX + 1)), "{err}");
+    assert!(DepthEngine::new(&long.model, EngineOptions { precision: Precision::F32, isa: Some(Isa::Portable), head_size: None }).is_ok());
     let err = DepthEngine::new(&m.model, EngineOptions { head_size: Some(0), ..EngineOptions::default() });
     assert!(err.unwrap_err().to_string().contains("head_size"));
+}
+
+#[test]
+fn int16_engines_give_the_same_bits_on_avx2_and_portable_code() {
+    if !Isa::Avx2.is_available() {
+        return;
+    }
+    let m = model(&DepthModelConfig::cpu(), 5);
+    let (w, h) = (64, 64);
+    let f = frames(5, w, h);
+    let refs: Vec<&[u8]> = f.iter().map(|x| x.as_slice()).collect();
+    let run = |isa| {
+        let mut out = vec![0.0; 5 * w * h];
+        engine(&m, isa, Precision::Int16).predict(&refs, w, h, &mut out, &mut Workspace::default());
+        out
+    };
+    let (p, a) = (run(Isa::Portable), run(Isa::Avx2));
+    let differ = p.iter().zip(&a).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
+    assert_eq!(differ, 0, "{differ} of {} pixels differ", p.len());
 }

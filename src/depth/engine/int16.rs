@@ -1,0 +1,570 @@
+//! [`Precision::Int16`](super::Precision::Int16): the engine's matrix
+//! products `C = ε(A·W)` on 16-bit integers with exact 32-bit sums.
+//!
+//! # Quantization
+//!
+//! - `W [k, n]`: symmetric per output column, `s_w[j] = max_k |W[k, j]| / Q_W`,
+//!   `q_w = round(W / s_w) ∈ [−Q_W, Q_W]` ([`QWeights::pack`], once).
+//! - `A`: symmetric, `s_a = max |a| / Q_A`, `q_a = round(a / s_a) ∈ [−Q_A, Q_A]`,
+//!   over one *row* for dense layers and im2col rows ([`quantize_rows`]:
+//!   one token or one output pixel), over one *image* for the implicit-GEMM
+//!   convolutions ([`pad_map`]: every row of an image shares the scale).
+//!   Either way a row's scale is a function of its own image only, so the
+//!   engine's invariant holds: a frame's result does not depend on the other
+//!   frames in the batch (see [`super::gemm`]).
+//! - `round` is round-half-to-even of the f32 product `v·(Q/max)`; a zero (or
+//!   non-finite) maximum gives scale 0 and all-zero integers.
+//!
+//! # Product and epilogue
+//!
+//! `acc[i, j] = Σ_k q_a[i, k]·q_w[k, j]` in i32, then
+//! `s = (acc as f32)·s_a[i]·s_w[j]` (two f32 products, in that order) and the
+//! unchanged f32 epilogue ([`super::gemm::store_rows`]: bias, activation,
+//! LayerScale, accumulation).
+//!
+//! **No overflow:** `|acc| ≤ k·Q_A·Q_W`, so every `k ≤` [`K_MAX`]
+//! `= ⌊(2³¹ − 1)/(Q_A·Q_W)⌋` is exact, whatever the order of the sums (each
+//! partial sum is bounded the same way; a `vpmaddwd` pair is `≤ 2·Q_A·Q_W`).
+//! Longer reductions are refused when the weights are packed ([`check_k`]).
+//! Integer sums are exact, so the AVX2 kernel ([`super::avx2_int16`]) and the
+//! portable one here give the same bits on every CPU.
+//!
+//! # Layouts
+//!
+//! - Weights: per segment (tap) of `seg_len` rows, `⌈seg_len/2⌉` *pairs* of
+//!   rows; panels of 32 (or 16) columns as `[pairs][width][2]` i16
+//!   (`W[2p][j], W[2p+1][j]` adjacent), an odd segment's last pair and the
+//!   columns past `n` zero.
+//! - `A` ([`QRows`]): the layout of [`super::gemm::Rows`] in i16; pair `p` of
+//!   segment `t` of row `i` is the two values at `i·lda + taps[t] + 2p`. An
+//!   odd segment's last pair reads one value past the segment, which meets a
+//!   zero weight (any integer times 0 is 0), so the buffer must hold it.
+
+use super::gemm::{Epilogue, MR, NR, Out, Rows, panel_width, store_rows};
+use super::isa::Isa;
+use super::ops::{grow, multiversion};
+
+/// Bits of an activation integer (sign included): `Q_A = 2¹¹ − 1`.
+pub const A_BITS: u32 = 12;
+/// Bits of a weight integer (sign included): `Q_W = 2⁹ − 1`.
+pub const W_BITS: u32 = 10;
+/// Largest activation integer `Q_A`.
+pub const QMAX_A: i32 = (1 << (A_BITS - 1)) - 1;
+/// Largest weight integer `Q_W`.
+pub const QMAX_W: i32 = (1 << (W_BITS - 1)) - 1;
+/// Longest reduction whose i32 sum cannot overflow: `k·Q_A·Q_W ≤ 2³¹ − 1`
+/// (2053 for 12-bit activations and 10-bit weights; the navigation model's
+/// longest is the 588 of its patch embedding).
+pub const K_MAX: usize = (i32::MAX as i64 / (QMAX_A as i64 * QMAX_W as i64)) as usize;
+
+/// `Ok` when a reduction of length `k` fits the i32 accumulators
+/// (`k ≤` [`K_MAX`]); else the message a user sees.
+pub fn check_k(k: usize) -> Result<(), String> {
+    if k <= K_MAX {
+        Ok(())
+    } else {
+        Err(format!(
+            "precision = \"int16\" sums at most {K_MAX} products exactly ({A_BITS}-bit activations × {W_BITS}-bit weights in i32); this model has a layer with k = {k} (use \"f32\" or \"bf16\")"
+        ))
+    }
+}
+
+/// `(s, 1/s)` for the symmetric scale `s = max/q` of values with `max|v| = max`;
+/// `(0, 0)` when `max` is 0 or not finite.
+#[inline(always)]
+fn scale_of(max: f32, q: i32) -> (f32, f32) {
+    if max > 0.0 && max.is_finite() { (max / q as f32, q as f32 / max) } else { (0.0, 0.0) }
+}
+
+/// `round_half_even(v·inv)` clamped to `[−q, q]` (NaN → 0).
+#[inline(always)]
+fn quantize(v: f32, inv: f32, q: i32) -> i16 {
+    (v * inv).round_ties_even().clamp(-q as f32, q as f32) as i16
+}
+
+/// Column-quantized weights (see the module docs).
+#[derive(Debug, Clone)]
+pub struct QWeights {
+    /// Columns `n`.
+    pub n: usize,
+    /// Pairs per segment, `⌈seg_len/2⌉`.
+    pub seg_pairs: usize,
+    /// Pairs of the whole reduction, `segments·seg_pairs`.
+    pub pairs: usize,
+    /// Panels `[pairs][width][2]`, width 32 or (last ≤ 16 columns) 16.
+    panels: Vec<i16>,
+    /// `s_w[j]` for every panel column (0 past `n`).
+    scale: Vec<f32>,
+}
+
+impl QWeights {
+    /// Packs row-major `w [segments·seg_len, n]`.
+    ///
+    /// # Panics
+    /// If `w.len() ≠ segments·seg_len·n` or the reduction is longer than
+    /// [`K_MAX`] (callers check with [`check_k`] first).
+    pub fn pack(w: &[f32], segments: usize, seg_len: usize, n: usize) -> Self {
+        let k = segments * seg_len;
+        assert_eq!(w.len(), k * n, "weights: expected {k}×{n} values");
+        if let Err(m) = check_k(k) {
+            panic!("{m}");
+        }
+        let seg_pairs = seg_len.div_ceil(2);
+        let pairs = segments * seg_pairs;
+        let total: usize = {
+            let (mut j0, mut t) = (0, 0);
+            while j0 < n {
+                let wd = panel_width(n - j0);
+                t += wd;
+                j0 += wd;
+            }
+            t
+        };
+        let mut scale = vec![0.0f32; total];
+        let mut inv = vec![0.0f32; total];
+        for j in 0..n {
+            let max = (0..k).fold(0.0f32, |m, kk| m.max(w[kk * n + j].abs()));
+            (scale[j], inv[j]) = scale_of(max, QMAX_W);
+        }
+        let mut panels = vec![0i16; pairs * 2 * total];
+        let (mut j0, mut off) = (0, 0);
+        while j0 < n {
+            let width = panel_width(n - j0);
+            let panel = &mut panels[off..off + pairs * 2 * width];
+            for t in 0..segments {
+                for e in 0..seg_len {
+                    let p = t * seg_pairs + e / 2;
+                    let row = &w[(t * seg_len + e) * n..][..n];
+                    for j in 0..width.min(n - j0) {
+                        panel[(p * width + j) * 2 + e % 2] = quantize(row[j0 + j], inv[j0 + j], QMAX_W);
+                    }
+                }
+            }
+            off += pairs * 2 * width;
+            j0 += width;
+        }
+        Self { n, seg_pairs, pairs, panels, scale }
+    }
+
+    /// The panel of `width` columns starting at i16 offset `off`.
+    pub(super) fn panel(&self, off: usize, width: usize) -> &[i16] {
+        &self.panels[off..off + self.pairs * 2 * width]
+    }
+
+    /// `s_w[j0..j0 + width]`.
+    pub(super) fn scales(&self, j0: usize, width: usize) -> &[f32] {
+        &self.scale[j0..j0 + width]
+    }
+
+    /// The integer weight `q_w[kk, j]` of reduction row `kk` (segment-major, as packed).
+    pub fn q(&self, seg_len: usize, kk: usize, j: usize) -> i16 {
+        let (t, e) = (kk / seg_len, kk % seg_len);
+        let p = t * self.seg_pairs + e / 2;
+        let (mut j0, mut off) = (0, 0);
+        loop {
+            let width = panel_width(self.n - j0);
+            if j < j0 + width {
+                return self.panels[off + (p * width + j - j0) * 2 + e % 2];
+            }
+            off += self.pairs * 2 * width;
+            j0 += width;
+        }
+    }
+
+    /// The column scale `s_w[j]`.
+    pub fn scale(&self, j: usize) -> f32 {
+        self.scale[j]
+    }
+}
+
+/// Quantized `A` rows: [`Rows`] in i16 and the row scales, row `i`'s being
+/// `scale[i / rows_per_scale]` (1 for dense rows, an image's rows for a
+/// convolution).
+#[derive(Debug, Clone, Copy)]
+pub struct QRows<'a> {
+    /// The integers.
+    pub data: &'a [i16],
+    /// Row stride.
+    pub lda: usize,
+    /// Rows.
+    pub m: usize,
+    /// Segment offsets (as [`Rows::taps`]).
+    pub taps: &'a [usize],
+    /// `s_a` per group of rows.
+    pub scale: &'a [f32],
+    /// Rows per scale.
+    pub rows_per_scale: usize,
+}
+
+impl QRows<'_> {
+    /// `s_a` of row `i`.
+    #[inline(always)]
+    pub fn row_scale(&self, i: usize) -> f32 {
+        self.scale[i / self.rows_per_scale]
+    }
+}
+
+multiversion! {
+    /// Dense rows `a[i·lda..i·lda + k]` → `out [m][kp]` (`kp = k` rounded up
+    /// to even, the pad zero) with one scale per row into `scale [m]`.
+    pub fn quantize_rows_into(a: &[f32], lda: usize, m: usize, k: usize, out: &mut [i16], scale: &mut [f32]) {
+        let kp = k.next_multiple_of(2);
+        for i in 0..m {
+            let row = &a[i * lda..i * lda + k];
+            let max = row.iter().fold(0.0f32, |mx, v| mx.max(v.abs()));
+            let (s, inv) = scale_of(max, QMAX_A);
+            scale[i] = s;
+            let dst = &mut out[i * kp..(i + 1) * kp];
+            for (o, &v) in dst.iter_mut().zip(row) {
+                *o = quantize(v, inv, QMAX_A);
+            }
+            dst[k..].fill(0);
+        }
+    }
+}
+
+/// [`quantize_rows_into`] into growing buffers; returns the rows (`lda = kp`, one scale per row).
+///
+/// # Panics
+/// If `a` is not dense (`taps ≠ [0]`) or shorter than its rows.
+pub fn quantize_rows<'a>(isa: Isa, a: &Rows<f32>, k: usize, out: &'a mut Vec<i16>, scale: &'a mut Vec<f32>) -> QRows<'a> {
+    assert_eq!(a.taps, [0], "int16: segmented rows are quantized per image (pad_map)");
+    assert!(a.m == 0 || a.data.len() >= (a.m - 1) * a.lda + k, "int16: A is shorter than {} rows of {k}", a.m);
+    let kp = k.next_multiple_of(2);
+    grow(out, a.m * kp);
+    grow(scale, a.m);
+    quantize_rows_into(isa, a.data, a.lda, a.m, k, &mut out[..a.m * kp], &mut scale[..a.m]);
+    QRows { data: &out[..a.m * kp], lda: kp, m: a.m, taps: &[0], scale: &scale[..a.m], rows_per_scale: 1 }
+}
+
+multiversion! {
+    /// Zero-pads `x [b, h, w, c]` by `p` on every side into the integers
+    /// `out [b, h+2p, w+2p, c]` (`max(x, 0)` first when `relu`), one scale per
+    /// image (`max` over the image's values) into `scale [b]`.
+    pub fn pad_map(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [i16], scale: &mut [f32]) {
+        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        for img in 0..b {
+            let src = &x[img * h * w * c..(img + 1) * h * w * c];
+            let max = if relu {
+                src.iter().fold(0.0f32, |mx, &v| mx.max(v))
+            } else {
+                src.iter().fold(0.0f32, |mx, v| mx.max(v.abs()))
+            };
+            let (s, inv) = scale_of(max, QMAX_A);
+            scale[img] = s;
+            let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
+            dst[..p * wp * c].fill(0);
+            dst[(p + h) * wp * c..].fill(0);
+            for y in 0..h {
+                let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
+                row[..p * c].fill(0);
+                row[(p + w) * c..].fill(0);
+                for (o, &v) in row[p * c..(p + w) * c].iter_mut().zip(&src[y * w * c..(y + 1) * w * c]) {
+                    *o = quantize(if relu { v.max(0.0) } else { v }, inv, QMAX_A);
+                }
+            }
+        }
+    }
+}
+
+/// `C = ε(A·W)` on the integers (see the module docs): the AVX2 kernel
+/// where AVX2 runs and `isa` is not [`Isa::Portable`], else the portable
+/// one (the same bits).
+///
+/// # Panics
+/// If `A` is too short for its rows (each segment read as `2·seg_pairs`
+/// values), the taps do not match the weights' segments, or `C` is too short.
+pub fn gemm(isa: Isa, a: QRows, w: &QWeights, segments: usize, mut out: Out, ep: &Epilogue, acc: &mut Vec<f32>) {
+    assert_eq!(a.taps.len(), segments, "int16 gemm: {} taps for {segments} weight segments", a.taps.len());
+    if a.m == 0 {
+        return;
+    }
+    let last = a.taps.iter().max().copied().unwrap_or(0) + 2 * w.seg_pairs;
+    assert!(a.data.len() >= (a.m - 1) * a.lda + last, "int16 gemm: A is shorter than {} rows at stride {}", a.m, a.lda);
+    assert!(a.rows_per_scale > 0 && a.scale.len() > (a.m - 1) / a.rows_per_scale, "int16 gemm: a scale per group of {} rows", a.rows_per_scale);
+    super::gemm::check_out(a.m, w.n, &mut out, ep);
+    grow(acc, MR * NR);
+    if isa != Isa::Portable && super::isa::avx2_available() {
+        // SAFETY: AVX2 runs here (checked); the buffers were checked above.
+        unsafe { super::avx2_int16::blocked(a, w, out, ep, &mut acc[..MR * NR]) };
+    } else {
+        blocked_portable(a, w, out, ep, &mut acc[..MR * NR]);
+    }
+}
+
+/// The portable product: `12 × 32` blocks of i32 sums, pair by pair in the
+/// order of the taps, dequantized as the AVX2 kernel does.
+fn blocked_portable(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &mut [f32]) {
+    let n = w.n;
+    let mut i0 = 0;
+    while i0 < a.m {
+        let rows = MR.min(a.m - i0);
+        let (mut j0, mut off) = (0, 0);
+        while j0 < n {
+            let width = panel_width(n - j0);
+            let panel = w.panel(off, width);
+            let mut block = [[0i32; NR]; MR];
+            let mut p = 0;
+            for &tap in a.taps {
+                for e in 0..w.seg_pairs {
+                    let brow = &panel[p * 2 * width..(p + 1) * 2 * width];
+                    for (r, row) in block.iter_mut().enumerate().take(rows) {
+                        let at = (i0 + r) * a.lda + tap + 2 * e;
+                        let (a0, a1) = (a.data[at] as i32, a.data[at + 1] as i32);
+                        for (x, b) in row[..width].iter_mut().zip(brow.chunks_exact(2)) {
+                            *x += a0 * b[0] as i32 + a1 * b[1] as i32;
+                        }
+                    }
+                    p += 1;
+                }
+            }
+            let sw = w.scales(j0, width);
+            for (r, row) in block.iter().enumerate().take(rows) {
+                let sa = a.row_scale(i0 + r);
+                for ((o, &x), &s) in acc[r * NR..r * NR + width].iter_mut().zip(&row[..width]).zip(sw) {
+                    *o = x as f32 * sa * s;
+                }
+            }
+            store_rows(i0, rows, width.min(n - j0), acc, NR, &mut out, j0, ep);
+            off += w.pairs * 2 * width;
+            j0 += width;
+        }
+        i0 += rows;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::Precision;
+    use super::super::gemm::{Act, GemmScratch, PackedWeights, gemm};
+    use super::super::math;
+    use super::*;
+
+    fn values(n: usize, seed: u32) -> Vec<f32> {
+        (0..n).map(|i| (((i as u32).wrapping_mul(2654435761).wrapping_add(seed.wrapping_mul(40503)) >> 8) % 2001) as f32 / 1000.0 - 1.0).collect()
+    }
+
+    /// The kernels to compare: portable, and AVX2 where it runs.
+    fn isas() -> Vec<Isa> {
+        [Isa::Portable, Isa::Avx2].into_iter().filter(|i| i.is_available()).collect()
+    }
+
+    /// `act(s + b)·scale`, accumulated or not, in f64.
+    fn epilogue(s: f64, j: usize, ep: &Epilogue, c0: f64) -> f64 {
+        let v = s + ep.bias.map_or(0.0, |b| b[j] as f64);
+        let v = match ep.act {
+            Act::Identity => v,
+            Act::Relu => v.max(0.0),
+            Act::Gelu => math::gelu(v as f32) as f64,
+        };
+        let v = v * ep.scale.map_or(1.0, |s| s[j] as f64);
+        if ep.accumulate { c0 + v } else { v }
+    }
+
+    /// The bound on `|C − C_f64|` from quantization (see the module docs):
+    /// with `a = â + δa`, `|δa| ≤ Δa/2` and `w = ŵ + δw`, `|δw| ≤ Δw/2`,
+    /// `|Σ a·w − Σ â·ŵ| ≤ Σ_k (|a_k|·Δw/2 + |w_k|·Δa/2 + Δa·Δw/4)` (1 % slack for
+    /// the f32 `v·(Q/max)` before rounding), times the activation's Lipschitz
+    /// constant (GELU: 1.13) and `|scale|`, plus the f32 rounding of the
+    /// dequantization and epilogue (≤ 1e-5·(1 + |C|)).
+    #[allow(clippy::too_many_arguments)]
+    fn bound(abs_a: f64, abs_w: f64, k: usize, da: f64, dw: f64, j: usize, ep: &Epilogue, want: f64) -> f64 {
+        let e = 1.01 * (abs_a * dw / 2.0 + abs_w * da / 2.0 + k as f64 * da * dw / 4.0);
+        let lip = if ep.act == Act::Gelu { 1.13 } else { 1.0 };
+        lip * ep.scale.map_or(1.0, |s| s[j].abs() as f64) * e + 1e-5 * (1.0 + want.abs())
+    }
+
+    /// Checks `c` against the f64 product of dense rows `a [m, k]` and `w [k, n]`.
+    #[allow(clippy::too_many_arguments)]
+    fn check_dense(what: &str, a: &[f32], m: usize, k: usize, w: &[f32], n: usize, ep: &Epilogue, c0: &[f32], c: &[f32]) {
+        let dw: Vec<f64> = (0..n).map(|j| (0..k).fold(0.0f64, |x, kk| x.max(w[kk * n + j].abs() as f64)) / QMAX_W as f64).collect();
+        for i in 0..m {
+            let row = &a[i * k..(i + 1) * k];
+            let da = row.iter().fold(0.0f64, |x, v| x.max(v.abs() as f64)) / QMAX_A as f64;
+            for j in 0..n {
+                let (mut s, mut abs_w) = (0.0f64, 0.0f64);
+                let abs_a: f64 = row.iter().map(|v| v.abs() as f64).sum();
+                for kk in 0..k {
+                    s += row[kk] as f64 * w[kk * n + j] as f64;
+                    abs_w += w[kk * n + j].abs() as f64;
+                }
+                let want = epilogue(s, j, ep, c0[i * n + j] as f64);
+                let tol = bound(abs_a, abs_w, k, da, dw[j], j, ep, want);
+                let got = c[i * n + j] as f64;
+                assert!((got - want).abs() <= tol, "{what} [{i},{j}]: {got} vs {want} (bound {tol})");
+            }
+        }
+    }
+
+    #[test]
+    fn the_int16_product_is_within_its_quantization_bound_of_a_double_precision_product() {
+        for isa in isas() {
+            for &(m, k, n) in &[(1, 1, 1), (5, 3, 17), (13, 41, 33), (26, 128, 96), (37, 70, 16), (64, 33, 65), (7, 588, 64)] {
+                let mut a = values(m * k, 1);
+                // Rows of very different magnitudes: each has its own scale.
+                for (i, v) in a.iter_mut().enumerate() {
+                    *v *= [1.0, 30.0, 0.01][(i / k) % 3];
+                }
+                let w = values(k * n, 2);
+                let (bias, scale, c0) = (values(n, 3), values(n, 4), values(m * n, 5));
+                let packed = PackedWeights::new(&w, k, n, isa, Precision::Int16);
+                for ep in [
+                    Epilogue::default(),
+                    Epilogue::bias_act(&bias, Act::Relu),
+                    Epilogue { bias: Some(&bias), act: Act::Gelu, scale: Some(&scale), accumulate: true },
+                ] {
+                    let mut c = c0.clone();
+                    gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &ep, &mut GemmScratch::default());
+                    check_dense(&format!("{isa:?} {m}x{k}x{n} {ep:?}"), &a, m, k, &w, n, &ep, &c0, &c);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn the_largest_sums_do_not_overflow() {
+        // Every integer at its largest magnitude: |acc| = K_MAX·Q_A·Q_W ≤ 2³¹ − 1.
+        let (m, k, n) = (3, K_MAX, 16);
+        let a: Vec<f32> = (0..m * k).map(|i| if i / k == 1 { -1.0 } else { 1.0 }).collect();
+        let w = vec![1.0f32; k * n];
+        for isa in isas() {
+            let packed = PackedWeights::new(&w, k, n, isa, Precision::Int16);
+            let mut c = vec![0.0; m * n];
+            gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &Epilogue::default(), &mut GemmScratch::default());
+            for (i, row) in c.chunks(n).enumerate() {
+                let want = if i == 1 { -(k as f32) } else { k as f32 };
+                assert!(row.iter().all(|&v| (v - want).abs() <= 1e-5 * k as f32), "{isa:?} row {i}: {row:?} vs {want}");
+            }
+        }
+        assert!(K_MAX as i64 * QMAX_A as i64 * QMAX_W as i64 <= i32::MAX as i64);
+        assert!((K_MAX as i64 + 1) * QMAX_A as i64 * QMAX_W as i64 > i32::MAX as i64);
+    }
+
+    #[test]
+    fn reductions_that_could_overflow_are_refused_when_packing() {
+        let n = 2;
+        let ok = PackedWeights::from_out_in(&vec![0.5; n * K_MAX], n, 1, K_MAX, Isa::Portable, Precision::Int16);
+        assert!(ok.is_ok());
+        // Three taps of (K_MAX + 2)/3 values: the whole reduction counts.
+        let seg = K_MAX.div_ceil(3) + 1;
+        let err = PackedWeights::from_out_in(&vec![0.5; n * 3 * seg], n, 3, seg, Isa::Portable, Precision::Int16).unwrap_err().to_string();
+        assert!(err.contains("int16") && err.contains(&format!("k = {}", 3 * seg)) && err.contains(&K_MAX.to_string()), "{err}");
+        // f32 and bf16 have no such limit.
+        assert!(PackedWeights::from_out_in(&vec![0.5; n * 3 * seg], n, 3, seg, Isa::Portable, Precision::Bf16).is_ok());
+        let panicked = std::panic::catch_unwind(|| QWeights::pack(&vec![0.5; (K_MAX + 1) * n], 1, K_MAX + 1, n));
+        assert!(panicked.is_err(), "packing past K_MAX panics (callers check first)");
+    }
+
+    /// Three 5 × 6 images of 9 channels, magnitudes ×1, ×40, ×0.02, as a 3 × 3
+    /// same-size conv: `(pad_map output, scales, taps, padded sizes)`.
+    fn conv_case(relu: bool) -> (Vec<f32>, Vec<i16>, Vec<f32>, Vec<usize>, (usize, usize, usize, usize, usize)) {
+        let (b, h, w, c) = (3usize, 5usize, 6usize, 9usize);
+        let (hp, wp) = (h + 2, w + 2);
+        let mut x = values(b * h * w * c, 21);
+        for (i, v) in x.iter_mut().enumerate() {
+            *v *= [1.0, 40.0, 0.02][i / (h * w * c)];
+        }
+        let mut q = vec![0i16; b * hp * wp * c + 3 * wp * c + 2];
+        let mut s = vec![0.0; b];
+        pad_map(Isa::Portable, &x, b, h, w, c, 1, relu, &mut q[..b * hp * wp * c], &mut s);
+        let taps: Vec<usize> = (0..3).map(|ky| ky * wp * c).collect();
+        (x, q, s, taps, (b, h, w, c, wp))
+    }
+
+    #[test]
+    fn conv_rows_use_their_images_scale_and_do_not_depend_on_the_batch() {
+        let (x, q, s, taps, (b, h, w, c, wp)) = conv_case(true);
+        let hp = h + 2;
+        let n = 20;
+        let wt = values(9 * c * n, 22);
+        let bias = values(n, 23);
+        let ep = Epilogue::bias_act(&bias, Act::Relu);
+        let seg = 3 * c; // odd (27): the last pair reads one value past the segment
+        for isa in isas() {
+            let packed = PackedWeights::segmented(&wt, 3, seg, n, isa, Precision::Int16);
+            let qw = packed.int16.as_ref().unwrap();
+            let mut stacked = vec![f32::NAN; b * h * w * n];
+            let rows = QRows { data: &q, lda: c, m: b * hp * wp, taps: &taps, scale: &s, rows_per_scale: hp * wp };
+            super::gemm(isa, rows, qw, 3, Out::Padded { c: &mut stacked, ldc: n, wp, w, hp, h }, &ep, &mut Vec::new());
+            for img in 0..b {
+                let mut alone = vec![f32::NAN; h * w * n];
+                let rows = QRows { data: &q[img * hp * wp * c..], lda: c, m: h * wp, taps: &taps, scale: &s[img..], rows_per_scale: hp * wp };
+                super::gemm(isa, rows, qw, 3, Out::Padded { c: &mut alone, ldc: n, wp, w, hp: h, h }, &ep, &mut Vec::new());
+                assert_eq!(alone, stacked[img * h * w * n..(img + 1) * h * w * n], "{isa:?}: image {img} alone differs from the stack");
+                // Against f64 on the unquantized (ReLU'd) image, bound as for dense rows.
+                let src = &x[img * h * w * c..(img + 1) * h * w * c];
+                let da = src.iter().fold(0.0f64, |m, &v| m.max(v.max(0.0) as f64)) / QMAX_A as f64;
+                for y in 0..h {
+                    for xx in 0..w {
+                        for j in 0..n {
+                            let (mut sum, mut abs_a, mut abs_w) = (0.0f64, 0.0f64, 0.0f64);
+                            for ky in 0..3 {
+                                for kx in 0..3 {
+                                    for ch in 0..c {
+                                        let (yy, xs) = (y + ky, xx + kx);
+                                        let v = if (1..=h).contains(&yy) && (1..=w).contains(&xs) { src[((yy - 1) * w + xs - 1) * c + ch].max(0.0) as f64 } else { 0.0 };
+                                        let wv = wt[((ky * 3 + kx) * c + ch) * n + j] as f64;
+                                        sum += v * wv;
+                                        abs_a += v.abs();
+                                        abs_w += wv.abs();
+                                    }
+                                }
+                            }
+                            let dw = (0..9 * c).fold(0.0f64, |m, kk| m.max(wt[kk * n + j].abs() as f64)) / QMAX_W as f64;
+                            let want = epilogue(sum, j, &ep, 0.0);
+                            let tol = bound(abs_a, abs_w, 9 * c, da, dw, j, &ep, want);
+                            let got = alone[(y * w + xx) * n + j] as f64;
+                            assert!((got - want).abs() <= tol, "{isa:?} image {img} ({y},{xx},{j}): {got} vs {want} (bound {tol})");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn avx2_and_portable_give_the_same_bits() {
+        if !Isa::Avx2.is_available() {
+            return;
+        }
+        for &(m, k, n) in &[(1, 3, 1), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64)] {
+            let a = values(m * k, 31);
+            let w = values(k * n, 32);
+            let (bias, scale, c0) = (values(n, 33), values(n, 34), values(m * n, 35));
+            let ep = Epilogue { bias: Some(&bias), act: Act::Gelu, scale: Some(&scale), accumulate: true };
+            let run = |isa: Isa| {
+                let packed = PackedWeights::new(&w, k, n, isa, Precision::Int16);
+                let mut c = c0.clone();
+                gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &ep, &mut GemmScratch::default());
+                c
+            };
+            let (p, v) = (run(Isa::Portable), run(Isa::Avx2));
+            assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "{m}x{k}x{n}: AVX2 and portable int16 differ");
+        }
+        let (_, q, s, taps, (b, h, w, c, wp)) = conv_case(false);
+        let n = 40;
+        let wt = values(9 * c * n, 36);
+        let run = |isa: Isa| {
+            let packed = PackedWeights::segmented(&wt, 3, 3 * c, n, isa, Precision::Int16);
+            let mut out = vec![0.0; b * h * w * n];
+            let rows = QRows { data: &q, lda: c, m: b * (h + 2) * wp, taps: &taps, scale: &s, rows_per_scale: (h + 2) * wp };
+            super::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w, hp: h + 2, h }, &Epilogue::default(), &mut Vec::new());
+            out
+        };
+        let (p, v) = (run(Isa::Portable), run(Isa::Avx2));
+        assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "conv: AVX2 and portable int16 differ");
+    }
+
+    #[test]
+    fn quantized_values_round_to_the_nearest_step_within_the_range() {
+        let x = [0.0f32, 1.0, -1.0, 0.5, 1e-4, -0.2501];
+        let (s, inv) = scale_of(1.0, QMAX_A);
+        assert_eq!(s, 1.0 / QMAX_A as f32);
+        let q: Vec<i16> = x.iter().map(|&v| quantize(v, inv, QMAX_A)).collect();
+        assert_eq!(q, [0, QMAX_A as i16, -QMAX_A as i16, 1024, 0, -512]);
+        assert_eq!(scale_of(0.0, QMAX_A), (0.0, 0.0));
+        assert_eq!(scale_of(f32::INFINITY, QMAX_A), (0.0, 0.0));
+        assert_eq!(quantize(f32::NAN, 1.0, QMAX_A), 0);
+        assert_eq!(quantize(1e9, 1.0, QMAX_W), QMAX_W as i16);
+    }
+}
