@@ -76,10 +76,53 @@ fn scale_of(max: f32, q: i32) -> (f32, f32) {
     if max > 0.0 && max.is_finite() { (max / q as f32, q as f32 / max) } else { (0.0, 0.0) }
 }
 
-/// `round_half_even(v·inv)` clamped to `[−q, q]` (NaN → 0).
+/// `round_half_even(v·inv)` clamped to `[−q, q]` (NaN → 0), for `q < 2²²`.
+///
+/// The rounding is the 1.5·2²³ trick (adding it leaves the integer in the
+/// low mantissa bits, rounded to nearest even by the f32 addition itself),
+/// so there is no float → int conversion and the loops over it vectorise.
 #[inline(always)]
 fn quantize(v: f32, inv: f32, q: i32) -> i16 {
-    (v * inv).round_ties_even().clamp(-q as f32, q as f32) as i16
+    const MAGIC: f32 = 12_582_912.0; // 1.5·2²³
+    let x = v * inv;
+    let x = if x.is_nan() { 0.0 } else { x.clamp(-q as f32, q as f32) };
+    ((x + MAGIC).to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32) as i16
+}
+
+/// `max |v|` over `v` (NaN ignored), in eight independent lanes so the loop vectorises.
+#[inline(always)]
+fn max_abs(v: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (m, &x) in lanes.iter_mut().zip(c) {
+            let a = x.abs();
+            *m = if a > *m { a } else { *m };
+        }
+    }
+    for &x in rest {
+        let a = x.abs();
+        lanes[0] = if a > lanes[0] { a } else { lanes[0] };
+    }
+    lanes.iter().fold(0.0f32, |m, &x| if x > m { x } else { m })
+}
+
+/// `max(max v, 0)` over `v` (NaN ignored): the largest value after a ReLU.
+#[inline(always)]
+fn max_relu(v: &[f32]) -> f32 {
+    let mut lanes = [0.0f32; 8];
+    let chunks = v.chunks_exact(8);
+    let rest = chunks.remainder();
+    for c in chunks {
+        for (m, &x) in lanes.iter_mut().zip(c) {
+            *m = if x > *m { x } else { *m };
+        }
+    }
+    for &x in rest {
+        lanes[0] = if x > lanes[0] { x } else { lanes[0] };
+    }
+    lanes.iter().fold(0.0f32, |m, &x| if x > m { x } else { m })
 }
 
 /// Column-quantized weights (see the module docs).
@@ -211,8 +254,7 @@ multiversion! {
         let kp = k.next_multiple_of(2);
         for i in 0..m {
             let row = &a[i * lda..i * lda + k];
-            let max = row.iter().fold(0.0f32, |mx, v| mx.max(v.abs()));
-            let (s, inv) = scale_of(max, QMAX_A);
+            let (s, inv) = scale_of(max_abs(row), QMAX_A);
             scale[i] = s;
             let dst = &mut out[i * kp..(i + 1) * kp];
             for (o, &v) in dst.iter_mut().zip(row) {
@@ -245,12 +287,7 @@ multiversion! {
         let (hp, wp) = (h + 2 * p, w + 2 * p);
         for img in 0..b {
             let src = &x[img * h * w * c..(img + 1) * h * w * c];
-            let max = if relu {
-                src.iter().fold(0.0f32, |mx, &v| mx.max(v))
-            } else {
-                src.iter().fold(0.0f32, |mx, v| mx.max(v.abs()))
-            };
-            let (s, inv) = scale_of(max, QMAX_A);
+            let (s, inv) = scale_of(if relu { max_relu(src) } else { max_abs(src) }, QMAX_A);
             scale[img] = s;
             let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
             dst[..p * wp * c].fill(0);
@@ -259,8 +296,15 @@ multiversion! {
                 let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
                 row[..p * c].fill(0);
                 row[(p + w) * c..].fill(0);
-                for (o, &v) in row[p * c..(p + w) * c].iter_mut().zip(&src[y * w * c..(y + 1) * w * c]) {
-                    *o = quantize(if relu { v.max(0.0) } else { v }, inv, QMAX_A);
+                let (dst, from) = (&mut row[p * c..(p + w) * c], &src[y * w * c..(y + 1) * w * c]);
+                if relu {
+                    for (o, &v) in dst.iter_mut().zip(from) {
+                        *o = quantize(v.max(0.0), inv, QMAX_A);
+                    }
+                } else {
+                    for (o, &v) in dst.iter_mut().zip(from) {
+                        *o = quantize(v, inv, QMAX_A);
+                    }
                 }
             }
         }
@@ -566,5 +610,58 @@ mod tests {
         assert_eq!(scale_of(f32::INFINITY, QMAX_A), (0.0, 0.0));
         assert_eq!(quantize(f32::NAN, 1.0, QMAX_A), 0);
         assert_eq!(quantize(1e9, 1.0, QMAX_W), QMAX_W as i16);
+    }
+}
+
+#[cfg(test)]
+mod timing {
+    use super::super::Precision;
+    use super::super::gemm::{Act, GemmScratch, PackedWeights, gemm};
+    use super::*;
+    use std::time::Instant;
+
+    /// Not a test: `cargo test --profile bench -p colonav --lib int16_kernel_timing -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn int16_kernel_timing() {
+        for &(h, w, c, n) in &[(56usize, 56usize, 16usize, 16usize), (40, 40, 32, 32), (40, 40, 32, 16), (20, 20, 32, 32)] {
+            let (hp, wp) = (h + 2, w + 2);
+            let x: Vec<f32> = (0..h * w * c).map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0).collect();
+            let mut pf = vec![0.0f32; hp * wp * c + 4 * wp * c];
+            for y in 0..h {
+                pf[((y + 1) * wp + 1) * c..][..w * c].copy_from_slice(&x[y * w * c..(y + 1) * w * c]);
+            }
+            let taps: Vec<usize> = (0..3).map(|ky| ky * wp * c).collect();
+            let wt: Vec<f32> = (0..9 * c * n).map(|i| ((i * 104729) % 2001) as f32 / 1000.0 - 1.0).collect();
+            let bias = vec![0.1f32; n];
+            let ep = Epilogue::bias_act(&bias, Act::Relu);
+            let mut y = vec![0.0f32; h * w * n];
+            let reps = 200;
+            let macs = (h * wp * 9 * c * n * reps) as f64;
+            let pw = PackedWeights::segmented(&wt, 3, 3 * c, n, Isa::Avx2, Precision::F32);
+            let mut s = GemmScratch::default();
+            let t = Instant::now();
+            for _ in 0..reps {
+                gemm(Isa::Avx2, Rows { data: &pf, lda: c, m: h * wp, taps: &taps }, &pw, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut s);
+            }
+            let tf = t.elapsed().as_secs_f64();
+            let pq = PackedWeights::segmented(&wt, 3, 3 * c, n, Isa::Avx2, Precision::Int16);
+            let mut q = vec![0i16; pf.len()];
+            let mut sc = vec![0.0f32; 1];
+            pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
+            let mut acc = Vec::new();
+            let t = Instant::now();
+            for _ in 0..reps {
+                let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
+                super::gemm(Isa::Avx2, rows, pq.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+            }
+            let ti = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            for _ in 0..reps {
+                pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
+            }
+            let tp = t.elapsed().as_secs_f64();
+            println!("{h}x{w} c{c}→{n}: f32 {:.1} GMAC/s, int16 {:.1} GMAC/s ({:.2}×), pad+quantize {:.1} % of the int16 product", macs / tf / 1e9, macs / ti / 1e9, tf / ti, 100.0 * tp / ti);
+        }
     }
 }
