@@ -620,7 +620,10 @@ mod timing {
     use super::*;
     use std::time::Instant;
 
-    /// Not a test: `cargo test --profile bench -p colonav --lib int16_kernel_timing -- --ignored --nocapture`.
+    /// Not a test: single-thread GMAC/s of the f32 and int16 AVX2 products on
+    /// the decoder's 3 × 3 convolution shapes (ReLU epilogue), alternated five
+    /// times, fastest of each kept:
+    /// `cargo test --profile bench -p colonav --lib int16_kernel_timing -- --ignored --nocapture`.
     #[test]
     #[ignore]
     fn int16_kernel_timing() {
@@ -640,28 +643,31 @@ mod timing {
             let macs = (h * wp * 9 * c * n * reps) as f64;
             let pw = PackedWeights::segmented(&wt, 3, 3 * c, n, Isa::Avx2, Precision::F32);
             let mut s = GemmScratch::default();
-            let t = Instant::now();
-            for _ in 0..reps {
-                gemm(Isa::Avx2, Rows { data: &pf, lda: c, m: h * wp, taps: &taps }, &pw, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut s);
-            }
-            let tf = t.elapsed().as_secs_f64();
             let pq = PackedWeights::segmented(&wt, 3, 3 * c, n, Isa::Avx2, Precision::Int16);
             let mut q = vec![0i16; pf.len()];
             let mut sc = vec![0.0f32; 1];
             pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
             let mut acc = Vec::new();
-            let t = Instant::now();
-            for _ in 0..reps {
-                let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
-                super::gemm(Isa::Avx2, rows, pq.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+            let (mut tf, mut ti, mut tp) = (f64::MAX, f64::MAX, f64::MAX);
+            for _ in 0..5 {
+                let t = Instant::now();
+                for _ in 0..reps {
+                    gemm(Isa::Avx2, Rows { data: &pf, lda: c, m: h * wp, taps: &taps }, &pw, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut s);
+                }
+                tf = tf.min(t.elapsed().as_secs_f64());
+                let t = Instant::now();
+                for _ in 0..reps {
+                    let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
+                    super::gemm(Isa::Avx2, rows, pq.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+                }
+                ti = ti.min(t.elapsed().as_secs_f64());
+                let t = Instant::now();
+                for _ in 0..reps {
+                    pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
+                }
+                tp = tp.min(t.elapsed().as_secs_f64());
             }
-            let ti = t.elapsed().as_secs_f64();
-            let t = Instant::now();
-            for _ in 0..reps {
-                pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
-            }
-            let tp = t.elapsed().as_secs_f64();
-            println!("{h}x{w} c{c}→{n}: f32 {:.1} GMAC/s, int16 {:.1} GMAC/s ({:.2}×), pad+quantize {:.1} % of the int16 product", macs / tf / 1e9, macs / ti / 1e9, tf / ti, 100.0 * tp / ti);
+            println!("{h}x{w} c{c}→{n}: f32 {:.1}, int16 {:.1} GMAC/s ({:.2}×; min of 5 alternations, 1 thread); pad + quantize {:.1} % of the int16 product", macs / tf / 1e9, macs / ti / 1e9, tf / ti, 100.0 * tp / ti);
         }
     }
 }
