@@ -233,7 +233,7 @@ fn the_inference_actor_can_take_depth_from_a_network() {
     let weights = d.join("tiny-depth.safetensors");
     fs::write(&weights, colonav::depth::weights::encode_model(&model, Default::default(), Default::default())).unwrap();
     let cfg = d.join("net.toml");
-    for precision in ["f32", "bf16"] {
+    for precision in ["f32", "bf16", "int16"] {
         fs::write(
             &cfg,
             format!("{TINY}[nav]\ndepth_source = \"model\"\ndepth_weights = \"{}\"\ndepth_precision = \"{precision}\"\n", weights.display()),

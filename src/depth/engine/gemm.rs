@@ -314,11 +314,13 @@ impl GemmScratch {
     }
 }
 
-/// `C = ε(A·W)` with the kernels of `isa` (see the module docs).
+/// `C = ε(A·W)` with the kernels of `isa` (see the module docs);
+/// [`Precision::Int16`] weights quantize `A` per row first.
 ///
 /// # Panics
-/// If a buffer is too short, the taps do not match the weights' segments, or
-/// `isa` does not run here.
+/// If a buffer is too short, the taps do not match the weights' segments,
+/// `isa` does not run here, or the weights are [`Precision::Int16`] and the
+/// rows segmented (those come quantized per image: [`int16::gemm`]).
 pub fn gemm(isa: Isa, a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue, s: &mut GemmScratch) {
     check(&a, w, &mut out, ep);
     if a.m == 0 {
