@@ -499,9 +499,12 @@ mod tests {
         assert!(panicked.is_err(), "packing past K_MAX panics (callers check first)");
     }
 
+    /// `(x, integers, scales, taps, (b, h, w, c, wp))` of [`conv_case`].
+    type ConvCase = (Vec<f32>, Vec<i16>, Vec<f32>, Vec<usize>, (usize, usize, usize, usize, usize));
+
     /// Three 5 × 6 images of 9 channels, magnitudes ×1, ×40, ×0.02, as a 3 × 3
     /// same-size conv: `(pad_map output, scales, taps, padded sizes)`.
-    fn conv_case(relu: bool) -> (Vec<f32>, Vec<i16>, Vec<f32>, Vec<usize>, (usize, usize, usize, usize, usize)) {
+    fn conv_case(relu: bool) -> ConvCase {
         let (b, h, w, c) = (3usize, 5usize, 6usize, 9usize);
         let (hp, wp) = (h + 2, w + 2);
         let mut x = values(b * h * w * c, 21);
