@@ -10,29 +10,42 @@
 //!
 //! # Crash safety
 //!
-//! A `kill -9` (or any crash of the process) at any moment leaves a file
-//! that holds every message up to the last completed chunk:
+//! A `kill -9` (or any crash of the process) leaves a file that holds every
+//! message up to the last completed chunk and that the reference readers
+//! (Python `mcap`'s `make_reader(..).iter_messages()`, the crate's
+//! `MessageStream`) open as it is:
 //!
-//! 1. A chunk is built in memory and reaches the file only when it is
-//!    complete, in one positioned write together with its message indexes
-//!    and a *provisional end* (`DataEnd` + a `Footer` without summary +
-//!    magic, [`PROVISIONAL_END`]). Between two chunks the file is therefore
-//!    a valid MCAP file without a summary section; readers then read it
-//!    linearly (Python `mcap`'s `make_reader(..).iter_messages()` does so by
-//!    itself). The next chunk overwrites the provisional end. Chunk writes
-//!    are not fsynced (only the finished file is): after a power cut the
-//!    operating system may have kept the last chunks back, and the file may
-//!    need [`recover`].
+//! 1. Between two chunks the file ends in a *provisional end* (`DataEnd` + a
+//!    `Footer` without summary + magic, [`PROVISIONAL_END`]): a valid MCAP
+//!    file without a summary section, which readers read linearly up to its
+//!    first footer. A chunk is built in memory and reaches the file only
+//!    when it is complete, with its message indexes and a new provisional
+//!    end, over the old provisional end at offset `C`. Linux may cut a
+//!    positioned write short when the process is killed inside it (the
+//!    kernel checks for a fatal signal before each page), so the bytes `B`
+//!    go down in an order that keeps every prefix of every write readable
+//!    ([`ChunkCommitFile::write_over_provisional_end`]): (a) a provisional
+//!    end where the file will end (the file grows by a hole); (b) `B` but
+//!    its first 50 and last 37 bytes, into the hole — the old provisional
+//!    end still stops readers before it; (c) `B`'s first 50 bytes over the
+//!    old provisional end: readers now read the new chunk, up to the
+//!    provisional footer of (a); (d) when the file is being finished, the
+//!    real footer (37 bytes). The only writes a kill could tear are the
+//!    ≤ 50-byte ones of (a), (c), (d), and only when one straddles a page
+//!    boundary and the kill lands between its two page copies. Chunk
+//!    writes are not fsynced (only the finished file is): after a power cut
+//!    the operating system may have kept the last chunks back, and the file
+//!    may need [`recover`].
 //! 2. A chunk is closed once its oldest message is [`CHUNK_MAX_AGE`] old
 //!    (the logger calls [`McapLog::tick`] at least every 200 ms) or it holds
 //!    [`CHUNK_MAX_BYTES`], so a crash loses at most about a second of log.
 //! 3. A clean stop ([`McapLog::finish`], also on drop) writes the summary
-//!    and index. [`recover`] (run by `--resume` and `colonav log-recover`)
-//!    rewrites an unfinished file — provisional, or torn by a crash inside
-//!    the one write of step 1 — into a complete indexed one, keeping every
-//!    message that still decodes; when it had to stop early, the original
-//!    is kept beside it as `<name>.torn`. A file that a running colonav
-//!    still writes (it holds an exclusive `flock`) is refused.
+//!    and index the same way. [`recover`] (run by `--resume` and
+//!    `colonav log-recover`) rewrites an unfinished file — provisional, or
+//!    torn (a power cut, a file cut by hand) — into a complete indexed one,
+//!    keeping every message that still decodes; when it had to stop early,
+//!    the original is kept beside it as `<name>.torn`. A file that a running
+//!    colonav still writes (it holds an exclusive `flock`) is refused.
 //! 4. When a write fails (disk full, `RLIMIT_FSIZE`), the file is cut back
 //!    to its last good state and every later write fails at once: the
 //!    caller drops log data, the file stays readable.
@@ -180,12 +193,12 @@ pub fn raw_image(ns: u64, frame_id: &str, width: u32, height: u32, encoding: &st
 }
 
 /// The file under an [`mcap::Writer`]: collects the writer's bytes and puts
-/// them on disk only when the writer flushes (a chunk is complete), in one
-/// positioned write followed by [`PROVISIONAL_END`] — or, once `closing` is
-/// set (the writer is finishing the file), without it.
+/// them on disk only when the writer flushes (a chunk is complete), followed
+/// by [`PROVISIONAL_END`] — or, once `closing` is set (the writer is
+/// finishing the file), without it; in the order of the module docs.
 struct ChunkCommitFile {
     file: File,
-    /// Bytes of the writer's stream that are on disk.
+    /// Bytes of the writer's stream that are on disk (the provisional end starts here).
     committed: u64,
     /// Bytes of the writer's stream not yet on disk.
     pending: Vec<u8>,
@@ -199,19 +212,70 @@ struct ChunkCommitFile {
     pending_len: Arc<AtomicU64>,
 }
 
+/// What the test hook [`CRASH_AT`] returns instead of finishing a commit.
+#[cfg(test)]
+const SIMULATED_CRASH: &str = "simulated crash";
+
+#[cfg(test)]
+thread_local! {
+    /// Tests: `Some((k, m))` stops this thread's next split commit inside
+    /// its write `k` (from 0) after that write's first `m` bytes, and the
+    /// sink takes no more: the file a kill at that point leaves.
+    static CRASH_AT: std::cell::Cell<Option<(usize, usize)>> = const { std::cell::Cell::new(None) };
+}
+
 impl ChunkCommitFile {
     fn broken_error() -> io::Error {
         io::Error::other("an earlier write failed; the log file is closed")
     }
 
-    /// Writes the pending bytes at `offset`, as far as `size_limit` allows.
-    fn write_at(&self, offset: u64) -> io::Result<()> {
+    /// Writes `bytes` at `offset`, as far as `size_limit` allows.
+    fn write_at(&self, bytes: &[u8], offset: u64) -> io::Result<()> {
         let room = self.size_limit.saturating_sub(offset) as usize;
-        if room < self.pending.len() {
-            self.file.write_all_at(&self.pending[..room], offset)?;
+        if room < bytes.len() {
+            self.file.write_all_at(&bytes[..room], offset)?;
             return Err(io::Error::from_raw_os_error(27)); // EFBIG, as RLIMIT_FSIZE gives
         }
-        self.file.write_all_at(&self.pending, offset)
+        self.file.write_all_at(bytes, offset)
+    }
+
+    /// Writes `b` (the pending bytes, ending in a provisional end or, when
+    /// closing, the real footer) over the provisional end at `committed`,
+    /// in the order (a)–(d) of the module docs: after every write, and
+    /// after every page of each, the file is a valid MCAP file ending in a
+    /// footer whose readers stop before anything not yet written.
+    fn write_over_provisional_end(&self, b: &[u8]) -> io::Result<()> {
+        const PE: usize = PROVISIONAL_END.len();
+        const FOOTER: usize = FOOTER_AND_MAGIC;
+        let c = self.committed;
+        let n = b.len();
+        // The file's first bytes (there is no provisional end to keep yet),
+        // or a write too short to split (≤ 100 bytes: an empty flush).
+        if c == 0 || n < 2 * PE {
+            return self.write_at(b, c);
+        }
+        let mut writes = 0;
+        let mut step = |bytes: &[u8], offset: u64| -> io::Result<()> {
+            #[cfg(test)]
+            if let Some((_, m)) = CRASH_AT.get().filter(|&(k, _)| k == writes) {
+                CRASH_AT.set(None);
+                self.write_at(&bytes[..m.min(bytes.len())], offset)?;
+                return Err(io::Error::other(SIMULATED_CRASH));
+            }
+            writes += 1;
+            self.write_at(bytes, offset)
+        };
+        // (a) A provisional end where the file will end.
+        step(&PROVISIONAL_END, c + (n - PE) as u64)?;
+        // (b) All but the head and the footer, into the hole.
+        step(&b[PE..n - FOOTER], c + PE as u64)?;
+        // (c) The head, over the old provisional end.
+        step(&b[..PE], c)?;
+        // (d) The real footer, unless (a)'s is already it.
+        if b[n - FOOTER..] != PROVISIONAL_END[PE - FOOTER..] {
+            step(&b[n - FOOTER..], c + (n - FOOTER) as u64)?;
+        }
+        Ok(())
     }
 
     /// Puts the pending bytes on disk (see the type's docs).
@@ -224,7 +288,7 @@ impl ChunkCommitFile {
         if !closing {
             self.pending.extend_from_slice(&PROVISIONAL_END);
         }
-        let mut result = self.write_at(self.committed);
+        let mut result = self.write_over_provisional_end(&self.pending);
         if result.is_ok() && closing {
             result = self.file.set_len(self.committed + data_len).and_then(|()| self.file.sync_data());
         }
@@ -234,6 +298,11 @@ impl ChunkCommitFile {
                 self.pending.clear();
                 self.pending_len.store(0, Ordering::Relaxed);
                 Ok(())
+            }
+            #[cfg(test)]
+            Err(e) if e.to_string() == SIMULATED_CRASH => {
+                self.broken = true;
+                Err(e)
             }
             Err(e) => {
                 // Back to the last good state: what was on disk before this write.
@@ -416,7 +485,7 @@ impl McapLog {
         self.finish_file()
     }
 
-    /// The open chunk, the summary section, the footer: one write, no provisional end.
+    /// The open chunk, the summary section, the footer: one commit, no provisional end.
     fn finish_file(&mut self) -> anyhow::Result<()> {
         let Some(mut writer) = self.writer.take() else { return Ok(()) };
         let what = || format!("{}: cannot finish the MCAP file", self.path.display());
@@ -714,8 +783,8 @@ mod tests {
         }
         log.abandon();
         let full = std::fs::read(&path).unwrap();
-        // Cut inside the last chunk's write, then garble the cut: what a crash
-        // inside that one write could leave.
+        // Cut inside the last chunk, then garble the cut: what a power cut
+        // (unsynced pages lost) or a file cut by hand could leave.
         for cut in [boundaries[3] + 7, boundaries[3] + 200, boundaries[4] - 5] {
             let mut torn = full[..cut as usize].to_vec();
             torn.extend_from_slice(&[0xAB; 40]);
@@ -728,6 +797,90 @@ mod tests {
             assert!(is_complete(&path).unwrap());
             assert!(read_all(&path).unwrap()["/metrics/episode"] >= 80);
         }
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    /// Messages of `bytes` as Python `mcap`'s `make_reader(f).iter_messages()`
+    /// reads them: the footer at the file's end; with a summary, the chunks
+    /// it indexes; without, a linear read from the start up to the first
+    /// footer and its magic (bytes after it are not read).
+    fn read_like_the_reference_reader(bytes: &[u8]) -> Result<u64, String> {
+        let tail = bytes.get(bytes.len().saturating_sub(FOOTER_AND_MAGIC)..).unwrap_or_default();
+        if tail.len() < FOOTER_AND_MAGIC || tail[0] != OP_FOOTER || tail[1..9] != 20u64.to_le_bytes() || tail[29..] != MAGIC {
+            return Err(format!("no footer at the end: {:?}", &tail[..tail.len().min(9)]));
+        }
+        let summary_start = u64::from_le_bytes(tail[9..17].try_into().unwrap());
+        let mut n = 0;
+        if summary_start == 0 {
+            for m in mcap::MessageStream::new(bytes).map_err(|e| e.to_string())? {
+                m.map_err(|e| e.to_string())?;
+                n += 1;
+            }
+        } else {
+            let summary = mcap::Summary::read(bytes).map_err(|e| e.to_string())?.ok_or("no summary")?;
+            for index in &summary.chunk_indexes {
+                for m in summary.stream_chunk(bytes, index).map_err(|e| e.to_string())? {
+                    m.map_err(|e| e.to_string())?;
+                    n += 1;
+                }
+            }
+        }
+        Ok(n)
+    }
+
+    /// Kills a log (simulated) inside every write of a chunk's commit and of
+    /// the finishing commit, after 0, 1, … bytes of the write (page
+    /// boundaries and odd offsets of the long write (b); the short writes
+    /// whole or not at all): every file left is read by the reference reader
+    /// with exactly the messages of the commits that had completed, and
+    /// `recover` keeps the same messages.
+    #[test]
+    fn a_kill_inside_any_commit_leaves_a_file_the_reference_reader_opens() {
+        let d = scratch("kill-order");
+        let path = d.join("run.mcap");
+        let per_chunk = 60u64; // ≈ 12 KB compressed: the write (b) spans several pages
+        // Hex noise: zstd cannot shrink it below half.
+        let noisy = |i: u64| {
+            let pad: String = (0..50u64).map(|k| format!("{:08x}", (i * 50 + k).wrapping_mul(0x9E37_79B9_7F4A_7C15) >> 32)).collect();
+            json!({"timestamp": stamp(i), "i": i, "pad": pad})
+        };
+        let mut cases = 0;
+        for finishing in [false, true] {
+            for write in 0..4usize {
+                let prefixes: Vec<usize> = if write == 1 { (0..6).flat_map(|p| [p * 4096, p * 4096 + 1001]).collect() } else { vec![0, 50] };
+                for m in prefixes {
+                    if !finishing && write == 3 {
+                        continue; // a chunk's commit has no write (d)
+                    }
+                    let _ = std::fs::remove_file(&path);
+                    let mut log = McapLog::create(&path).unwrap();
+                    for i in 0..per_chunk {
+                        log.write("/metrics/update", i, &noisy(i)).unwrap();
+                    }
+                    log.flush().unwrap();
+                    for i in 0..per_chunk {
+                        log.write("/metrics/episode", per_chunk + i, &noisy(per_chunk + i)).unwrap();
+                    }
+                    CRASH_AT.set(Some((write, m)));
+                    let r = if finishing { log.finish_file() } else { log.flush() };
+                    CRASH_AT.set(None);
+                    let whole = r.is_ok();
+                    log.abandon();
+                    let case = format!("finishing {finishing}, write {write}, first {m} bytes");
+                    // The commit counts as done once its switch (c) is whole.
+                    let expected = if write > 2 || (write == 2 && m >= PROVISIONAL_END.len()) || whole { 2 * per_chunk } else { per_chunk };
+                    let bytes = std::fs::read(&path).unwrap();
+                    assert_eq!(read_like_the_reference_reader(&bytes), Ok(expected), "{case}");
+                    let kept = recover(&path).unwrap().map_or(expected, |r| {
+                        assert_eq!(r.stopped_at, None, "{case}");
+                        r.messages
+                    });
+                    assert_eq!(kept, expected, "{case}");
+                    cases += 1;
+                }
+            }
+        }
+        assert_eq!(cases, 2 * 12 + 2 * 2 * 2 + 2);
         let _ = std::fs::remove_dir_all(&d);
     }
 
