@@ -104,6 +104,9 @@ pub struct LearnerOutcome {
     pub counters: Counters,
     /// The last checkpoint written.
     pub last_checkpoint: Option<std::path::PathBuf>,
+    /// The update of the run's newest checkpoint: the last one written here,
+    /// else the one the run started from (none for a fresh start).
+    pub checkpoint_updates: Option<u64>,
     /// Recent episodes at the end.
     pub window: EpisodeWindow,
     /// Whether the run was interrupted (drained) before its last update.
@@ -144,6 +147,7 @@ pub fn run(
     let mut want_checkpoint = false;
     let mut best = f64::NEG_INFINITY;
     let mut last_checkpoint = None;
+    let mut checkpoint_updates = (plan.start_updates > 0).then_some(plan.start_updates);
     let started = Instant::now();
     // Steady-state throughput is measured from the end of the first update on,
     // so actor start-up (process launch, colon meshes) does not count.
@@ -164,7 +168,14 @@ pub fn run(
                 // The supervisor's Stop (a second Ctrl-C, a rollback after a
                 // host loss): end now; the last checkpoint written stays.
                 Some(Control::Stop) => {
-                    return Ok(LearnerOutcome { updates: learner.updates(), counters, last_checkpoint, window: recent.window(), interrupted: true });
+                    return Ok(LearnerOutcome {
+                        updates: learner.updates(),
+                        counters,
+                        last_checkpoint,
+                        checkpoint_updates,
+                        window: recent.window(),
+                        interrupted: true,
+                    });
                 }
                 None => {}
             }
@@ -312,6 +323,7 @@ pub fn run(
                 best = w.mean_return;
             }
             last_checkpoint = Some(ckpts.save(&ckpt, is_best)?);
+            checkpoint_updates = Some(updates);
             want_checkpoint = false;
             let msg = serde_json::json!({"kind": "checkpoint", "updates": updates, "path": last_checkpoint});
             stats_pub.send_bytes(msg.to_string().as_bytes())?;
@@ -322,6 +334,7 @@ pub fn run(
                 updates,
                 counters,
                 last_checkpoint,
+                checkpoint_updates,
                 window: recent.window(),
                 interrupted: !last,
             });

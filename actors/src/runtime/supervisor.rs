@@ -20,6 +20,7 @@ use colonav::ppo::PpoLearner;
 
 use super::RunPlan;
 use super::cluster::gateway::{ClusterLink, Gateway};
+use super::cluster::join::RunEnd;
 use super::env_actor::{self, EnvActorSpec, EnvSnapshot, FaultMode};
 use super::learner::{self, LearnerOutcome, LearnerProgress};
 use super::logger::{self, LoggerSummary};
@@ -448,6 +449,16 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     let inference_result = inference_handle.join();
     let logger_result = logger_handle.join();
     let video_result = video_handle.map(JoinHandle::join);
+    let outcome = out_rx.try_recv().ok();
+    if let Some(gw) = gateway.as_ref().filter(|_| host_lost.is_none()) {
+        // The hosts of a finished run exit; after any other end they wait for a resume.
+        let end = match (&result, &learner_result, &outcome) {
+            (Ok(()), Ok(Ok(())), Some(o)) if !o.interrupted => RunEnd::Finished { updates: o.updates },
+            (Ok(()), Ok(Ok(())), Some(o)) => RunEnd::Stopped { updates: o.updates, checkpoint: o.checkpoint_updates },
+            _ => RunEnd::Failed,
+        };
+        gw.announce_end(end);
+    }
     let gateway_result = gateway.map(Gateway::stop);
     // An env actor thread still building its envs subscribes to Control
     // later and would miss one Stop: repeat it until every thread ended.
@@ -485,7 +496,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
     if let Some(l) = own_link {
         l.close();
     }
-    let outcome = out_rx.try_recv().context("the learner ended without a result")?;
+    let outcome = outcome.context("the learner ended without a result")?;
     let log = log_rx.try_recv().unwrap_or_default();
     Ok(RunSummary { outcome, log, restarts, wall_s: started.elapsed().as_secs_f64(), host_lost })
 }

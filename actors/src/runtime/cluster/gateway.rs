@@ -24,7 +24,7 @@ use anyhow::{Context, bail};
 
 use super::admit::{self, FragmentRules};
 use super::auth::{self, Auth};
-use super::join::{self, Beat, Hello, JoinReply, RunIdentity, Welcome};
+use super::join::{self, Beat, Hello, JoinReply, RunEnd, RunIdentity, Welcome};
 use super::pipe::{self, PipeCounters};
 use super::{JOIN_PREFIX, TO_HOSTS, TO_LEARNER, epoch_prefix, run_prefix};
 use crate::runtime::RunPlan;
@@ -107,6 +107,11 @@ pub struct GatewayStatus {
     pub dropping_all: AtomicBool,
     /// Session attempts Zenoh refused for wrong or missing credentials (printed).
     pub refused_reported: std::sync::atomic::AtomicU64,
+    /// How the learner's process ends, once known ([`Gateway::announce_end`]):
+    /// every beat from then on carries it.
+    pub end: Mutex<Option<RunEnd>>,
+    /// Beats sent that carried [`GatewayStatus::end`].
+    pub end_beats: std::sync::atomic::AtomicU64,
 }
 
 impl GatewayStatus {
@@ -174,6 +179,8 @@ impl Gateway {
             free: Mutex::new((0..n).map(|k| k >= local_actors).collect()),
             dropping_all: AtomicBool::new(false),
             refused_reported: Default::default(),
+            end: Mutex::new(None),
+            end_beats: Default::default(),
         });
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = mpsc::channel::<&'static str>();
@@ -314,6 +321,18 @@ impl Gateway {
         }
     }
 
+    /// Tells the hosts how the learner's process ends (the run finished:
+    /// they exit; stopped or failed: they wait for a resume): the join
+    /// thread beats at once with it and keeps beating it until stopped.
+    /// Returns after two such beats went out (or 3 s).
+    pub fn announce_end(&self, end: RunEnd) {
+        *self.status.end.lock().expect("gateway lock") = Some(end);
+        let t0 = Instant::now();
+        while self.status.end_beats.load(Ordering::SeqCst) < 2 && t0.elapsed() < Duration::from_secs(3) && !self.failed() {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
     fn join_threads(&mut self) -> anyhow::Result<()> {
         let mut errors = Vec::new();
         for (name, h) in self.threads.drain(..) {
@@ -361,20 +380,28 @@ impl Admitter {
         on_ready();
         let mut last_beat = Instant::now() - Duration::from_secs(10);
         let mut beat_dropping = false;
+        let mut beat_ended = false;
         let mut last_refusal_note = Instant::now() - Duration::from_secs(60);
         while !stop.load(Ordering::SeqCst) {
             let dropping = self.status.dropping_all.load(Ordering::SeqCst);
-            if last_beat.elapsed() >= Duration::from_secs(1) || dropping != beat_dropping {
+            let end = *self.status.end.lock().expect("gateway lock");
+            // The end of the run is beaten at once and then every 100 ms (the process is about to go).
+            let period = if end.is_some() { Duration::from_millis(100) } else { Duration::from_secs(1) };
+            if last_beat.elapsed() >= period || dropping != beat_dropping || end.is_some() != beat_ended {
                 if dropping {
                     self.status.hosts.lock().expect("gateway lock").clear();
                 }
                 self.beat_seq += 1;
                 let hosts = self.status.hosts.lock().expect("gateway lock").iter().map(|h| h.nonce.clone()).collect();
                 // A rollback announces the next epoch: every host joins again.
-                let b = Beat { epoch: self.epoch + dropping as u64, seq: self.beat_seq, hosts };
+                let b = Beat { epoch: self.epoch + dropping as u64, seq: self.beat_seq, hosts, end };
                 beat.send_bytes(&serde_json::to_vec(&b).expect("a beat serialises"))?;
                 last_beat = Instant::now();
                 beat_dropping = dropping;
+                beat_ended = end.is_some();
+                if beat_ended {
+                    self.status.end_beats.fetch_add(1, Ordering::SeqCst);
+                }
             }
             if self.authenticated {
                 self.report_refusals(&mut last_refusal_note);
@@ -385,7 +412,8 @@ impl Admitter {
                     eprintln!("gateway: dropped a join message that is not a hello");
                     continue;
                 };
-                if dropping {
+                // A rollback, or the learner's process ending: no new host.
+                if dropping || end.is_some() {
                     continue;
                 }
                 let Some(reply) = self.answer(&hello) else { continue };
@@ -394,7 +422,7 @@ impl Admitter {
                 }
                 reply_pubs.get_mut(&hello.nonce).expect("inserted").send_bytes(&reply)?;
             }
-            waiter.wait(Duration::from_millis(200))?;
+            waiter.wait(Duration::from_millis(if end.is_some() { 50 } else { 200 }))?;
         }
         Ok(())
     }

@@ -3,11 +3,15 @@
 //! global indices the learner assigned) and its own inference actor over its
 //! local transport, exactly as they run on the learner's host; a gateway
 //! forwards weights and control in and fragments, statistics and heartbeats
-//! out. It ends when the learner's `Stop` arrives, or — with a clear message
-//! — when the learner's beat stops for `runtime.heartbeat_timeout_s`. When
-//! the learner's beat stops listing it (a rollback after another host was
-//! lost starts a new epoch; `on_host_loss = "continue"` dropped it), it stops
-//! its actors and joins again, on the same connection.
+//! out. Its env actors end on the learner's `Stop`; the learner's last beats
+//! say how its process ends ([`RunEnd`]): a finished run ends the host, any
+//! other end (Ctrl-C with a checkpoint, an error) makes it wait up to
+//! `--rejoin-timeout` for the learner to resume (`--resume latest`) and join
+//! it again, as after a learner whose beat stopped for
+//! `runtime.heartbeat_timeout_s`; past that it gives up with a clear line.
+//! When the learner's beat stops listing it (a rollback after another host
+//! was lost starts a new epoch; `on_host_loss = "continue"` dropped it), it
+//! stops its actors and joins again, on the same connection.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,7 +23,7 @@ use anyhow::{Context, bail};
 use colonav::config::{ExperimentConfig, Isolation, TransportKind};
 
 use super::auth::Auth;
-use super::join::{Beat, Hello, JoinReply, Welcome};
+use super::join::{Beat, Hello, JoinReply, RunEnd, Welcome};
 use super::pipe::{self, PipeCounters};
 use super::{CLUSTER_WIRE_VERSION, JOIN_PREFIX, TO_HOSTS, TO_LEARNER, epoch_prefix, run_prefix};
 use crate::runtime::RunPlan;
@@ -72,8 +76,11 @@ pub struct HostSummary {
 
 /// How one stint of serving the run ended.
 enum Served {
-    /// The learner stopped the run.
+    /// The learner finished the run.
     Done(HostSummary),
+    /// The learner's process ended before the run did (Ctrl-C, an error):
+    /// join again on a new connection, within `rejoin_timeout`.
+    Stopped(RunEnd, HostSummary),
     /// The learner's beat no longer lists this host: join again.
     Dropped(String, HostSummary),
     /// The learner's beat stopped: join again on a new connection, within `rejoin_timeout`.
@@ -89,16 +96,26 @@ pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
     let mut session = connect()?;
     let mut total: Option<HostSummary> = None;
     let mut timeout = (opts.join_timeout, "--join-timeout");
+    // Why this host waits for the learner, for the line if it gives up.
+    let mut waiting_for: Option<String> = None;
     let r = loop {
-        let (welcome, nonce) = match join(&session, opts, timeout) {
+        let (welcome, nonce) = match join(&session, opts, timeout, waiting_for.as_deref()) {
             Ok(w) => w,
             Err(e) => break Err(e),
         };
-        let (served, why, lost) = match serve(&session, opts, welcome, &nonce) {
-            Ok(Served::Done(s)) => (s, None, false),
-            Ok(Served::Dropped(why, s)) => (s, Some(why), false),
-            Ok(Served::LostLearner(why, s)) => (s, Some(why), true),
+        waiting_for = None;
+        let served = match serve(&session, opts, welcome, &nonce) {
+            Ok(s) => s,
             Err(e) => break Err(e),
+        };
+        let (served, next) = match served {
+            Served::Done(s) => (s, None),
+            Served::Dropped(why, s) => (s, Some((format!("{why}; joining again"), false, None))),
+            Served::LostLearner(why, s) => {
+                let line = format!("{why}; waiting up to {:.0} s for it to answer again (--rejoin-timeout)", opts.rejoin_timeout.as_secs_f64());
+                (s, Some((line, true, None)))
+            }
+            Served::Stopped(end, s) => (s, Some((end.host_line(&opts.connect, opts.rejoin_timeout.as_secs_f64()), true, Some(end.what(&opts.connect))))),
         };
         let t = total.get_or_insert(HostSummary { joins: 0, sent: (0, 0), received: (0, 0), sent_fragment_bytes: 0, ..served.clone() });
         t.sent_fragment_bytes += served.sent_fragment_bytes;
@@ -106,16 +123,17 @@ pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
         t.actors = served.actors.clone();
         t.sent = (t.sent.0 + served.sent.0, t.sent.1 + served.sent.1);
         t.received = (t.received.0 + served.received.0, t.received.1 + served.received.1);
-        match why {
+        match next {
             None => break Ok(total.take().expect("set")),
-            Some(why) if lost => {
-                eprintln!("{why}; waiting up to {:.0} s for it to answer again (--rejoin-timeout)", opts.rejoin_timeout.as_secs_f64());
-                // A new connection: the old one may be half dead.
+            Some((line, true, what)) => {
+                eprintln!("{line}");
+                // A new connection: the old one may be half dead, or its learner gone.
                 close(std::mem::replace(&mut session, connect()?));
                 timeout = (opts.rejoin_timeout, "--rejoin-timeout");
+                waiting_for = what;
             }
-            Some(why) => {
-                eprintln!("{why}; joining again");
+            Some((line, false, _)) => {
+                eprintln!("{line}");
                 timeout = (opts.join_timeout, "--join-timeout");
             }
         }
@@ -125,7 +143,9 @@ pub fn run(opts: &HostOptions) -> anyhow::Result<HostSummary> {
 }
 
 /// The handshake: hello every 500 ms until the learner answers; the welcome and this hello's nonce.
-fn join(session: &ZenohSession, opts: &HostOptions, (limit, flag): (Duration, &str)) -> anyhow::Result<(Welcome, String)> {
+/// `waiting_for` says why this host waits (the learner's process ended
+/// before the run: how), for the line if it gives up.
+fn join(session: &ZenohSession, opts: &HostOptions, (limit, flag): (Duration, &str), waiting_for: Option<&str>) -> anyhow::Result<(Welcome, String)> {
     let nonce = format!("{}-{}", std::process::id(), crate::runtime::wire::now_ns());
     let host = format!("{}:{}", hostname(), std::process::id());
     let hello = Hello {
@@ -155,6 +175,13 @@ fn join(session: &ZenohSession, opts: &HostOptions, (limit, flag): (Duration, &s
             };
         }
         if started.elapsed() > limit {
+            if let Some(what) = waiting_for {
+                bail!(
+                    "{what} and did not come back within {:.0} s ({flag}){}; resume it (colonav train CONFIG --resume latest with the same --listen), then start this host again",
+                    limit.as_secs_f64(),
+                    why_no_session(session, opts)
+                );
+            }
             bail!("no learner answered at {} within {:.0} s ({flag}){}", opts.connect, limit.as_secs_f64(), why_no_session(session, opts));
         }
         if !said_waiting && started.elapsed() > Duration::from_secs(5) {
@@ -274,7 +301,8 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
         envs.push((k, h));
     }
 
-    // Watch: env actors end on the learner's Stop; a silent learner ends the host.
+    // Watch: env actors end on the learner's Stop, and its last beats say how
+    // its process ends; a silent learner ends this stint too.
     // The watch's own Control publisher exists from the start (a publisher
     // created at the moment of need may reach nobody with its first send).
     let watch_ep = transport.endpoint(ActorId::Supervisor)?;
@@ -287,18 +315,21 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
     let mut dropped = None;
     let mut lost_learner = None;
     let mut inference_done: Option<Instant> = None;
-    while !envs.iter().all(|(_, h)| h.is_finished()) {
+    let mut ended: Option<RunEnd> = None;
+    let mut envs_done: Option<Instant> = None;
+    loop {
         std::thread::sleep(Duration::from_millis(100));
         while let Some(msg) = beats.recv_bytes()? {
             last_beat = Instant::now();
             match serde_json::from_slice::<Beat>(&msg) {
+                Ok(Beat { epoch, end: Some(end), .. }) if epoch == w.epoch => ended = Some(end),
                 Ok(b) if b.keeps(nonce, w.epoch, w.beat_seq) => {}
                 Ok(b) if b.epoch != w.epoch => dropped = Some("the learner rolled the run back to its last checkpoint (a rollout host was lost)".to_string()),
                 Ok(_) => dropped = Some("the learner dropped this host from the run".to_string()),
                 Err(_) => {}
             }
         }
-        if dropped.is_some() {
+        if dropped.is_some() || ended.is_some() {
             break;
         }
         if last_beat.elapsed() > timeout {
@@ -308,6 +339,15 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
                 timeout.as_secs_f64()
             ));
             break;
+        }
+        if envs.iter().all(|(_, h)| h.is_finished()) {
+            // They end on the learner's Stop; its next beat says how the run
+            // ended. None within the heartbeat timeout: the learner went away
+            // without saying (or the env actors failed: reported below).
+            if envs_done.get_or_insert_with(Instant::now).elapsed() > timeout {
+                break;
+            }
+            continue;
         }
         if net_in.is_finished() || net_out.is_finished() {
             failure = Some("a gateway thread of this host ended early".into());
@@ -322,13 +362,14 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
     if lost_learner.is_some() {
         dropped = lost_learner.clone();
     }
-    if failure.is_some() || dropped.is_some() {
+    let stop_here = failure.is_some() || dropped.is_some() || ended.is_some();
+    if stop_here {
         // Stop the local actors ourselves.
         control.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
     }
     // Env actors end on Stop; one still starting up (building its envs)
     // subscribes later and would miss a single Stop, so repeat it.
-    if failure.is_some() || dropped.is_some() {
+    if stop_here {
         while !envs.iter().all(|(_, h)| h.is_finished()) {
             control.send_bytes(&[crate::runtime::wire::Control::Stop.to_byte()])?;
             std::thread::sleep(Duration::from_millis(200));
@@ -380,10 +421,17 @@ fn serve(session: &ZenohSession, opts: &HostOptions, w: Welcome, nonce: &str) ->
         joins: 1,
         sent_fragment_bytes: out.fragment_bytes.load(Ordering::SeqCst),
     };
-    Ok(match (lost_learner, dropped) {
-        (Some(why), _) => Served::LostLearner(why, summary),
-        (None, Some(why)) => Served::Dropped(why, summary),
-        (None, None) => Served::Done(summary),
+    Ok(match (lost_learner, dropped, ended) {
+        (Some(why), ..) => Served::LostLearner(why, summary),
+        (None, Some(why), _) => Served::Dropped(why, summary),
+        (None, None, Some(end)) if end.resumable() => Served::Stopped(end, summary),
+        (None, None, Some(end)) => {
+            eprintln!("{}", end.host_line(&opts.connect, opts.rejoin_timeout.as_secs_f64()));
+            Served::Done(summary)
+        }
+        (None, None, None) => {
+            Served::LostLearner(format!("the learner at {} stopped this host's env actors without saying how its run ended", opts.connect), summary)
+        }
     })
 }
 

@@ -78,6 +78,66 @@ pub struct Beat {
     pub seq: u64,
     /// Nonces of the hosts that hold env actors now.
     pub hosts: Vec<String>,
+    /// Set in the learner's last beats: how its process ends (wire version 3).
+    #[serde(default)]
+    pub end: Option<RunEnd>,
+}
+
+/// How the learner's process ended, announced in its last beats: a host
+/// of a finished run exits; any other end may be followed by a resume
+/// (`colonav train … --resume latest`), so the host waits for it
+/// (`--rejoin-timeout`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum RunEnd {
+    /// The run reached its last update (and checkpointed it): hosts are done.
+    Finished {
+        /// The run's last update.
+        updates: u64,
+    },
+    /// Stopped before its last update (Ctrl-C, SIGTERM, a second Ctrl-C).
+    Stopped {
+        /// Updates done.
+        updates: u64,
+        /// The update of the run's newest checkpoint, if it has one.
+        checkpoint: Option<u64>,
+    },
+    /// The learner's run failed (an error it reports itself).
+    Failed,
+}
+
+impl RunEnd {
+    /// Whether hosts wait for the learner to come back (everything but a finished run).
+    pub fn resumable(&self) -> bool {
+        !matches!(self, RunEnd::Finished { .. })
+    }
+
+    /// What happened, as the start of a host's line (`the learner at … stopped …`).
+    pub fn what(&self, connect: &str) -> String {
+        match *self {
+            RunEnd::Finished { updates } => format!("the learner at {connect} finished the run at update {updates}"),
+            RunEnd::Stopped { updates, checkpoint: Some(c) } if c == updates => {
+                format!("the learner at {connect} stopped at update {updates} with a checkpoint")
+            }
+            RunEnd::Stopped { updates, checkpoint: Some(c) } => {
+                format!("the learner at {connect} stopped at update {updates} (its newest checkpoint is of update {c})")
+            }
+            RunEnd::Stopped { updates, checkpoint: None } => format!("the learner at {connect} stopped at update {updates} without a checkpoint"),
+            RunEnd::Failed => format!("the learner at {connect} stopped with an error (see its output)"),
+        }
+    }
+
+    /// What a rollout host prints when it learns of this end (one line):
+    /// what happened and, unless the run is finished, how long it waits.
+    pub fn host_line(&self, connect: &str, rejoin_timeout_s: f64) -> String {
+        let wait = format!("waiting up to {rejoin_timeout_s:.0} s (--rejoin-timeout) for it to");
+        let what = self.what(connect);
+        match *self {
+            RunEnd::Finished { .. } => what,
+            RunEnd::Stopped { checkpoint: Some(_), .. } => format!("{what}; {wait} resume (colonav train … --resume latest)"),
+            RunEnd::Stopped { checkpoint: None, .. } => format!("{what}; {wait} start again"),
+            RunEnd::Failed => format!("{what}; {wait} resume or start again"),
+        }
+    }
 }
 
 impl Beat {
@@ -200,10 +260,33 @@ mod tests {
 
     #[test]
     fn a_host_is_kept_while_beats_of_its_epoch_list_it() {
-        let beat = |epoch, seq, hosts: &[&str]| Beat { epoch, seq, hosts: hosts.iter().map(|h| h.to_string()).collect() };
+        let beat = |epoch, seq, hosts: &[&str]| Beat { epoch, seq, hosts: hosts.iter().map(|h| h.to_string()).collect(), end: None };
         assert!(beat(1, 3, &[]).keeps("a", 1, 3), "a beat from before the welcome");
         assert!(beat(1, 4, &["b", "a"]).keeps("a", 1, 3));
         assert!(!beat(1, 4, &["b"]).keeps("a", 1, 3), "dropped");
         assert!(!beat(2, 1, &["a"]).keeps("a", 1, 3), "another epoch (a rollback)");
+    }
+
+    #[test]
+    fn the_end_of_the_run_travels_in_the_beat_and_only_a_finished_run_releases_the_hosts() {
+        let ends = [
+            (RunEnd::Finished { updates: 30 }, false, "finished the run at update 30"),
+            (RunEnd::Stopped { updates: 12, checkpoint: Some(12) }, true, "the learner at tcp/h:1 stopped at update 12 with a checkpoint; waiting up to 600 s (--rejoin-timeout) for it to resume"),
+            (RunEnd::Stopped { updates: 13, checkpoint: Some(12) }, true, "newest checkpoint is of update 12"),
+            (RunEnd::Stopped { updates: 3, checkpoint: None }, true, "without a checkpoint"),
+            (RunEnd::Failed, true, "stopped with an error"),
+        ];
+        for (end, resumable, needle) in ends {
+            assert_eq!(end.resumable(), resumable, "{end:?}");
+            let line = end.host_line("tcp/h:1", 600.0);
+            assert!(line.contains(needle), "{line}");
+            assert_eq!(line.lines().count(), 1);
+            let b = Beat { epoch: 1, seq: 2, hosts: vec!["a".into()], end: Some(end) };
+            let back: Beat = serde_json::from_slice(&serde_json::to_vec(&b).unwrap()).unwrap();
+            assert_eq!(back, b);
+        }
+        // A beat without the field (no end yet) reads as `end: None`.
+        let b: Beat = serde_json::from_str(r#"{"epoch": 1, "seq": 2, "hosts": []}"#).unwrap();
+        assert_eq!(b.end, None);
     }
 }

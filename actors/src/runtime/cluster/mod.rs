@@ -31,8 +31,9 @@ use super::transport::Topic;
 
 /// Version of the messages that cross hosts (join handshake, fragments,
 /// weights, control, statistics); hosts of another version are refused.
-/// Bump it with any change to [`super::wire`] or [`join`].
-pub const CLUSTER_WIRE_VERSION: u32 = 2;
+/// Bump it with any change to [`super::wire`] or [`join`] (3: the beat
+/// carries how the learner's process ended, [`join::RunEnd`]).
+pub const CLUSTER_WIRE_VERSION: u32 = 3;
 
 /// Zenoh key prefix of the join handshake (shared by every run on a learner's endpoint).
 pub const JOIN_PREFIX: &str = "colonav/join";
