@@ -6,12 +6,12 @@
 
 use std::net::TcpListener;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Output, Stdio};
 use std::time::{Duration, Instant};
 
 use colonav::checkpoint::Checkpoint;
 
-use crate::common::{colonav, colonav_cmd, scratch, stderr};
+use crate::common::split::{Split, await_line, ckpt, spawn, wait};
+use crate::common::{colonav, scratch, stderr};
 
 /// 4 envs of 32×32 as 2 env actors × 2 envs, horizon 16; checkpoints every 2 updates.
 const TINY: &str = r#"
@@ -34,32 +34,6 @@ env_actors = 2
 log_frame_every = 4
 "#;
 
-/// A TCP port on 127.0.0.1 that was free a moment ago (tests run in parallel:
-/// the OS hands each its own).
-fn free_port() -> u16 {
-    TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
-}
-
-/// Waits for `child` up to `limit`; kills it (and fails) past that.
-fn wait(mut child: Child, what: &str, limit: Duration) -> Output {
-    let t0 = Instant::now();
-    loop {
-        if child.try_wait().unwrap().is_some() {
-            return child.wait_with_output().unwrap();
-        }
-        if t0.elapsed() > limit {
-            let _ = child.kill();
-            let o = child.wait_with_output().unwrap();
-            panic!("{what} did not finish within {limit:?}: {}", stderr(&o));
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
-fn spawn(args: &[&str]) -> Child {
-    colonav_cmd(args).stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().expect("start colonav")
-}
-
 /// The checkpoint's bytes without the `update_row` blob (that update's
 /// wall times and steps/s, which differ between any two runs), and that
 /// row's training numbers (losses, rewards, counters; not its timings).
@@ -80,10 +54,10 @@ fn comparable(path: &Path) -> (Vec<u8>, serde_json::Value) {
     (c.to_bytes(), numbers)
 }
 
-fn ckpt(out: &Path, updates: u64) -> PathBuf {
-    out.join(format!("checkpoints/ckpt-{updates:010}.cnav"))
-}
-
+/// Env actor 0 on the learner's host, env actor 1 on a rollout host: the
+/// checkpoints are the one-host run's. The learner that reaches its last
+/// update releases the host, which exits with status 0 (it is not needed
+/// any more).
 #[test]
 fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
     let d = scratch("cluster-split");
@@ -95,53 +69,35 @@ fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
     let o = colonav(&["train", cfg_s, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "3"]);
     assert!(o.status.success(), "one host: {}", stderr(&o));
 
-    // Env actor 0 on the learner's host, env actor 1 on a rollout host.
-    let split = d.join("split");
-    let port = free_port();
-    let listen = format!("tcp/127.0.0.1:{port}");
-    let learner = spawn(&[
-        "train", cfg_s, "--quiet", "--out", split.to_str().unwrap(), "--max-updates", "3", "--listen", &listen, "--local-env-actors", "1",
-    ]);
+    let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "3"]);
     let host_dir = d.join("host");
-    let host = spawn(&[
-        "rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--work-dir", host_dir.to_str().unwrap(),
-        "--join-timeout", "120",
-    ]);
-    let lo = wait(learner, "the learner", Duration::from_secs(300));
-    let ho = wait(host, "the rollout host", Duration::from_secs(60));
-    assert!(lo.status.success(), "learner: {}", stderr(&lo));
-    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
-    let (ls, hs) = (stderr(&lo), stderr(&ho));
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2", "--work-dir", host_dir.to_str().unwrap()]);
+    let (ls, hosts) = run.finish();
+    let hs = &hosts[0].1;
     assert!(ls.contains("joined: env actors 1..2 (envs 2..4)"), "learner: {ls}");
     assert!(hs.contains("env actors 1..2 (envs 2..4)"), "rollout host: {hs}");
-    assert!(String::from_utf8_lossy(&ho.stdout).contains("done: env actors 1..2"), "{}", String::from_utf8_lossy(&ho.stdout));
+    assert!(hs.contains(&format!("the learner at {} finished the run at update 3", run.listen)), "rollout host: {hs}");
+    assert!(hs.contains("done: env actors 1..2") && hs.contains("joined 1 time(s)"), "rollout host: {hs}");
+    assert!(!hs.contains("waiting up to"), "a host of a finished run waits: {hs}");
 
     for updates in [2, 3] {
         let (a, an) = comparable(&ckpt(&one, updates));
-        let (b, bn) = comparable(&ckpt(&split, updates));
+        let (b, bn) = comparable(&ckpt(&run.out, updates));
         assert_eq!(an, bn, "update {updates}: training numbers differ");
         assert!(a == b, "update {updates}: the split run's checkpoint differs from the one-host run's ({} vs {} bytes)", b.len(), a.len());
     }
 
     // The learner's own env actor as a child process (`--isolation process`): the same run again.
-    let procs = d.join("split-process");
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let learner = spawn(&[
-        "train", cfg_s, "--quiet", "--out", procs.to_str().unwrap(), "--max-updates", "3", "--listen", &listen, "--local-env-actors", "1",
-        "--isolation", "process",
-    ]);
-    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"]);
-    let lo = wait(learner, "the learner (process isolation)", Duration::from_secs(300));
-    let ho = wait(host, "the rollout host", Duration::from_secs(60));
-    assert!(lo.status.success(), "learner (process isolation): {}", stderr(&lo));
-    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
+    let mut procs = Split::learner(&d, "split-process", &cfg, &["--max-updates", "3", "--isolation", "process"]);
+    procs.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    procs.finish();
     // Only the resolved config's runtime.isolation differs from the thread runs.
-    let text = std::fs::read_to_string(procs.join("config.toml")).unwrap();
+    let text = std::fs::read_to_string(procs.out.join("config.toml")).unwrap();
     assert!(text.contains("isolation = \"process\""), "{text}");
     let (a, an) = comparable(&ckpt(&one, 3));
-    let (b, bn) = comparable(&ckpt(&procs, 3));
+    let (b, bn) = comparable(&ckpt(&procs.out, 3));
     assert_eq!(an, bn, "process isolation: training numbers differ");
-    let (ca, cb) = (Checkpoint::load(&ckpt(&one, 3)).unwrap(), Checkpoint::load(&ckpt(&procs, 3)).unwrap());
+    let (ca, cb) = (Checkpoint::load(&ckpt(&one, 3)).unwrap(), Checkpoint::load(&ckpt(&procs.out, 3)).unwrap());
     assert_eq!(ca.learner, cb.learner, "process isolation: learner state differs");
     assert_eq!(ca.blob("tasks"), cb.blob("tasks"), "process isolation: env states differ");
     assert_eq!((ca.rngs, ca.counters), (cb.rngs, cb.counters), "process isolation: action streams or counters differ");
@@ -152,14 +108,8 @@ fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
 fn a_rollout_host_with_the_wrong_layout_or_run_is_refused_on_both_sides() {
     let d = scratch("cluster-refuse");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let port = free_port();
-    let listen = format!("tcp/127.0.0.1:{port}");
-    let out = d.join("run");
-    let lo_log = d.join("learner.log");
-    let learner = spawn_logged(
-        &["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1", "--listen", &listen, "--local-env-actors", "1"],
-        &lo_log,
-    );
+    let mut run = Split::learner(&d, "run", &cfg, &["--max-updates", "1"]);
+    let listen = run.listen.clone();
     let other = d.join("other.toml");
     std::fs::write(&other, TINY.replace("seed = 7", "seed = 8")).unwrap();
     let other_arg = format!("{}", other.display());
@@ -179,19 +129,12 @@ fn a_rollout_host_with_the_wrong_layout_or_run_is_refused_on_both_sides() {
         assert_eq!(e.lines().filter(|l| l.contains("refused")).count(), 1, "one line: {e}");
     }
     // The right host (asking for this config and run) completes the run; the learner said why it refused the others.
-    let text = await_line_in(&lo_log, "(run id ");
+    let text = run.await_learner("(run id ");
     let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
-    let host = spawn(&[
-        "rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60", "--config",
-        cfg.to_str().unwrap(), "--run-id", &run_id,
-    ]);
-    let ho = wait(host, "the rollout host", Duration::from_secs(300));
-    let lo = wait(learner, "the learner", Duration::from_secs(60));
-    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
-    assert!(lo.status.success(), "learner failed");
-    let ls = std::fs::read_to_string(&lo_log).unwrap();
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2", "--config", cfg.to_str().unwrap(), "--run-id", &run_id]);
+    let (ls, _) = run.finish();
     assert_eq!(ls.matches("refused rollout host").count(), 4, "learner: {ls}");
-    assert!(ckpt(&out, 1).is_file());
+    assert!(ckpt(&run.out, 1).is_file());
 }
 
 #[test]
@@ -224,98 +167,98 @@ fn cluster_settings_are_checked_and_name_the_field() {
     assert!(!o.status.success() && stderr(&o).contains("--connect"), "{}", stderr(&o));
 }
 
-/// A child whose stderr goes to a file the test can read while it runs.
-fn spawn_logged(args: &[&str], log: &Path) -> Child {
-    let f = std::fs::File::create(log).unwrap();
-    colonav_cmd(args).stdout(Stdio::null()).stderr(Stdio::from(f)).spawn().expect("start colonav")
-}
-
-/// Waits until `log` contains `needle`; fails after `limit` with the log.
-fn await_line(log: &Path, needle: &str, limit: Duration) -> String {
-    let t0 = Instant::now();
-    loop {
-        let text = std::fs::read_to_string(log).unwrap_or_default();
-        if text.contains(needle) {
-            return text;
-        }
-        assert!(t0.elapsed() < limit, "no `{needle}` within {limit:?}: {text}");
-        std::thread::sleep(Duration::from_millis(100));
-    }
-}
-
-fn await_line_in(log: &Path, needle: &str) -> String {
-    await_line(log, needle, Duration::from_secs(120))
-}
-
-fn signal(child: &Child, sig: &str) {
-    let ok = std::process::Command::new("kill").args([sig, &child.id().to_string()]).status().unwrap().success();
-    assert!(ok, "kill {sig}");
-}
-
-/// Starts a long split run (heartbeat timeout 3 s) and waits until it checkpointed update 2.
-fn long_split_run(d: &Path, tag: &str) -> (Child, Child, PathBuf, PathBuf, PathBuf) {
+/// Starts a long split run (heartbeat timeout 3 s, host `--rejoin-timeout 3`) and waits until it checkpointed update 2.
+fn long_split_run(d: &Path, tag: &str) -> Split {
     let cfg = crate::common::write_tiny_config(d, TINY);
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let out = d.join(tag);
-    let (llog, hlog) = (d.join(format!("{tag}-learner.log")), d.join(format!("{tag}-host.log")));
-    let learner = spawn_logged(
-        &[
-            "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "100000", "--listen", &listen,
-            "--local-env-actors", "1", "--set", "runtime.heartbeat_timeout_s=3",
-        ],
-        &llog,
-    );
-    let host = spawn_logged(
-        &["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120", "--rejoin-timeout", "3"],
-        &hlog,
-    );
-    let t0 = Instant::now();
-    while !ckpt(&out, 2).is_file() {
-        assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    (learner, host, out, llog, hlog)
+    let mut run = Split::learner(d, tag, &cfg, &["--max-updates", "100000", "--set", "runtime.heartbeat_timeout_s=3"]);
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2", "--rejoin-timeout", "3"]);
+    run.await_checkpoint(2);
+    run
 }
 
 #[test]
 fn a_killed_rollout_host_is_reported_lost_and_a_killed_learner_stops_its_host() {
     let d = scratch("cluster-loss");
     // kill -9 of the rollout host: the learner says so within the heartbeat timeout.
-    let (mut learner, mut host, _, llog, _) = long_split_run(&d, "host-dies");
-    signal(&host, "-9");
-    let _ = host.wait();
-    let text = await_line(&llog, "lost: env actors 1..2 sent no heartbeat for 3 s", Duration::from_secs(30));
+    let mut run = long_split_run(&d, "host-dies");
+    run.kill_host(0);
+    let text = await_line(&run.llog, "lost: env actors 1..2 sent no heartbeat for 3 s", Duration::from_secs(30));
     assert!(text.contains("rollout host ") && text.contains("rolling the run back to its last checkpoint"), "{text}");
-    let _ = learner.kill();
-    let _ = learner.wait();
+    drop(run);
 
     // kill -9 of the learner: the host stops by itself, with one clear line.
-    let (mut learner, host, _, _, hlog) = long_split_run(&d, "learner-dies");
-    signal(&learner, "-9");
-    let _ = learner.wait();
-    let o = wait(host, "the orphaned rollout host", Duration::from_secs(30));
-    assert!(!o.status.success());
-    let text = std::fs::read_to_string(&hlog).unwrap();
-    assert!(text.contains("lost the learner at tcp/127.0.0.1:") && text.contains("runtime.heartbeat_timeout_s"), "{text}");
-    assert!(text.contains("no learner answered") && text.contains("(--rejoin-timeout)"), "{text}");
+    let mut run = long_split_run(&d, "learner-dies");
+    run.signal_learner("-9");
+    let _ = run.wait_learner(Duration::from_secs(30));
+    let h = run.wait_host(0, Duration::from_secs(30));
+    assert!(!h.status.success(), "{}", h.log);
+    assert!(h.log.contains("lost the learner at tcp/127.0.0.1:") && h.log.contains("runtime.heartbeat_timeout_s"), "{}", h.log);
+    assert!(h.log.contains("no learner answered") && h.log.contains("(--rejoin-timeout)"), "{}", h.log);
 }
 
+/// Ctrl-C on the learner: it drains (a checkpoint holding every env's
+/// state, the host's included) and its rollout host stays up, says so and
+/// waits; `train --resume latest` on the same `--listen` gets it back
+/// without restarting it, its env actors continue from the checkpoint's
+/// states, and the run ends with the uninterrupted one-host run's
+/// checkpoint, byte for byte; then the finished run releases the host.
 #[test]
-fn ctrl_c_on_the_learner_checkpoints_and_stops_its_rollout_host() {
+fn ctrl_c_on_the_learner_checkpoints_and_its_rollout_host_rejoins_the_resumed_run() {
     let d = scratch("cluster-ctrl-c");
-    let (learner, host, out, _, hlog) = long_split_run(&d, "drain");
-    signal(&learner, "-INT");
-    let lo = wait(learner, "the interrupted learner", Duration::from_secs(120));
-    let ho = wait(host, "the rollout host", Duration::from_secs(30));
-    assert!(lo.status.success(), "learner exit {:?}", lo.status);
-    assert!(ho.status.success(), "host: {}", std::fs::read_to_string(&hlog).unwrap_or_default());
-    // The drain's checkpoint (after update 2) holds every env's state, the host's included.
-    let latest = std::fs::read_dir(out.join("checkpoints")).unwrap().filter_map(|e| e.ok()).map(|e| e.path()).max().unwrap();
-    assert!(latest.file_name().unwrap().to_str().unwrap() > "ckpt-0000000002.cnav", "no drain checkpoint after update 2: {}", latest.display());
-    let c = Checkpoint::load(&latest).unwrap();
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let one = d.join("one-host");
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "60"]);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+
+    let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "60"]);
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    run.await_checkpoint(2);
+    run.signal_learner("-INT");
+    let l = run.wait_learner(Duration::from_secs(120));
+    assert!(l.status.success(), "learner: {}", l.log);
+    assert!(l.log.contains("interrupted: checkpoint written"), "{}", l.log);
+    let text = run.await_host(0, " with a checkpoint; waiting up to 600 s (--rejoin-timeout) for it to resume");
+    let line = text.lines().find(|l| l.contains(" with a checkpoint; waiting")).unwrap();
+    let stopped: u64 = line.split("stopped at update ").nth(1).unwrap().split(' ').next().unwrap().parse().unwrap();
+    assert!(line.starts_with(&format!("the learner at {} stopped at update {stopped} with a checkpoint", run.listen)), "{line}");
+    assert!((3..60).contains(&stopped), "{line}");
+    // The drain's checkpoint holds every env's state, the host's included.
+    let c = Checkpoint::load(&ckpt(&run.out, stopped)).unwrap();
     let tasks: Vec<serde_json::Value> = serde_json::from_slice(c.blob("tasks").expect("env states")).unwrap();
     assert_eq!(tasks.len(), 4, "env states of all 4 envs");
     assert!(c.rng("actions/3").is_some(), "the host's env 3 action stream");
+    // The host outlives its learner.
+    std::thread::sleep(Duration::from_secs(2));
+    assert!(run.host_runs(0), "the rollout host exited: {}", run.host_log(0));
+
+    run.start_learner(&["--max-updates", "60", "--resume", "latest"]);
+    let (ls, hosts) = run.finish();
+    let hs = &hosts[0].1;
+    assert!(ls.contains("joined: env actors 1..2 (envs 2..4)"), "{ls}");
+    assert!(hs.contains(&format!("env actors 1..2 (envs 2..4), from update {stopped}")), "{hs}");
+    assert!(hs.contains("finished the run at update 60") && hs.contains("joined 2 time(s)"), "{hs}");
+    let (a, an) = comparable(&ckpt(&one, 60));
+    let (b, bn) = comparable(&ckpt(&run.out, 60));
+    assert_eq!(an, bn, "training numbers differ");
+    assert!(a == b, "the interrupted and resumed split run's checkpoint differs from the one-host run's");
+}
+
+/// A rollout host whose learner stopped (Ctrl-C) and does not come back
+/// within `--rejoin-timeout` exits with status 1 and one line saying what
+/// to do.
+#[test]
+fn a_host_whose_stopped_learner_does_not_resume_gives_up_after_the_rejoin_timeout() {
+    let d = scratch("cluster-ctrl-c-gone");
+    let mut run = long_split_run(&d, "gone");
+    run.signal_learner("-INT");
+    let l = run.wait_learner(Duration::from_secs(120));
+    assert!(l.status.success(), "learner: {}", l.log);
+    let h = run.wait_host(0, Duration::from_secs(60));
+    assert_eq!(h.status.code(), Some(1), "{}", h.log);
+    assert!(h.log.contains("with a checkpoint; waiting up to 3 s (--rejoin-timeout) for it to resume"), "{}", h.log);
+    let error: Vec<&str> = h.log.lines().filter(|l| l.starts_with("error")).collect();
+    assert_eq!(error.len(), 1, "{}", h.log);
+    assert!(error[0].contains("with a checkpoint and did not come back within 3 s (--rejoin-timeout)") && error[0].contains("--resume latest"), "{}", h.log);
 }
 
 /// Bytes from the network that are not the run's messages — garbage on the
@@ -332,14 +275,9 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
     let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "2"]);
     assert!(o.status.success(), "one host: {}", stderr(&o));
 
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let out = d.join("split");
-    let llog = d.join("learner.log");
-    let learner = spawn_logged(
-        &["train", c, "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "2", "--listen", &listen, "--local-env-actors", "1"],
-        &llog,
-    );
-    let text = await_line(&llog, "(run id ", Duration::from_secs(120));
+    let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "2"]);
+    let listen = run.listen.clone();
+    let text = run.await_learner("(run id ");
     let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
 
     // A rogue peer on the learner's endpoint.
@@ -369,7 +307,7 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
         }
         rogue.put("colonav/join/hello", b"{\"not\": \"a hello\"}".to_vec()).wait().unwrap();
         std::thread::sleep(Duration::from_millis(200));
-        let text = std::fs::read_to_string(&llog).unwrap_or_default();
+        let text = run.learner_log();
         if text.contains("dropped a message on heartbeat") && text.contains("dropped a join message") {
             break;
         }
@@ -377,52 +315,38 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
     }
     let _ = std::thread::spawn(move || rogue.close().wait()).join();
 
-    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60"]);
-    let ho = wait(host, "the rollout host", Duration::from_secs(300));
-    let lo = wait(learner, "the learner", Duration::from_secs(60));
-    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
-    assert!(lo.status.success(), "learner failed");
-    let text = std::fs::read_to_string(&llog).unwrap();
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    let (text, _) = run.finish();
     for needle in ["dropped a message on fragments (fragment does not decode", "dropped a message on stats (statistics are not JSON", "dropped a message on heartbeat"] {
         assert!(text.contains(needle), "{needle}: {text}");
     }
     assert!(!text.contains("panicked"), "{text}");
     let (a, an) = comparable(&ckpt(&one, 2));
-    let (b, bn) = comparable(&ckpt(&out, 2));
+    let (b, bn) = comparable(&ckpt(&run.out, 2));
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the checkpoint differs from the one-host run's");
 }
 
-/// A split run stopped at update 2 resumes with a (new) rollout host and
-/// reaches update 4 byte for byte like the one-host run: the host's envs
-/// continue from the checkpoint's env states sent in the welcome.
+/// A split run that ended at update 2 (`--max-updates 2`: its host exits)
+/// resumes on the same endpoint with a new rollout host and reaches update
+/// 4 byte for byte like the one-host run: the host's envs continue from the
+/// checkpoint's env states sent in the welcome.
 #[test]
 fn a_split_run_resumes_with_its_rollout_host_bitwise() {
     let d = scratch("cluster-resume");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let c = cfg.to_str().unwrap();
     let one = d.join("one-host");
-    let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "4"]);
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "4"]);
     assert!(o.status.success(), "one host: {}", stderr(&o));
-    let split = d.join("split");
-    for (updates, resume) in [("2", false), ("4", true)] {
-        let listen = format!("tcp/127.0.0.1:{}", free_port());
-        let mut args = vec!["train", c, "--quiet", "--out", split.to_str().unwrap(), "--max-updates", updates, "--listen", &listen, "--local-env-actors", "1"];
-        if resume {
-            args.extend_from_slice(&["--resume", "latest"]);
-        }
-        let learner = spawn(&args);
-        let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"]);
-        let lo = wait(learner, "the learner", Duration::from_secs(300));
-        let ho = wait(host, "the rollout host", Duration::from_secs(60));
-        assert!(lo.status.success(), "learner to {updates}: {}", stderr(&lo));
-        assert!(ho.status.success(), "host to {updates}: {}", stderr(&ho));
-        if resume {
-            assert!(stderr(&ho).contains("from update 2"), "{}", stderr(&ho));
-        }
-    }
+    let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "2"]);
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    run.finish();
+    run.start_learner(&["--max-updates", "4", "--resume", "latest"]);
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    let (_, hosts) = run.finish();
+    assert!(hosts[0].1.contains("from update 2"), "{}", hosts[0].1);
     let (a, an) = comparable(&ckpt(&one, 4));
-    let (b, bn) = comparable(&ckpt(&split, 4));
+    let (b, bn) = comparable(&ckpt(&run.out, 4));
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the resumed split run's checkpoint differs from the one-host run's");
 }
@@ -448,22 +372,14 @@ fn only_rollout_hosts_with_the_right_credentials_get_in() {
     let cfg = crate::common::write_tiny_config(&d, TINY);
     let good = credentials(&d, "run.credentials", "colonav-host:correct horse\n");
     let wrong = credentials(&d, "wrong.credentials", "colonav-host:battery staple\n");
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let out = d.join("run");
-    let llog = d.join("learner.log");
-    let learner = spawn_logged(
-        &[
-            "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "1", "--listen", &listen,
-            "--local-env-actors", "1", "--credentials", good.to_str().unwrap(),
-        ],
-        &llog,
-    );
-    let text = await_line(&llog, "(run id ", Duration::from_secs(120));
+    let mut run = Split::learner(&d, "run", &cfg, &["--max-updates", "1", "--credentials", good.to_str().unwrap()]);
+    let listen = run.listen.clone();
+    let text = run.await_learner("(run id ");
     let run_id = text.split("(run id ").nth(1).unwrap().split(')').next().unwrap().to_string();
     assert!(text.contains("rollout hosts must authenticate: 1 user(s)"), "{text}");
     // No host tried yet: nothing refused (Zenoh's own traces of its set-up are not refusals).
     std::thread::sleep(Duration::from_millis(1500));
-    let text = std::fs::read_to_string(&llog).unwrap();
+    let text = run.learner_log();
     assert!(!text.contains("refused a Zenoh session"), "{text}");
 
     let wrong_arg = wrong.to_str().unwrap().to_string();
@@ -479,7 +395,7 @@ fn only_rollout_hosts_with_the_right_credentials_get_in() {
         assert_eq!(e.lines().filter(|l| l.starts_with("error")).count(), 1, "one error line: {e}");
         assert!(!e.contains("correct horse") && !e.contains("battery staple"), "a password was printed: {e}");
     }
-    let text = std::fs::read_to_string(&llog).unwrap();
+    let text = run.learner_log();
     assert!(text.contains("refused a Zenoh session on") && text.contains("runtime.cluster.credentials"), "{text}");
     assert!(text.contains(": wrong password —") || text.contains(": no user/password sent —"), "no reason named: {text}");
     assert!(!text.contains("joined:"), "a host with wrong credentials joined: {text}");
@@ -505,20 +421,13 @@ fn only_rollout_hosts_with_the_right_credentials_get_in() {
     assert_eq!(rogue.info().peers_zid().wait().count(), 0, "the rogue peer got a session");
     let _ = std::thread::spawn(move || rogue.close().wait()).join();
 
-    let host = spawn(&[
-        "rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "60", "--credentials",
-        good.to_str().unwrap(),
-    ]);
-    let ho = wait(host, "the rollout host", Duration::from_secs(300));
-    let lo = wait(learner, "the learner", Duration::from_secs(60));
-    assert!(ho.status.success(), "rollout host: {}", stderr(&ho));
-    assert!(lo.status.success(), "learner failed");
-    let text = std::fs::read_to_string(&llog).unwrap();
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2", "--credentials", good.to_str().unwrap()]);
+    let (text, _) = run.finish();
     assert_eq!(text.matches("joined: env actors 1..2").count(), 1, "{text}");
     assert!(!text.contains("dropped a message") && !text.contains("dropped a join message"), "the rogue peer's messages arrived: {text}");
     assert!(!text.contains("correct horse"), "the password was printed");
-    assert!(ckpt(&out, 1).is_file());
-    assert!(!std::fs::read_to_string(out.join("config.toml")).unwrap().contains("credentials"), "the resolved config names the credentials");
+    assert!(ckpt(&run.out, 1).is_file());
+    assert!(!std::fs::read_to_string(run.out.join("config.toml")).unwrap().contains("credentials"), "the resolved config names the credentials");
 }
 
 #[test]
@@ -558,37 +467,21 @@ fn a_missing_or_malformed_credentials_file_is_one_line_naming_file_and_field() {
 
 /// Starts a split run of `updates` updates (heartbeat timeout 3 s, `extra`
 /// learner arguments) with one rollout host per entry of `hosts` (its
-/// `--env-actors`, 2 envs per actor unless `extra` says otherwise via
-/// `m`), started one after the other; once checkpoint 2 is written, kills
-/// the last host with `kill -9`. Returns the learner, the surviving hosts,
-/// the run directory, the learner's log and the endpoint.
-fn split_run_losing_a_host(d: &Path, tag: &str, updates: &str, m: &str, hosts: &[&str], extra: &[&str]) -> (Child, Vec<Child>, PathBuf, PathBuf, String) {
+/// `--env-actors`, `m` envs per actor), started one after the other; once
+/// checkpoint 2 is written, kills the last host with `kill -9`.
+fn split_run_losing_a_host(d: &Path, tag: &str, updates: &str, m: &str, hosts: &[&str], extra: &[&str]) -> Split {
     let cfg = crate::common::write_tiny_config(d, TINY);
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let out = d.join(tag);
-    let llog = d.join(format!("{tag}-learner.log"));
-    let mut args = vec![
-        "train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", updates, "--listen", &listen,
-        "--local-env-actors", "1", "--set", "runtime.heartbeat_timeout_s=3",
-    ];
+    let mut args = vec!["--max-updates", updates, "--set", "runtime.heartbeat_timeout_s=3"];
     args.extend_from_slice(extra);
-    let learner = spawn_logged(&args, &llog);
-    let mut children = Vec::new();
+    let mut run = Split::learner(d, tag, &cfg, &args);
     for (i, n) in hosts.iter().enumerate() {
-        let log = d.join(format!("{tag}-host{i}.log"));
-        children.push(spawn_logged(&["rollout-host", "--connect", &listen, "--env-actors", n, "--envs-per-actor", m, "--join-timeout", "120"], &log));
+        run.host(&["--env-actors", n, "--envs-per-actor", m]);
         // Joined in this order.
-        await_line(&llog, &format!("{} env actor(s) still unassigned", hosts[i + 1..].iter().map(|h| h.parse::<usize>().unwrap()).sum::<usize>()), Duration::from_secs(120));
+        run.await_learner(&format!("{} env actor(s) still unassigned", hosts[i + 1..].iter().map(|h| h.parse::<usize>().unwrap()).sum::<usize>()));
     }
-    let t0 = Instant::now();
-    while !ckpt(&out, 2).is_file() {
-        assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(20));
-    }
-    let mut last = children.pop().unwrap();
-    signal(&last, "-9");
-    let _ = last.wait();
-    (learner, children, out, llog, listen)
+    run.await_checkpoint(2);
+    run.kill_host(hosts.len() - 1);
+    run
 }
 
 /// `on_host_loss = "wait"` (default), 4 env actors of 1 env: one on the
@@ -610,24 +503,57 @@ fn a_rollout_host_killed_mid_run_is_replaced_and_the_run_finishes_bitwise() {
     let o = colonav(&args);
     assert!(o.status.success(), "one host: {}", stderr(&o));
 
-    let (learner, mut survivors, out, llog, listen) = split_run_losing_a_host(&d, "split", "30", "1", &["2", "1"], &layout);
-    let text = await_line(&llog, "rolled back to", Duration::from_secs(60));
+    let mut run = split_run_losing_a_host(&d, "split", "30", "1", &["2", "1"], &layout);
+    let text = run.await_learner("rolled back to");
     assert!(text.contains("sent no heartbeat for 3 s; rolling the run back to its last checkpoint"), "{text}");
-    let host_c = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "1", "--join-timeout", "120"]);
-    let lo = wait(learner, "the learner", Duration::from_secs(300));
-    let hc = wait(host_c, "host C", Duration::from_secs(60));
-    let ha = wait(survivors.pop().unwrap(), "host A", Duration::from_secs(60));
-    let text = std::fs::read_to_string(&llog).unwrap();
-    assert!(lo.status.success(), "learner: {text}");
-    assert!(hc.status.success(), "host C: {}", stderr(&hc));
-    assert!(ha.status.success(), "host A: {}", std::fs::read_to_string(d.join("split-host0.log")).unwrap_or_default());
-    let a_log = std::fs::read_to_string(d.join("split-host0.log")).unwrap();
+    run.host(&["--env-actors", "1", "--envs-per-actor", "1"]);
+    let (text, hosts) = run.finish();
+    assert_eq!(hosts.iter().map(|h| h.0).collect::<Vec<_>>(), [0, 2], "host A and host C");
+    let a_log = &hosts[0].1;
     assert!(a_log.contains("the learner rolled the run back to its last checkpoint (a rollout host was lost); joining again"), "{a_log}");
     assert_eq!(text.matches(" joined: env actors ").count(), 4, "{text}");
     let (a, an) = comparable(&ckpt(&one, 30));
-    let (b, bn) = comparable(&ckpt(&out, 30));
+    let (b, bn) = comparable(&ckpt(&run.out, 30));
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the run with a replaced host differs from the one-host run's checkpoint");
+}
+
+/// `on_host_loss = "wait"` before the run has any checkpoint (they are
+/// written only at its end here): a `kill -9` of the only rollout host after
+/// the first update rolls the run back to update 0 — a fresh start, in the
+/// same process and on the same endpoint — and once a new host joins the
+/// run finishes with the one-host run's checkpoint, byte for byte.
+#[test]
+fn a_host_lost_before_the_first_checkpoint_restarts_the_run_from_update_0_bitwise() {
+    let d = scratch("cluster-rollback-to-start");
+    let cfg = crate::common::write_tiny_config(&d, TINY);
+    let settings = ["--set", "runtime.heartbeat_timeout_s=3", "--set", "train.checkpoint_every=1000"];
+    let one = d.join("one-host");
+    let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "60"];
+    args.extend_from_slice(&settings);
+    let o = colonav(&args);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let ckpts = |out: &Path| std::fs::read_dir(out.join("checkpoints")).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("ckpt-")).count());
+    assert_eq!(ckpts(&one), 1, "one checkpoint, at the end");
+
+    let mut args = vec!["--max-updates", "60"];
+    args.extend_from_slice(&settings);
+    let mut run = Split::learner(&d, "split", &cfg, &args);
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    // Update 1 took the host's fragment: its env actor is up and sends heartbeats.
+    run.await_learner("update 1 steps");
+    run.kill_host(0);
+    let text = run.await_learner("no checkpoint yet: starting the run again from its beginning; waiting for rollout hosts (rollback 1)");
+    assert!(text.contains("lost: env actors 1..2 sent no heartbeat for 3 s; rolling the run back to its last checkpoint"), "{text}");
+    assert_eq!(ckpts(&run.out), 0, "a checkpoint before the loss: {text}");
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    let (text, hosts) = run.finish();
+    assert!(hosts[0].1.contains("env actors 1..2 (envs 2..4), from update 0"), "{}", hosts[0].1);
+    assert_eq!(text.matches("joined: env actors 1..2 (envs 2..4) from rollout 0").count(), 2, "{text}");
+    let (a, an) = comparable(&ckpt(&one, 60));
+    let (b, bn) = comparable(&ckpt(&run.out, 60));
+    assert_eq!(an, bn, "training numbers differ");
+    assert!(a == b, "the run restarted from update 0 differs from the one-host run's checkpoint");
 }
 
 /// `on_host_loss = "continue"`: after a `kill -9` of the only rollout host
@@ -637,13 +563,11 @@ fn a_rollout_host_killed_mid_run_is_replaced_and_the_run_finishes_bitwise() {
 #[test]
 fn with_on_host_loss_continue_the_run_finishes_without_its_lost_host() {
     let d = scratch("cluster-continue");
-    let (learner, _, out, llog, _) = split_run_losing_a_host(&d, "continue", "30", "2", &["1"], &["--set", "runtime.cluster.on_host_loss=\"continue\""]);
-    let lo = wait(learner, "the learner", Duration::from_secs(300));
-    let text = std::fs::read_to_string(&llog).unwrap();
-    assert!(lo.status.success(), "learner: {text}");
+    let mut run = split_run_losing_a_host(&d, "continue", "30", "2", &["1"], &["--set", "runtime.cluster.on_host_loss=\"continue\""]);
+    let (text, _) = run.finish();
     assert!(text.contains("lost: env actors 1..2 sent no heartbeat for 3 s; continuing with 1 of 2 env actors"), "{text}");
     assert!(!text.contains("rolled back"), "{text}");
-    let c = Checkpoint::load(&ckpt(&out, 30)).unwrap();
+    let c = Checkpoint::load(&ckpt(&run.out, 30)).unwrap();
     let tasks: Vec<serde_json::Value> = serde_json::from_slice(c.blob("tasks").expect("env states")).unwrap();
     assert_eq!(tasks.len(), 4, "env states of all 4 envs");
     // 64 env steps per update with both env actors, 32 with one.
@@ -651,7 +575,7 @@ fn with_on_host_loss_continue_the_run_finishes_without_its_lost_host() {
     assert!(steps < 30 * 64 && steps >= 30 * 32 && steps % 32 == 0, "env steps {steps}");
     // The run resumes (one host, all envs) from that checkpoint.
     let cfg = d.join("tiny.toml");
-    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "31", "--resume", "latest"]);
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", run.out.to_str().unwrap(), "--max-updates", "31", "--resume", "latest"]);
     assert!(o.status.success(), "resume: {}", stderr(&o));
 }
 
@@ -661,27 +585,25 @@ fn with_on_host_loss_continue_the_run_finishes_without_its_lost_host() {
 #[test]
 fn with_on_host_loss_continue_a_new_host_takes_over_the_lost_env_actors() {
     let d = scratch("cluster-continue-rejoin");
-    let (learner, _, out, llog, listen) =
-        split_run_losing_a_host(&d, "continue", "400", "2", &["1"], &["--set", "runtime.cluster.on_host_loss=\"continue\""]);
-    await_line(&llog, "continuing with 1 of 2 env actors", Duration::from_secs(60));
-    let host = spawn(&["rollout-host", "--connect", &listen, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"]);
-    let text = await_line(&llog, "still unassigned", Duration::from_secs(120));
-    let lo = wait(learner, "the learner", Duration::from_secs(600));
-    let ho = wait(host, "the new rollout host", Duration::from_secs(60));
-    let text = std::fs::read_to_string(&llog).unwrap_or(text);
-    assert!(lo.status.success(), "learner: {text}");
-    assert!(ho.status.success(), "new host: {}", stderr(&ho));
+    let mut run = split_run_losing_a_host(&d, "continue", "400", "2", &["1"], &["--set", "runtime.cluster.on_host_loss=\"continue\""]);
+    run.await_learner("continuing with 1 of 2 env actors");
+    run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
+    let l = run.wait_learner(Duration::from_secs(600));
+    let h = run.wait_host(1, Duration::from_secs(60));
+    let text = l.log;
+    assert!(l.status.success(), "learner: {text}");
+    assert!(h.status.success(), "new host: {}", h.log);
     let rejoin = text.lines().filter(|l| l.contains("joined: env actors 1..2")).nth(1).unwrap_or_else(|| panic!("no second join: {text}"));
     let from: u64 = rejoin.split("from rollout ").nth(1).unwrap().split(';').next().unwrap().parse().unwrap();
     assert!((2..400).contains(&from), "{rejoin}");
     assert!(!text.contains("is back"), "the taken-over env actor was reported as back: {text}");
     // Updates of both env actors count 64 env steps, those of one 32: both
     // until the loss (at update 2 or later), one until `from`, both after.
-    let c = Checkpoint::load(&ckpt(&out, 400)).unwrap();
+    let c = Checkpoint::load(&ckpt(&run.out, 400)).unwrap();
     let steps = c.counters.env_steps;
     assert!(steps % 32 == 0 && steps <= 400 * 64 && steps >= 400 * 64 - (from - 2) * 32, "env steps {steps}, back from rollout {from}");
     assert!(steps >= (400 - from) * 64, "env steps {steps}: fewer than the updates after the rejoin with both env actors");
-    assert!(stderr(&ho).contains("from update"), "{}", stderr(&ho));
+    assert!(h.log.contains("from update"), "{}", h.log);
 }
 
 /// A TCP relay on 127.0.0.1 to a port, that can cut every connection and
@@ -746,38 +668,21 @@ fn after_a_dropped_connection_the_host_rejoins_by_itself_and_the_run_is_bitwise(
     let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"]);
     assert!(o.status.success(), "one host: {}", stderr(&o));
 
-    let port = free_port();
-    let listen = format!("tcp/127.0.0.1:{port}");
+    let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"]);
+    let port: u16 = run.listen.rsplit(':').next().unwrap().parse().unwrap();
     let relay = Relay::start(port);
-    let out = d.join("split");
-    let (llog, hlog) = (d.join("learner.log"), d.join("host.log"));
-    let learner = spawn_logged(
-        &[
-            "train", c, "--quiet", "--out", out.to_str().unwrap(), "--max-updates", "30", "--listen", &listen, "--local-env-actors", "1",
-            "--set", "runtime.heartbeat_timeout_s=3",
-        ],
-        &llog,
-    );
-    let via = format!("tcp/127.0.0.1:{}", relay.port);
-    let host = spawn_logged(&["rollout-host", "--connect", &via, "--env-actors", "1", "--envs-per-actor", "2", "--join-timeout", "120"], &hlog);
-    let t0 = Instant::now();
-    while !ckpt(&out, 2).is_file() {
-        assert!(t0.elapsed() < Duration::from_secs(240), "no checkpoint 2: {}", std::fs::read_to_string(&llog).unwrap_or_default());
-        std::thread::sleep(Duration::from_millis(20));
-    }
+    run.host_via(&format!("tcp/127.0.0.1:{}", relay.port), &["--env-actors", "1", "--envs-per-actor", "2"]);
+    run.await_checkpoint(2);
     relay.cut();
-    await_line(&llog, "rolled back to", Duration::from_secs(60));
-    await_line(&hlog, "lost the learner at", Duration::from_secs(60));
+    run.await_learner("rolled back to");
+    run.await_host(0, "lost the learner at");
     relay.heal();
-    let lo = wait(learner, "the learner", Duration::from_secs(300));
-    let ho = wait(host, "the rollout host", Duration::from_secs(60));
-    let (ltext, htext) = (std::fs::read_to_string(&llog).unwrap(), std::fs::read_to_string(&hlog).unwrap());
-    assert!(lo.status.success(), "learner: {ltext}");
-    assert!(ho.status.success(), "host: {htext}");
+    let (ltext, hosts) = run.finish();
+    let htext = &hosts[0].1;
     assert!(htext.contains("waiting up to 600 s for it to answer again (--rejoin-timeout)"), "{htext}");
     assert_eq!(ltext.matches("joined: env actors 1..2").count(), 2, "{ltext}");
     let (a, an) = comparable(&ckpt(&one, 30));
-    let (b, bn) = comparable(&ckpt(&out, 30));
+    let (b, bn) = comparable(&ckpt(&run.out, 30));
     assert_eq!(an, bn, "training numbers differ");
     assert!(a == b, "the run with a dropped connection differs from the one-host run's checkpoint");
 }
@@ -789,20 +694,13 @@ fn after_a_dropped_connection_the_host_rejoins_by_itself_and_the_run_is_bitwise(
 fn a_learner_waiting_for_rollout_hosts_stops_on_a_second_ctrl_c() {
     let d = scratch("cluster-second-ctrl-c");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let listen = format!("tcp/127.0.0.1:{}", free_port());
-    let llog = d.join("learner.log");
-    let out = d.join("run");
-    let learner = spawn_logged(
-        &["train", cfg.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap(), "--listen", &listen, "--local-env-actors", "1"],
-        &llog,
-    );
+    let mut run = Split::learner(&d, "run", &cfg, &[]);
     // Printed from the supervisor's loop, where signals are handled.
-    await_line(&llog, "waiting for rollout hosts on", Duration::from_secs(120));
-    signal(&learner, "-INT");
-    await_line(&llog, "interrupt: finishing the current rollout", Duration::from_secs(30));
-    signal(&learner, "-INT");
-    let o = wait(learner, "the learner after a second Ctrl-C", Duration::from_secs(60));
-    let text = std::fs::read_to_string(&llog).unwrap();
-    assert!(o.status.success(), "{text}");
-    assert!(text.contains("second interrupt: stopping now"), "{text}");
+    run.await_learner("waiting for rollout hosts on");
+    run.signal_learner("-INT");
+    run.await_learner("interrupt: finishing the current rollout");
+    run.signal_learner("-INT");
+    let l = run.wait_learner(Duration::from_secs(60));
+    assert!(l.status.success(), "{}", l.log);
+    assert!(l.log.contains("second interrupt: stopping now"), "{}", l.log);
 }
