@@ -39,14 +39,17 @@ pub struct RolloutHostArgs {
     /// Give up if no learner answers within this many seconds.
     #[arg(long, default_value_t = 300.0)]
     join_timeout: f64,
-    /// After losing the learner (its beat stopped), stop this host's env
-    /// actors and wait this many seconds for the learner to answer again
-    /// (restarted with --resume, connection back) before giving up.
+    /// When the learner stops before the end of its run (Ctrl-C, an error)
+    /// or is lost (its beat stopped), stop this host's env actors and wait
+    /// this many seconds for it to answer again (restarted with --resume
+    /// latest, connection back) before giving up with exit status 1. A
+    /// learner that finishes its run ends the host (status 0).
     #[arg(long, default_value_t = 600.0)]
     rejoin_timeout: f64,
 }
 
-/// Runs the rollout host until the learner stops the run.
+/// Runs the rollout host until the learner finishes the run (or does not
+/// come back within `--rejoin-timeout`).
 pub fn run(a: RolloutHostArgs) -> anyhow::Result<()> {
     colonav::config::check_tcp_endpoint(&a.connect).map_err(|m| anyhow::anyhow!("--connect {m}"))?;
     if !(1..=64).contains(&a.env_actors) {
@@ -68,6 +71,7 @@ pub fn run(a: RolloutHostArgs) -> anyhow::Result<()> {
         None => None,
     };
     // Ctrl-C ends the host; the learner notices the silence (its heartbeats stop).
+    // A learner's Ctrl-C does not: the host waits for the resumed learner.
     let work_dir = a.work_dir.clone().unwrap_or_else(|| std::env::temp_dir().join(format!("colonav-rollout-host-{}", std::process::id())));
     let opts = HostOptions {
         connect: a.connect.clone(),
