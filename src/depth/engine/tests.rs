@@ -173,3 +173,198 @@ fn int16_engines_give_the_same_bits_on_avx2_and_portable_code() {
     let differ = p.iter().zip(&a).filter(|(x, y)| x.to_bits() != y.to_bits()).count();
     assert_eq!(differ, 0, "{differ} of {} pixels differ", p.len());
 }
+
+/// FNV-1a over the bits of `v`.
+fn fnv(v: impl IntoIterator<Item = u64>) -> u64 {
+    v.into_iter().fold(0xcbf2_9ce4_8422_2325u64, |h, x| (h ^ x).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
+/// Not a test: prints hashes of the bits of every kernel family's and
+/// precision's output (the engine on the navigation and tiny models, the pad
+/// maps, the products), to compare a refactor's build with the one before it:
+/// `cargo test --profile bench -p colonav --lib engine_fingerprint -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn engine_fingerprint() {
+    use super::gemm::{Act, Epilogue, GemmScratch, Out, PackedWeights, Rows, gemm};
+    let bits = |v: &[f32]| fnv(v.iter().map(|x| x.to_bits() as u64));
+    let isas: Vec<Isa> = [Isa::Portable, Isa::Avx2, Isa::Avx512, Isa::Amx].into_iter().filter(|i| i.is_available()).collect();
+    let values = |n: usize, seed: u32| -> Vec<f32> { (0..n).map(|i| (((i as u32).wrapping_mul(2654435761).wrapping_add(seed.wrapping_mul(40503)) >> 8) % 2001) as f32 / 1000.0 - 1.0).collect() };
+    // Pad maps: f32 (plain, ReLU, bf16-rounded), bf16 (cp = c and cp > c), int16.
+    for &isa in &isas {
+        let mut line = Vec::new();
+        for &(b, h, w, c, p) in &[(2usize, 5usize, 7usize, 16usize, 1usize), (3, 4, 3, 9, 2), (1, 6, 6, 32, 0), (2, 3, 5, 3, 1)] {
+            let x = values(b * h * w * c, (h * w + c) as u32);
+            let (hp, wp) = (h + 2 * p, w + 2 * p);
+            for (relu, round) in [(false, false), (true, false), (false, true), (true, true)] {
+                let mut out = vec![f32::NAN; b * hp * wp * c];
+                ops::pad_map(isa, &x, b, h, w, c, p, relu, round, &mut out);
+                line.push(bits(&out));
+            }
+            for (cp, relu) in [(c, false), (c, true), (c + 3, true)] {
+                let mut out = vec![0xffffu16; b * hp * wp * cp];
+                ops::pad_map_bf16(isa, &x, b, h, w, c, cp, p, relu, &mut out);
+                line.push(fnv(out.iter().map(|&v| v as u64)));
+            }
+            for relu in [false, true] {
+                let mut out = vec![i16::MIN; b * hp * wp * c];
+                let mut s = vec![f32::NAN; b];
+                int16::pad_map(isa, &x, b, h, w, c, p, relu, &mut out, &mut s);
+                line.push(fnv(out.iter().map(|&v| v as u16 as u64).chain(s.iter().map(|v| v.to_bits() as u64))));
+            }
+        }
+        println!("fingerprint pad {isa:?}: {:016x}", fnv(line));
+    }
+    // Products: dense and segmented/padded, every precision.
+    for &isa in &isas {
+        for precision in [Precision::F32, Precision::Bf16, Precision::Int16] {
+            if isa == Isa::Amx && precision != Precision::Bf16 {
+                continue;
+            }
+            let mut line = Vec::new();
+            for &(m, k, n) in &[(1usize, 1usize, 1usize), (5, 3, 17), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64), (7, 20, 100)] {
+                let (a, w, bias, scale, c0) = (values(m * k, 1), values(k * n, 2), values(n, 3), values(n, 4), values(m * n, 5));
+                let packed = PackedWeights::new(&w, k, n, isa, precision);
+                for ep in [Epilogue::default(), Epilogue::bias_act(&bias, Act::Relu), Epilogue { bias: Some(&bias), act: Act::Gelu, scale: Some(&scale), accumulate: true }] {
+                    let mut c = c0.clone();
+                    gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &ep, &mut GemmScratch::default());
+                    line.push(bits(&c));
+                }
+            }
+            if isa != Isa::Amx {
+                let (b, h, wd, c, n) = (2usize, 6usize, 5usize, 12usize, 40usize);
+                let (hp, wp) = (h + 2, wd + 2);
+                let x = values(b * h * wd * c, 9);
+                let taps: Vec<usize> = (0..3).map(|ky| ky * wp * c).collect();
+                let wt = values(9 * c * n, 10);
+                let bias = values(n, 11);
+                let ep = Epilogue::bias_act(&bias, Act::Relu);
+                let packed = PackedWeights::segmented(&wt, 3, 3 * c, n, isa, precision);
+                let len = b * hp * wp * c + 4 * wp * c;
+                let mut out = vec![f32::NAN; b * h * wd * n];
+                if precision == Precision::Int16 {
+                    let mut q = vec![0i16; len];
+                    let mut s = vec![0.0; b];
+                    int16::pad_map(isa, &x, b, h, wd, c, 1, true, &mut q[..b * hp * wp * c], &mut s);
+                    let rows = int16::QRows { data: &q, lda: c, m: b * hp * wp, taps: &taps, scale: &s, rows_per_scale: hp * wp };
+                    int16::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w: wd, hp, h }, &ep, &mut Vec::new());
+                } else {
+                    let mut pf = vec![0.0f32; len];
+                    ops::pad_map(isa, &x, b, h, wd, c, 1, true, precision == Precision::Bf16, &mut pf[..b * hp * wp * c]);
+                    gemm(isa, Rows { data: &pf, lda: c, m: b * hp * wp, taps: &taps }, &packed, Out::Padded { c: &mut out, ldc: n, wp, w: wd, hp, h }, &ep, &mut GemmScratch::default());
+                }
+                line.push(bits(&out));
+            }
+            println!("fingerprint gemm {isa:?}/{precision:?}: {:016x}", fnv(line));
+        }
+    }
+    // The whole engine.
+    for (cfg, name, head) in [(DepthModelConfig::cpu(), "cpu", None), (DepthModelConfig::cpu(), "cpu/head40", Some(40)), (DepthModelConfig::tiny(), "tiny", None)] {
+        let m = model(&cfg, 5);
+        let (w, h) = (64, 64);
+        let f = frames(6, w, h);
+        let refs: Vec<&[u8]> = f.iter().map(|x| x.as_slice()).collect();
+        for &isa in &isas {
+            for precision in [Precision::F32, Precision::Bf16, Precision::Int16] {
+                let Ok(e) = DepthEngine::new(&m.model, EngineOptions { precision, isa: Some(isa), head_size: head }) else { continue };
+                let mut out = vec![f32::NAN; 6 * w * h];
+                e.predict(&refs, w, h, &mut out, &mut Workspace::default());
+                println!("fingerprint engine {name} {isa:?}/{precision:?}: {:016x} (first {:.6}, sum {:.6})", bits(&out), out[0], out.iter().map(|&v| v as f64).sum::<f64>());
+            }
+        }
+    }
+}
+
+/// Not a test: single-thread frames/s of the best engine of each precision
+/// on the navigation model, batch 8 of 64 × 64 frames, fastest of `REPEATS`
+/// windows: `cargo test --profile bench -p colonav --lib engine_timing -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn engine_timing() {
+    const REPEATS: usize = 7;
+    let m = model(&DepthModelConfig::cpu(), 5);
+    let (w, h, b) = (64, 64, 8);
+    let f = frames(b, w, h);
+    let refs: Vec<&[u8]> = f.iter().map(|x| x.as_slice()).collect();
+    let engines: Vec<(Precision, DepthEngine, Workspace)> = [Precision::F32, Precision::Bf16, Precision::Int16]
+        .into_iter()
+        .map(|p| (p, DepthEngine::new(&m.model, EngineOptions { precision: p, isa: None, head_size: None }).unwrap(), Workspace::default()))
+        .collect();
+    let mut out = vec![0.0; b * w * h];
+    let mut best = [f64::MAX; 3];
+    let mut engines = engines;
+    for (_, e, ws) in engines.iter_mut() {
+        e.predict(&refs, w, h, &mut out, ws);
+    }
+    for _ in 0..REPEATS {
+        for (k, (_, e, ws)) in engines.iter_mut().enumerate() {
+            let t = std::time::Instant::now();
+            let mut calls = 0;
+            while t.elapsed().as_secs_f64() < 0.5 {
+                e.predict(&refs, w, h, &mut out, ws);
+                calls += 1;
+            }
+            best[k] = best[k].min(t.elapsed().as_secs_f64() / calls as f64);
+        }
+    }
+    for (k, (p, e, _)) in engines.iter().enumerate() {
+        println!("timing engine {:?}/{p:?}: {:.1} frames/s (best of {REPEATS})", e.isa(), b as f64 / best[k]);
+    }
+}
+
+/// Not a test: single-thread GMAC/s of the portable and AVX2 products (f32,
+/// int16) on a dense shape and a 3 × 3 convolution shape, fastest of 5
+/// windows: `cargo test --profile bench -p colonav --lib gemm_timing -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn gemm_timing() {
+    use super::gemm::{Act, Epilogue, GemmScratch, Out, PackedWeights, Rows, gemm};
+    let values = |n: usize, seed: usize| -> Vec<f32> { (0..n).map(|i| ((i * 7919 + seed * 104729) % 2001) as f32 / 1000.0 - 1.0).collect() };
+    for isa in [Isa::Portable, Isa::Avx2].into_iter().filter(|i| i.is_available()) {
+        for precision in [Precision::F32, Precision::Int16] {
+            // Dense: 200 tokens × 192 → 576 (qkv-like), GELU epilogue.
+            let (m, k, n) = (200usize, 192usize, 576usize);
+            let (a, wt, bias) = (values(m * k, 1), values(k * n, 2), values(n, 3));
+            let packed = PackedWeights::new(&wt, k, n, isa, precision);
+            let ep = Epilogue::bias_act(&bias, Act::Gelu);
+            let mut c = vec![0.0; m * n];
+            let mut s = GemmScratch::default();
+            // Conv: 40 × 40 × 32 → 32, 3 × 3, ReLU epilogue.
+            let (h, w, ch, co) = (40usize, 40usize, 32usize, 32usize);
+            let (hp, wp) = (h + 2, w + 2);
+            let x = values(h * w * ch, 4);
+            let taps: Vec<usize> = (0..3).map(|ky| ky * wp * ch).collect();
+            let cw = values(9 * ch * co, 5);
+            let cb = values(co, 6);
+            let cep = Epilogue::bias_act(&cb, Act::Relu);
+            let cpacked = PackedWeights::segmented(&cw, 3, 3 * ch, co, isa, precision);
+            let len = hp * wp * ch + 4 * wp * ch;
+            let (mut pf, mut pq, mut sc) = (vec![0.0f32; len], vec![0i16; len], vec![0.0f32; 1]);
+            ops::pad_map(isa, &x, 1, h, w, ch, 1, false, false, &mut pf[..hp * wp * ch]);
+            int16::pad_map(isa, &x, 1, h, w, ch, 1, false, &mut pq[..hp * wp * ch], &mut sc);
+            let mut y = vec![0.0; h * w * co];
+            let reps = if isa == Isa::Portable { 4 } else { 30 };
+            let (mut td, mut tc) = (f64::MAX, f64::MAX);
+            for _ in 0..5 {
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &ep, &mut s);
+                }
+                td = td.min(t.elapsed().as_secs_f64());
+                let t = std::time::Instant::now();
+                for _ in 0..reps {
+                    let out = Out::Padded { c: &mut y, ldc: co, wp, w, hp: h, h };
+                    if precision == Precision::Int16 {
+                        let rows = int16::QRows { data: &pq, lda: ch, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
+                        int16::gemm(isa, rows, cpacked.int16.as_ref().unwrap(), 3, out, &cep, s.acc());
+                    } else {
+                        gemm(isa, Rows { data: &pf, lda: ch, m: h * wp, taps: &taps }, &cpacked, out, &cep, &mut s);
+                    }
+                }
+                tc = tc.min(t.elapsed().as_secs_f64());
+            }
+            let (md, mc) = ((m * k * n * reps) as f64, (h * wp * 9 * ch * co * reps) as f64);
+            println!("timing gemm {isa:?}/{precision:?}: dense {:.2} GMAC/s, conv {:.2} GMAC/s", md / td / 1e9, mc / tc / 1e9);
+        }
+    }
+}
