@@ -368,3 +368,47 @@ fn gemm_timing() {
         }
     }
 }
+
+/// Not a test: single-thread throughput (Gvalues/s of padded output) of the
+/// pad maps (f32, bf16-rounded f32, bf16 with and without channel padding,
+/// int16) for the portable and AVX2 builds, fastest of 5 windows:
+/// `cargo test --profile bench -p colonav --lib pad_timing -- --ignored --nocapture`.
+#[test]
+#[ignore]
+fn pad_timing() {
+    let values = |n: usize| -> Vec<f32> { (0..n).map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0).collect() };
+    for isa in [Isa::Portable, Isa::Avx2].into_iter().filter(|i| i.is_available()) {
+        for &(b, h, w, c) in &[(2usize, 40usize, 40usize, 32usize), (2, 56, 56, 16), (8, 5, 5, 64)] {
+            let p = 1;
+            let x = values(b * h * w * c);
+            let n = b * (h + 2 * p) * (w + 2 * p) * c;
+            let (mut of, mut ob, mut obp, mut oq, mut sc) = (vec![0.0f32; n], vec![0u16; n], vec![0u16; n / c * (c + 3)], vec![0i16; n], vec![0.0f32; b]);
+            let reps = 200;
+            let mut best = [f64::MAX; 5];
+            for _ in 0..5 {
+                for (k, t) in best.iter_mut().enumerate() {
+                    let t0 = std::time::Instant::now();
+                    for _ in 0..reps {
+                        match k {
+                            0 => ops::pad_map(isa, &x, b, h, w, c, p, true, false, &mut of),
+                            1 => ops::pad_map(isa, &x, b, h, w, c, p, false, true, &mut of),
+                            2 => ops::pad_map_bf16(isa, &x, b, h, w, c, c, p, true, &mut ob),
+                            3 => ops::pad_map_bf16(isa, &x, b, h, w, c, c + 3, p, true, &mut obp),
+                            _ => int16::pad_map(isa, &x, b, h, w, c, p, true, &mut oq, &mut sc),
+                        }
+                    }
+                    *t = t.min(t0.elapsed().as_secs_f64());
+                }
+            }
+            let g = |t: f64| (n * reps) as f64 / t / 1e9;
+            println!(
+                "timing pad {isa:?} {b}x{h}x{w}x{c}: f32 relu {:.2}, f32 round {:.2}, bf16 {:.2}, bf16 cp+3 {:.2}, int16 {:.2} Gvalues/s",
+                g(best[0]),
+                g(best[1]),
+                g(best[2]),
+                g(best[3]),
+                g(best[4])
+            );
+        }
+    }
+}
