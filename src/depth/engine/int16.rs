@@ -42,7 +42,7 @@
 
 use super::gemm::{Epilogue, MR, NR, Out, Rows, panel_width, store_rows};
 use super::isa::Isa;
-use super::ops::{grow, multiversion};
+use super::ops::{grow, multiversion, pad_image};
 
 /// Bits of an activation integer (sign included): `Q_A = 2¹¹ − 1`.
 pub const A_BITS: u32 = 12;
@@ -283,20 +283,18 @@ multiversion! {
     /// Zero-pads `x [b, h, w, c]` by `p` on every side into the integers
     /// `out [b, h+2p, w+2p, c]` (`max(x, 0)` first when `relu`), one scale per
     /// image (`max` over the image's values) into `scale [b]`.
+    ///
+    /// Invariant: an image's scale and integers depend on that image alone
+    /// (the batch does not matter), and every value of `out`'s `b` images is
+    /// written once ([`pad_image`]: zero border, quantized interior).
     pub fn pad_map(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [i16], scale: &mut [f32]) {
-        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let size = (h + 2 * p) * (w + 2 * p) * c;
         for img in 0..b {
             let src = &x[img * h * w * c..(img + 1) * h * w * c];
             let (s, inv) = scale_of(if relu { max_relu(src) } else { max_abs(src) }, QMAX_A);
             scale[img] = s;
-            let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
-            dst[..p * wp * c].fill(0);
-            dst[(p + h) * wp * c..].fill(0);
-            for y in 0..h {
-                let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
-                row[..p * c].fill(0);
-                row[(p + w) * c..].fill(0);
-                let (dst, from) = (&mut row[p * c..(p + w) * c], &src[y * w * c..(y + 1) * w * c]);
+            pad_image(&mut out[img * size..(img + 1) * size], h, w, c, p, #[inline(always)] |y, dst| {
+                let from = &src[y * w * c..(y + 1) * w * c];
                 if relu {
                     for (o, &v) in dst.iter_mut().zip(from) {
                         *o = quantize(v.max(0.0), inv, QMAX_A);
@@ -306,7 +304,7 @@ multiversion! {
                         *o = quantize(v, inv, QMAX_A);
                     }
                 }
-            }
+            });
         }
     }
 }

@@ -268,44 +268,71 @@ multiversion! {
     }
 }
 
+/// Zero-pads one NHWC image into `dst [h + 2p, w + 2p, c]`: the `p` rows
+/// above and below, then in every row the `p` pixels left and right, are set
+/// to `T::default()` (zero for `f32`, `u16`, `i16`), and `fill(y, interior)`
+/// converts source row `y` into that row's `w·c` interior values (pixels
+/// `p..p + w`), rows in order. The one border-zeroing of the pad maps
+/// ([`pad_map`] in f32, [`pad_map_bf16`] and `simd::pad_map_bf16` in bf16,
+/// `int16::pad_map` quantized); only their interior conversions differ.
+///
+/// Invariant: when `fill` writes every value of the slice it is given, every
+/// value of `dst` is written exactly once, so the padded map does not depend
+/// on what `dst` held (nor on the other images of a batch). `#[inline(always)]`,
+/// and callers pass `fill` as an `#[inline(always)]` closure, so both
+/// compile inside the (multiversioned) caller with its target features.
+///
+/// # Panics
+/// If `dst` is not `(h + 2p)·(w + 2p)·c` values long.
+#[inline(always)]
+pub(super) fn pad_image<T: Copy + Default>(dst: &mut [T], h: usize, w: usize, c: usize, p: usize, mut fill: impl FnMut(usize, &mut [T])) {
+    let wp = w + 2 * p;
+    assert_eq!(dst.len(), (h + 2 * p) * wp * c, "pad_image: one padded image");
+    dst[..p * wp * c].fill(T::default());
+    dst[(p + h) * wp * c..].fill(T::default());
+    for y in 0..h {
+        let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
+        row[..p * c].fill(T::default());
+        row[(p + w) * c..].fill(T::default());
+        fill(y, &mut row[p * c..(p + w) * c]);
+    }
+}
+
 multiversion! {
     /// Zero-pads `x [b, h, w, c]` by `p` on every side into `out [b, h+2p, w+2p, c]`
     /// (`max(x, 0)` when `relu`, bf16-rounded when `round`).
+    ///
+    /// Invariant: every value of `out`'s `b` images is written (border and
+    /// interior, [`pad_image`]), each image from its own input alone, and
+    /// the interior is `round(relu(x))` value by value, so every build
+    /// (portable, AVX2, AVX-512) gives the same bits.
     pub fn pad_map(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, round: bool, out: &mut [f32]) {
-        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let size = (h + 2 * p) * (w + 2 * p) * c;
         for img in 0..b {
-            let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
-            dst[..p * wp * c].fill(0.0);
-            dst[(p + h) * wp * c..].fill(0.0);
-            for y in 0..h {
-                let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
-                row[..p * c].fill(0.0);
-                row[(p + w) * c..].fill(0.0);
+            pad_image(&mut out[img * size..(img + 1) * size], h, w, c, p, #[inline(always)] |y, dst| {
                 let src = &x[(img * h + y) * w * c..(img * h + y + 1) * w * c];
-                for (o, &v) in row[p * c..(p + w) * c].iter_mut().zip(src) {
+                for (o, &v) in dst.iter_mut().zip(src) {
                     let v = if relu { v.max(0.0) } else { v };
                     *o = if round { math::bf16_round(v) } else { v };
                 }
-            }
+            });
         }
     }
 }
 
 multiversion! {
     /// [`pad_map`] into bf16 with the channels padded from `c` to `cp` (zeros).
+    ///
+    /// Invariant: as [`pad_map`] ([`pad_image`] writes every value once), with
+    /// each interior value `to_bf16_bits_finite(relu(x))` (round to nearest
+    /// even) and channels `c..cp` zero.
     pub fn pad_map_bf16_auto(x: &[f32], b: usize, h: usize, w: usize, c: usize, cp: usize, p: usize, relu: bool, out: &mut [u16]) {
-        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let size = (h + 2 * p) * (w + 2 * p) * cp;
         for img in 0..b {
-            let dst = &mut out[img * hp * wp * cp..(img + 1) * hp * wp * cp];
-            dst[..p * wp * cp].fill(0);
-            dst[(p + h) * wp * cp..].fill(0);
-            for y in 0..h {
-                let row = &mut dst[(y + p) * wp * cp..(y + p + 1) * wp * cp];
-                row[..p * cp].fill(0);
-                row[(p + w) * cp..].fill(0);
+            pad_image(&mut out[img * size..(img + 1) * size], h, w, cp, p, #[inline(always)] |y, dst| {
                 for xx in 0..w {
                     let src = &x[((img * h + y) * w + xx) * c..][..c];
-                    let px = &mut row[(p + xx) * cp..(p + xx + 1) * cp];
+                    let px = &mut dst[xx * cp..(xx + 1) * cp];
                     for (o, &v) in px[..c].iter_mut().zip(src) {
                         *o = math::to_bf16_bits_finite(if relu { v.max(0.0) } else { v });
                     }
@@ -313,7 +340,7 @@ multiversion! {
                         *o = 0;
                     }
                 }
-            }
+            });
         }
     }
 }

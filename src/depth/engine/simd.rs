@@ -318,6 +318,10 @@ pub unsafe fn project_relu(x: &[f32], c: usize, w: &[f32], b: f32, y: &mut [f32]
 /// [`super::ops::pad_map_bf16`] (with `cp = c`) for `c % 16 == 0`, converting
 /// with `vcvtneps2bf16`.
 ///
+/// Invariant: the bits of the portable `pad_map_bf16` (border zeroed by the
+/// shared [`super::ops::pad_image`]; `vcvtneps2bf16` rounds to nearest even
+/// as `to_bf16_bits_finite` does).
+///
 /// # Safety
 /// AVX-512F and AVX-512 BF16 must be available; the shapes as for `ops::pad_map_bf16`.
 #[cfg(target_arch = "x86_64")]
@@ -329,15 +333,11 @@ pub unsafe fn pad_map_bf16(x: &[f32], b: usize, h: usize, w: usize, c: usize, p:
     assert!(x.len() >= b * h * w * c && out.len() >= b * hp * wp * c);
     let zero = _mm512_setzero_ps();
     for img in 0..b {
-        let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
-        dst[..p * wp * c].fill(0);
-        dst[(p + h) * wp * c..].fill(0);
-        for y in 0..h {
-            let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
-            row[..p * c].fill(0);
-            row[(p + w) * c..].fill(0);
+        // `fill` (`#[inline(always)]`, as `pad_image`) inlines here: it compiles
+        // with this function's target features.
+        super::ops::pad_image(&mut out[img * hp * wp * c..(img + 1) * hp * wp * c], h, w, c, p, #[inline(always)] |y, dst| {
             let src = &x[(img * h + y) * w * c..(img * h + y + 1) * w * c];
-            let dp = row[p * c..].as_mut_ptr();
+            let dp = dst.as_mut_ptr();
             for k in 0..w * c / 16 {
                 // SAFETY: `16·k + 16 ≤ w·c` in the source row and the destination's interior.
                 unsafe {
@@ -349,6 +349,6 @@ pub unsafe fn pad_map_bf16(x: &[f32], b: usize, h: usize, w: usize, c: usize, p:
                     _mm256_storeu_si256(dp.add(16 * k).cast(), std::mem::transmute::<__m256bh, __m256i>(h16));
                 }
             }
-        }
+        });
     }
 }
