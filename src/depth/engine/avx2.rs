@@ -13,52 +13,47 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
-use super::gemm::{Epilogue, MR, NR, Out, PackedWeights, Rows, panel_width, store_rows};
+use super::gemm::{Epilogue, MR, NR, Out, PackedWeights, Rows, for_each_block};
 
-/// See the module docs.
+/// See the module docs: the blocks of [`super::gemm::for_each_block!`],
+/// three rows at a time.
+///
+/// Invariant: `C[i, j]` is the FMA chain over row `i`'s taps and values in
+/// order (the AVX-512 kernel's sums), then the portable epilogue.
 ///
 /// # Safety
 /// AVX2 and FMA must be available; the buffers were checked by [`super::gemm::gemm`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn blocked(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue, acc: &mut Vec<f32>) {
-    let n = w.n;
     super::ops::grow(acc, MR * NR);
-    let mut i0 = 0;
-    while i0 < a.m {
-        let rows = MR.min(a.m - i0);
-        let mut j0 = 0;
-        let mut off = 0;
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = w.panel(off, width);
-            let mut r0 = 0;
-            while r0 < rows {
-                let r = 3.min(rows - r0);
-                // Row `i0 + r0 + q`'s values start here; `gemm` checked that
-                // every tap's `seg_len` values of every row lie in `a.data`.
-                let base = (i0 + r0) * a.lda;
-                let dst = &mut acc[r0 * NR..(r0 + r) * NR];
-                // SAFETY: AVX2 + FMA run here (this function's contract); the
-                // pointers stay inside `a.data` and `panel` as checked above.
-                unsafe {
-                    match (r, width) {
-                        (3, 32) => group::<3, 4>(&a, base, w.seg_len, panel, dst),
-                        (2, 32) => group::<2, 4>(&a, base, w.seg_len, panel, dst),
-                        (1, 32) => group::<1, 4>(&a, base, w.seg_len, panel, dst),
-                        (3, _) => group::<3, 2>(&a, base, w.seg_len, panel, dst),
-                        (2, _) => group::<2, 2>(&a, base, w.seg_len, panel, dst),
-                        _ => group::<1, 2>(&a, base, w.seg_len, panel, dst),
-                    }
+    // The macro writes the loops out here: the kernel compiles with this
+    // function's target features.
+    for_each_block!(a.m, w.n, w.k, acc, &mut out, ep, |blk| {
+        let (rows, width) = (blk.rows, blk.panel.width);
+        let panel = w.panel(blk.panel.off, width);
+        let mut r0 = 0;
+        while r0 < rows {
+            let r = 3.min(rows - r0);
+            // Row `i0 + r0 + q`'s values start here; `gemm` checked that
+            // every tap's `seg_len` values of every row lie in `a.data`.
+            let base = (blk.i0 + r0) * a.lda;
+            let dst = &mut acc[r0 * NR..(r0 + r) * NR];
+            // SAFETY: AVX2 + FMA run here (this function's contract); the
+            // pointers stay inside `a.data` and `panel` as checked above.
+            unsafe {
+                match (r, width) {
+                    (3, 32) => group::<3, 4>(&a, base, w.seg_len, panel, dst),
+                    (2, 32) => group::<2, 4>(&a, base, w.seg_len, panel, dst),
+                    (1, 32) => group::<1, 4>(&a, base, w.seg_len, panel, dst),
+                    (3, _) => group::<3, 2>(&a, base, w.seg_len, panel, dst),
+                    (2, _) => group::<2, 2>(&a, base, w.seg_len, panel, dst),
+                    _ => group::<1, 2>(&a, base, w.seg_len, panel, dst),
                 }
-                r0 += r;
             }
-            store_rows(i0, rows, width.min(n - j0), acc, NR, &mut out, j0, ep);
-            off += w.k * width;
-            j0 += width;
+            r0 += r;
         }
-        i0 += rows;
-    }
+    });
 }
 
 /// `R` rows × `8·V` columns: `acc[q·NR + j] = Σ_t Σ_e a[base + q·lda + taps[t] + e]·panel[(t·len + e)·8V + j]`

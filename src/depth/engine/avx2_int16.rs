@@ -17,10 +17,14 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
-use super::gemm::{Epilogue, MR, NR, Out, panel_width, store_rows};
+use super::gemm::{Epilogue, MR, NR, Out, for_each_block};
 use super::int16::{QRows, QWeights};
 
-/// See the module docs.
+/// See the module docs: the blocks of [`super::gemm::for_each_block!`],
+/// six rows by 16 columns at a time.
+///
+/// Invariant: exact i32 sums, dequantized as `(acc as f32)·s_a·s_w`, so the
+/// result is the portable kernel's (`int16::blocked_portable`) bit for bit.
 ///
 /// # Safety
 /// AVX2 must be available; the buffers were checked by [`super::int16::gemm`]
@@ -29,50 +33,42 @@ use super::int16::{QRows, QWeights};
 #[target_feature(enable = "avx2,fma")]
 pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &mut [f32]) {
     assert!(acc.len() >= MR * NR);
-    let n = w.n;
-    let mut i0 = 0;
-    while i0 < a.m {
-        let rows = MR.min(a.m - i0);
-        let (mut j0, mut off) = (0, 0);
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = w.panel(off, width);
-            let sw = w.scales(j0, width);
-            let mut r0 = 0;
-            while r0 < rows {
-                let r = ROWS.min(rows - r0);
-                let mut sa = [0.0f32; ROWS];
-                for (q, s) in sa.iter_mut().enumerate().take(r) {
-                    *s = a.row_scale(i0 + r0 + q);
-                }
-                // Row `i0 + r0 + q`'s values start here; `int16::gemm` checked
-                // that every tap's `2·seg_pairs` values of every row lie in `a.data`.
-                let base = (i0 + r0) * a.lda;
-                // Each 16-column half of the panel: pair rows of `2·width` i16.
-                for half in 0..width / 16 {
-                    let (cols, sw) = (&panel[32 * half..], &sw[16 * half..]);
-                    let dst = &mut acc[r0 * NR + 16 * half..(r0 + r) * NR];
-                    // SAFETY: AVX2 runs here (this function's contract); the
-                    // pointers stay inside `a.data`, `panel`, `sw` and `acc`.
-                    unsafe {
-                        match r {
-                            6 => group::<6>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
-                            5 => group::<5>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
-                            4 => group::<4>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
-                            3 => group::<3>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
-                            2 => group::<2>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
-                            _ => group::<1>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
-                        }
+    // The macro writes the loops out here: the kernel compiles with this
+    // function's target features.
+    for_each_block!(a.m, w.n, 2 * w.pairs, acc, &mut out, ep, |blk| {
+        let (i0, rows, width) = (blk.i0, blk.rows, blk.panel.width);
+        let panel = w.panel(blk.panel.off, width);
+        let sw = w.scales(blk.panel.j0, width);
+        let mut r0 = 0;
+        while r0 < rows {
+            let r = ROWS.min(rows - r0);
+            let mut sa = [0.0f32; ROWS];
+            for (q, s) in sa.iter_mut().enumerate().take(r) {
+                *s = a.row_scale(i0 + r0 + q);
+            }
+            // Row `i0 + r0 + q`'s values start here; `int16::gemm` checked
+            // that every tap's `2·seg_pairs` values of every row lie in `a.data`.
+            let base = (i0 + r0) * a.lda;
+            // Each 16-column half of the panel: pair rows of `2·width` i16.
+            for half in 0..width / 16 {
+                let (cols, sw) = (&panel[32 * half..], &sw[16 * half..]);
+                let dst = &mut acc[r0 * NR + 16 * half..(r0 + r) * NR];
+                // SAFETY: AVX2 runs here (this function's contract); the
+                // pointers stay inside `a.data`, `panel`, `sw` and `acc`.
+                unsafe {
+                    match r {
+                        6 => group::<6>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
+                        5 => group::<5>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
+                        4 => group::<4>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
+                        3 => group::<3>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
+                        2 => group::<2>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
+                        _ => group::<1>(&a, base, w.seg_pairs, cols, 2 * width, &sa, sw, dst),
                     }
                 }
-                r0 += r;
             }
-            store_rows(i0, rows, width.min(n - j0), acc, NR, &mut out, j0, ep);
-            off += w.pairs * 2 * width;
-            j0 += width;
+            r0 += r;
         }
-        i0 += rows;
-    }
+    });
 }
 
 /// Rows of a register block (× 2 vectors of 8 columns: 12 accumulators).

@@ -100,19 +100,16 @@ impl PackedWeights {
         }
         let bf16 = precision == Precision::Bf16;
         let round = |v: f32| if bf16 { math::bf16_round(v) } else { v };
-        let mut panels = Vec::with_capacity(k * n.next_multiple_of(16));
-        let mut j0 = 0;
-        while j0 < n {
-            let width = panel_width(n - j0);
+        let mut packed = Vec::with_capacity(k * n.next_multiple_of(16));
+        for p in panels(n, k) {
             for kk in 0..k {
-                for j in 0..width {
-                    panels.push(if j0 + j < n { round(w[kk * n + j0 + j]) } else { 0.0 });
+                for j in 0..p.width {
+                    packed.push(if j < p.cols { round(w[kk * n + p.j0 + j]) } else { 0.0 });
                 }
             }
-            j0 += width;
         }
         let tiles = if isa == Isa::Amx && bf16 { amx::pack_tiles(w, segments, seg_len, n) } else { Vec::new() };
-        Self { k, n, segments, seg_len, panels, tiles, bf16, int16: None }
+        Self { k, n, segments, seg_len, panels: packed, tiles, bf16, int16: None }
     }
 
     /// Packs PyTorch-layout weights `w [n, k]` (`out × in`, e.g. `nn.Linear`
@@ -159,6 +156,121 @@ impl PackedWeights {
 pub(super) fn panel_width(remaining: usize) -> usize {
     if remaining > 16 { NR } else { 16 }
 }
+
+/// One column panel of packed weights (see [`panels`]).
+///
+/// Invariant: `cols ≤ width`, and `off` is where the packer put the panel
+/// (packers and lookups iterate [`panels`]; [`for_each_block!`] writes the
+/// same walk out).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Panel {
+    /// First column.
+    pub j0: usize,
+    /// Width in the packed layout: [`NR`], or 16 for a last panel of ≤ 16 columns.
+    pub width: usize,
+    /// Columns of `W` in it, `min(width, n − j0)` (the rest is zero padding).
+    pub cols: usize,
+    /// Offset of the panel in the packed buffer: the widths of the panels
+    /// before it times the values per column.
+    pub off: usize,
+}
+
+/// The panels of an `n`-column weight matrix, left to right; `per_col`
+/// values per column in the packed buffer (`k` for f32 panels, `2·pairs` for
+/// int16 ones). The walk over the panels that packing and lookups share
+/// (the kernels' [`for_each_block!`] writes the same walk out, for codegen).
+///
+/// Invariant: the panels tile `0..n` in order without gaps, each width is
+/// [`panel_width`] of the columns left, and the offsets are the running sums
+/// of `per_col·width`, so packer and kernels agree on where each panel lies.
+#[inline(always)]
+pub(super) fn panels(n: usize, per_col: usize) -> Panels {
+    Panels { n, per_col, j0: 0, off: 0 }
+}
+
+/// Iterator of [`panels`]; keeps its invariant (gapless, in order, offsets
+/// the running sums).
+#[derive(Debug, Clone)]
+pub(super) struct Panels {
+    n: usize,
+    per_col: usize,
+    j0: usize,
+    off: usize,
+}
+
+impl Iterator for Panels {
+    type Item = Panel;
+
+    /// The next panel (the invariant of [`panels`]).
+    #[inline(always)]
+    fn next(&mut self) -> Option<Panel> {
+        if self.j0 >= self.n {
+            return None;
+        }
+        let width = panel_width(self.n - self.j0);
+        let p = Panel { j0: self.j0, width, cols: width.min(self.n - self.j0), off: self.off };
+        self.off += self.per_col * width;
+        self.j0 += width;
+        Some(p)
+    }
+}
+
+/// One register block of a blocked product: output rows `i0..i0 + rows`
+/// (`rows ≤` [`MR`]) times one column panel.
+///
+/// Invariant: `1 ≤ rows ≤ MR` and `i0 + rows ≤ m` of the product
+/// ([`for_each_block!`] makes them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) struct Block {
+    /// First row.
+    pub i0: usize,
+    /// Rows, `min(MR, m − i0)`.
+    pub rows: usize,
+    /// The columns.
+    pub panel: Panel,
+}
+
+/// The loop the blocked kernels share (portable and AVX2, f32 and int16):
+/// `for_each_block!(m, n, per_col, acc, out, ep, |blk| { kernel })` runs
+/// `kernel` for every [`Block`] `blk` of an `m × n` product — blocks of
+/// [`MR`] rows (outer) times the panels of [`panels`]`(n, per_col)` (inner,
+/// the same walk written out) — where the kernel writes the block's f32
+/// sums to `acc[r·NR + j]` (`r < rows`, `j < width`); then [`store_rows`]
+/// applies the epilogue `ep` into `out` (a `&mut Out`).
+///
+/// Invariant: every `C[i, j]` of the product is stored once, from the block
+/// holding row `i` and column `j`, and the kernel sees no other rows' values,
+/// so (with kernels that sum a row in a fixed order) a row's result does not
+/// depend on the batch (see the module docs).
+///
+/// Codegen: a macro, so the kernel is compiled in the caller's body exactly
+/// as if the loops were written out there (with the caller's target
+/// features, no call, no allocation). A closure or trait method through a
+/// generic function did not keep it: the portable int16 kernel then lost its
+/// SSE2 `pmaddwd` vectorisation (and ran ≈ 40 % slower), as did iterating
+/// the panels with [`Panels`] in this loop.
+macro_rules! for_each_block {
+    ($m:expr, $n:expr, $per_col:expr, $acc:ident, $out:expr, $ep:expr, |$blk:ident| $kernel:block) => {{
+        use $crate::depth::engine::gemm::{Block, MR, NR, Panel, panel_width, store_rows};
+        let (m, n, per_col): (usize, usize, usize) = ($m, $n, $per_col);
+        let mut i0 = 0;
+        while i0 < m {
+            let rows = MR.min(m - i0);
+            let (mut j0, mut off) = (0, 0);
+            while j0 < n {
+                let width = panel_width(n - j0);
+                let cols = width.min(n - j0);
+                let $blk = Block { i0, rows, panel: Panel { j0, width, cols, off } };
+                $kernel
+                store_rows(i0, rows, cols, $acc, NR, $out, j0, $ep);
+                off += per_col * width;
+                j0 += width;
+            }
+            i0 += rows;
+        }
+    }};
+}
+pub(super) use for_each_block;
 
 /// Activation of an epilogue.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -412,42 +524,31 @@ fn round_if<'a>(a: Rows<'a, f32>, w: &PackedWeights, buf: &'a mut Vec<f32>) -> R
     Rows { data: buf, ..a }
 }
 
-/// The portable register-blocked product.
+/// The portable register-blocked product ([`for_each_block!`]): per block,
+/// `acc += a·b` (not fused) in the order of the taps, then `k` within each.
 fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue, acc: &mut Vec<f32>) {
-    let n = w.n;
     super::ops::grow(acc, MR * NR);
-    let mut i0 = 0;
-    while i0 < a.m {
-        let rows = MR.min(a.m - i0);
-        let mut j0 = 0;
-        let mut off = 0;
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = &w.panels[off..off + w.k * width];
-            let mut block = [[0.0f32; NR]; MR];
-            let mut kk = 0;
-            for &tap in a.taps {
-                for e in 0..w.seg_len {
-                    let brow = &panel[kk * width..(kk + 1) * width];
-                    for (r, row) in block.iter_mut().enumerate().take(rows) {
-                        let av = a.data[(i0 + r) * a.lda + tap + e];
-                        for (x, &bv) in row[..width].iter_mut().zip(brow) {
-                            *x += av * bv;
-                        }
+    for_each_block!(a.m, w.n, w.k, acc, &mut out, ep, |blk| {
+        let width = blk.panel.width;
+        let panel = w.panel(blk.panel.off, width);
+        let mut block = [[0.0f32; NR]; MR];
+        let mut kk = 0;
+        for &tap in a.taps {
+            for e in 0..w.seg_len {
+                let brow = &panel[kk * width..(kk + 1) * width];
+                for (r, row) in block.iter_mut().enumerate().take(blk.rows) {
+                    let av = a.data[(blk.i0 + r) * a.lda + tap + e];
+                    for (x, &bv) in row[..width].iter_mut().zip(brow) {
+                        *x += av * bv;
                     }
-                    kk += 1;
                 }
+                kk += 1;
             }
-            for (r, row) in block.iter().enumerate().take(rows) {
-                acc[r * NR..r * NR + width].copy_from_slice(&row[..width]);
-            }
-            let cols = width.min(n - j0);
-            store_rows(i0, rows, cols, acc, NR, &mut out, j0, ep);
-            off += w.k * width;
-            j0 += width;
         }
-        i0 += rows;
-    }
+        for (r, row) in block.iter().enumerate().take(blk.rows) {
+            acc[r * NR..r * NR + width].copy_from_slice(&row[..width]);
+        }
+    });
 }
 
 /// Applies the epilogue to a `rows × cols` block of accumulators

@@ -40,7 +40,7 @@
 //!   odd segment's last pair reads one value past the segment, which meets a
 //!   zero weight (any integer times 0 is 0), so the buffer must hold it.
 
-use super::gemm::{Epilogue, MR, NR, Out, Rows, panel_width, store_rows};
+use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
 use super::isa::Isa;
 use super::ops::{grow, multiversion, pad_image};
 
@@ -154,39 +154,28 @@ impl QWeights {
         }
         let seg_pairs = seg_len.div_ceil(2);
         let pairs = segments * seg_pairs;
-        let total: usize = {
-            let (mut j0, mut t) = (0, 0);
-            while j0 < n {
-                let wd = panel_width(n - j0);
-                t += wd;
-                j0 += wd;
-            }
-            t
-        };
+        let total: usize = panels(n, 1).map(|p| p.width).sum();
         let mut scale = vec![0.0f32; total];
         let mut inv = vec![0.0f32; total];
         for j in 0..n {
             let max = (0..k).fold(0.0f32, |m, kk| m.max(w[kk * n + j].abs()));
             (scale[j], inv[j]) = scale_of(max, QMAX_W);
         }
-        let mut panels = vec![0i16; pairs * 2 * total];
-        let (mut j0, mut off) = (0, 0);
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = &mut panels[off..off + pairs * 2 * width];
+        let mut packed = vec![0i16; pairs * 2 * total];
+        for pn in panels(n, 2 * pairs) {
+            let (j0, width) = (pn.j0, pn.width);
+            let panel = &mut packed[pn.off..pn.off + pairs * 2 * width];
             for t in 0..segments {
                 for e in 0..seg_len {
                     let p = t * seg_pairs + e / 2;
                     let row = &w[(t * seg_len + e) * n..][..n];
-                    for j in 0..width.min(n - j0) {
+                    for j in 0..pn.cols {
                         panel[(p * width + j) * 2 + e % 2] = quantize(row[j0 + j], inv[j0 + j], QMAX_W);
                     }
                 }
             }
-            off += pairs * 2 * width;
-            j0 += width;
         }
-        Self { n, seg_pairs, pairs, panels, scale }
+        Self { n, seg_pairs, pairs, panels: packed, scale }
     }
 
     /// The panel of `width` columns starting at i16 offset `off`.
@@ -203,15 +192,8 @@ impl QWeights {
     pub fn q(&self, seg_len: usize, kk: usize, j: usize) -> i16 {
         let (t, e) = (kk / seg_len, kk % seg_len);
         let p = t * self.seg_pairs + e / 2;
-        let (mut j0, mut off) = (0, 0);
-        loop {
-            let width = panel_width(self.n - j0);
-            if j < j0 + width {
-                return self.panels[off + (p * width + j - j0) * 2 + e % 2];
-            }
-            off += self.pairs * 2 * width;
-            j0 += width;
-        }
+        let pn = panels(self.n, 2 * self.pairs).find(|pn| j < pn.j0 + pn.width).expect("int16 weights: column past the panels");
+        self.panels[pn.off + (p * pn.width + j - pn.j0) * 2 + e % 2]
     }
 
     /// The column scale `s_w[j]`.
@@ -334,45 +316,36 @@ pub fn gemm(isa: Isa, a: QRows, w: &QWeights, segments: usize, mut out: Out, ep:
     }
 }
 
-/// The portable product: `12 × 32` blocks of i32 sums, pair by pair in the
-/// order of the taps, dequantized as the AVX2 kernel does.
+/// The portable product ([`super::gemm::for_each_block!`]): `12 × 32`
+/// blocks of i32 sums, pair by pair in the order of the taps, dequantized as
+/// the AVX2 kernel does, `(acc as f32)·s_a·s_w`.
 fn blocked_portable(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &mut [f32]) {
-    let n = w.n;
-    let mut i0 = 0;
-    while i0 < a.m {
-        let rows = MR.min(a.m - i0);
-        let (mut j0, mut off) = (0, 0);
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = w.panel(off, width);
-            let mut block = [[0i32; NR]; MR];
-            let mut p = 0;
-            for &tap in a.taps {
-                for e in 0..w.seg_pairs {
-                    let brow = &panel[p * 2 * width..(p + 1) * 2 * width];
-                    for (r, row) in block.iter_mut().enumerate().take(rows) {
-                        let at = (i0 + r) * a.lda + tap + 2 * e;
-                        let (a0, a1) = (a.data[at] as i32, a.data[at + 1] as i32);
-                        for (x, b) in row[..width].iter_mut().zip(brow.chunks_exact(2)) {
-                            *x += a0 * b[0] as i32 + a1 * b[1] as i32;
-                        }
+    for_each_block!(a.m, w.n, 2 * w.pairs, acc, &mut out, ep, |blk| {
+        let (i0, rows, width) = (blk.i0, blk.rows, blk.panel.width);
+        let panel = w.panel(blk.panel.off, width);
+        let mut block = [[0i32; NR]; MR];
+        let mut p = 0;
+        for &tap in a.taps {
+            for e in 0..w.seg_pairs {
+                let brow = &panel[p * 2 * width..(p + 1) * 2 * width];
+                for (r, row) in block.iter_mut().enumerate().take(rows) {
+                    let at = (i0 + r) * a.lda + tap + 2 * e;
+                    let (a0, a1) = (a.data[at] as i32, a.data[at + 1] as i32);
+                    for (x, b) in row[..width].iter_mut().zip(brow.chunks_exact(2)) {
+                        *x += a0 * b[0] as i32 + a1 * b[1] as i32;
                     }
-                    p += 1;
                 }
+                p += 1;
             }
-            let sw = w.scales(j0, width);
-            for (r, row) in block.iter().enumerate().take(rows) {
-                let sa = a.row_scale(i0 + r);
-                for ((o, &x), &s) in acc[r * NR..r * NR + width].iter_mut().zip(&row[..width]).zip(sw) {
-                    *o = x as f32 * sa * s;
-                }
-            }
-            store_rows(i0, rows, width.min(n - j0), acc, NR, &mut out, j0, ep);
-            off += w.pairs * 2 * width;
-            j0 += width;
         }
-        i0 += rows;
-    }
+        let sw = w.scales(blk.panel.j0, width);
+        for (r, row) in block.iter().enumerate().take(rows) {
+            let sa = a.row_scale(i0 + r);
+            for ((o, &x), &s) in acc[r * NR..r * NR + width].iter_mut().zip(&row[..width]).zip(sw) {
+                *o = x as f32 * sa * s;
+            }
+        }
+    });
 }
 
 #[cfg(test)]
