@@ -89,40 +89,37 @@ fn quantize(v: f32, inv: f32, q: i32) -> i16 {
     ((x + MAGIC).to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32) as i16
 }
 
-/// `max |v|` over `v` (NaN ignored), in eight independent lanes so the loop vectorises.
+/// `max(max f(v), 0)` over `v` (NaN ignored), in eight independent lanes so
+/// the loop vectorises: lane `l` keeps the running maximum of values
+/// `l, l + 8, …` (the remainder goes to lane 0), then the lanes are folded.
 #[inline(always)]
-fn max_abs(v: &[f32]) -> f32 {
+fn lane_max(v: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     let mut lanes = [0.0f32; 8];
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
     for c in chunks {
         for (m, &x) in lanes.iter_mut().zip(c) {
-            let a = x.abs();
+            let a = f(x);
             *m = if a > *m { a } else { *m };
         }
     }
     for &x in rest {
-        let a = x.abs();
+        let a = f(x);
         lanes[0] = if a > lanes[0] { a } else { lanes[0] };
     }
     lanes.iter().fold(0.0f32, |m, &x| if x > m { x } else { m })
 }
 
+/// `max |v|` over `v` (NaN ignored).
+#[inline(always)]
+fn max_abs(v: &[f32]) -> f32 {
+    lane_max(v, f32::abs)
+}
+
 /// `max(max v, 0)` over `v` (NaN ignored): the largest value after a ReLU.
 #[inline(always)]
 fn max_relu(v: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let chunks = v.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (m, &x) in lanes.iter_mut().zip(c) {
-            *m = if x > *m { x } else { *m };
-        }
-    }
-    for &x in rest {
-        lanes[0] = if x > lanes[0] { x } else { lanes[0] };
-    }
-    lanes.iter().fold(0.0f32, |m, &x| if x > m { x } else { m })
+    lane_max(v, |x| x)
 }
 
 /// Column-quantized weights (see the module docs).
