@@ -87,6 +87,9 @@ impl PackedWeights {
     /// Packs row-major `w [segments·seg_len, n]` whose rows come in
     /// `segments` runs of `seg_len` (a convolution's taps).
     ///
+    /// Invariant: the f32 panels are laid out by [`panels`]`(n, k)`, the walk
+    /// the kernels' [`for_each_block!`] reads them with; columns past `n` are zero.
+    ///
     /// # Panics
     /// As [`Self::new`]; for [`Precision::Int16`] also if `k` exceeds
     /// [`int16::K_MAX`] ([`Self::from_out_in`] returns that as an error).

@@ -140,6 +140,10 @@ pub struct QWeights {
 impl QWeights {
     /// Packs row-major `w [segments·seg_len, n]`.
     ///
+    /// Invariant: panel `p` of [`super::gemm::panels`]`(n, 2·pairs)` lies at its
+    /// `off`, the offset the kernels' [`super::gemm::for_each_block!`] reads it
+    /// from; columns past `n` and an odd segment's last pair are zero.
+    ///
     /// # Panics
     /// If `w.len() ≠ segments·seg_len·n` or the reduction is longer than
     /// [`K_MAX`] (callers check with [`check_k`] first).
@@ -186,6 +190,11 @@ impl QWeights {
     }
 
     /// The integer weight `q_w[kk, j]` of reduction row `kk` (segment-major, as packed).
+    ///
+    /// Invariant: reads the layout [`Self::pack`] wrote (the same panel walk).
+    ///
+    /// # Panics
+    /// If `j` lies past the last panel.
     pub fn q(&self, seg_len: usize, kk: usize, j: usize) -> i16 {
         let (t, e) = (kk / seg_len, kk % seg_len);
         let p = t * self.seg_pairs + e / 2;
