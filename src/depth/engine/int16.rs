@@ -40,9 +40,9 @@
 //!   odd segment's last pair reads one value past the segment, which meets a
 //!   zero weight (any integer times 0 is 0), so the buffer must hold it.
 
-use super::gemm::{Epilogue, MR, NR, Out, Rows, panel_width, store_rows};
+use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
 use super::isa::Isa;
-use super::ops::{grow, multiversion};
+use super::ops::{grow, multiversion, pad_image};
 
 /// Bits of an activation integer (sign included): `Q_A = 2¹¹ − 1`.
 pub const A_BITS: u32 = 12;
@@ -89,40 +89,37 @@ fn quantize(v: f32, inv: f32, q: i32) -> i16 {
     ((x + MAGIC).to_bits() as i32).wrapping_sub(MAGIC.to_bits() as i32) as i16
 }
 
-/// `max |v|` over `v` (NaN ignored), in eight independent lanes so the loop vectorises.
+/// `max(max f(v), 0)` over `v` (NaN ignored), in eight independent lanes so
+/// the loop vectorises: lane `l` keeps the running maximum of values
+/// `l, l + 8, …` (the remainder goes to lane 0), then the lanes are folded.
 #[inline(always)]
-fn max_abs(v: &[f32]) -> f32 {
+fn lane_max(v: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     let mut lanes = [0.0f32; 8];
     let chunks = v.chunks_exact(8);
     let rest = chunks.remainder();
     for c in chunks {
         for (m, &x) in lanes.iter_mut().zip(c) {
-            let a = x.abs();
+            let a = f(x);
             *m = if a > *m { a } else { *m };
         }
     }
     for &x in rest {
-        let a = x.abs();
+        let a = f(x);
         lanes[0] = if a > lanes[0] { a } else { lanes[0] };
     }
     lanes.iter().fold(0.0f32, |m, &x| if x > m { x } else { m })
 }
 
+/// `max |v|` over `v` (NaN ignored).
+#[inline(always)]
+fn max_abs(v: &[f32]) -> f32 {
+    lane_max(v, f32::abs)
+}
+
 /// `max(max v, 0)` over `v` (NaN ignored): the largest value after a ReLU.
 #[inline(always)]
 fn max_relu(v: &[f32]) -> f32 {
-    let mut lanes = [0.0f32; 8];
-    let chunks = v.chunks_exact(8);
-    let rest = chunks.remainder();
-    for c in chunks {
-        for (m, &x) in lanes.iter_mut().zip(c) {
-            *m = if x > *m { x } else { *m };
-        }
-    }
-    for &x in rest {
-        lanes[0] = if x > lanes[0] { x } else { lanes[0] };
-    }
-    lanes.iter().fold(0.0f32, |m, &x| if x > m { x } else { m })
+    lane_max(v, |x| x)
 }
 
 /// Column-quantized weights (see the module docs).
@@ -143,6 +140,10 @@ pub struct QWeights {
 impl QWeights {
     /// Packs row-major `w [segments·seg_len, n]`.
     ///
+    /// Invariant: panel `p` of [`super::gemm::panels`]`(n, 2·pairs)` lies at its
+    /// `off`, the offset the kernels' [`super::gemm::for_each_block!`] reads it
+    /// from; columns past `n` and an odd segment's last pair are zero.
+    ///
     /// # Panics
     /// If `w.len() ≠ segments·seg_len·n` or the reduction is longer than
     /// [`K_MAX`] (callers check with [`check_k`] first).
@@ -154,39 +155,28 @@ impl QWeights {
         }
         let seg_pairs = seg_len.div_ceil(2);
         let pairs = segments * seg_pairs;
-        let total: usize = {
-            let (mut j0, mut t) = (0, 0);
-            while j0 < n {
-                let wd = panel_width(n - j0);
-                t += wd;
-                j0 += wd;
-            }
-            t
-        };
+        let total: usize = panels(n, 1).map(|p| p.width).sum();
         let mut scale = vec![0.0f32; total];
         let mut inv = vec![0.0f32; total];
         for j in 0..n {
             let max = (0..k).fold(0.0f32, |m, kk| m.max(w[kk * n + j].abs()));
             (scale[j], inv[j]) = scale_of(max, QMAX_W);
         }
-        let mut panels = vec![0i16; pairs * 2 * total];
-        let (mut j0, mut off) = (0, 0);
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = &mut panels[off..off + pairs * 2 * width];
+        let mut packed = vec![0i16; pairs * 2 * total];
+        for pn in panels(n, 2 * pairs) {
+            let (j0, width) = (pn.j0, pn.width);
+            let panel = &mut packed[pn.off..pn.off + pairs * 2 * width];
             for t in 0..segments {
                 for e in 0..seg_len {
                     let p = t * seg_pairs + e / 2;
                     let row = &w[(t * seg_len + e) * n..][..n];
-                    for j in 0..width.min(n - j0) {
+                    for j in 0..pn.cols {
                         panel[(p * width + j) * 2 + e % 2] = quantize(row[j0 + j], inv[j0 + j], QMAX_W);
                     }
                 }
             }
-            off += pairs * 2 * width;
-            j0 += width;
         }
-        Self { n, seg_pairs, pairs, panels, scale }
+        Self { n, seg_pairs, pairs, panels: packed, scale }
     }
 
     /// The panel of `width` columns starting at i16 offset `off`.
@@ -200,18 +190,16 @@ impl QWeights {
     }
 
     /// The integer weight `q_w[kk, j]` of reduction row `kk` (segment-major, as packed).
+    ///
+    /// Invariant: reads the layout [`Self::pack`] wrote (the same panel walk).
+    ///
+    /// # Panics
+    /// If `j` lies past the last panel.
     pub fn q(&self, seg_len: usize, kk: usize, j: usize) -> i16 {
         let (t, e) = (kk / seg_len, kk % seg_len);
         let p = t * self.seg_pairs + e / 2;
-        let (mut j0, mut off) = (0, 0);
-        loop {
-            let width = panel_width(self.n - j0);
-            if j < j0 + width {
-                return self.panels[off + (p * width + j - j0) * 2 + e % 2];
-            }
-            off += self.pairs * 2 * width;
-            j0 += width;
-        }
+        let pn = panels(self.n, 2 * self.pairs).find(|pn| j < pn.j0 + pn.width).expect("int16 weights: column past the panels");
+        self.panels[pn.off + (p * pn.width + j - pn.j0) * 2 + e % 2]
     }
 
     /// The column scale `s_w[j]`.
@@ -283,20 +271,18 @@ multiversion! {
     /// Zero-pads `x [b, h, w, c]` by `p` on every side into the integers
     /// `out [b, h+2p, w+2p, c]` (`max(x, 0)` first when `relu`), one scale per
     /// image (`max` over the image's values) into `scale [b]`.
+    ///
+    /// Invariant: an image's scale and integers depend on that image alone
+    /// (the batch does not matter), and every value of `out`'s `b` images is
+    /// written once ([`pad_image`]: zero border, quantized interior).
     pub fn pad_map(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [i16], scale: &mut [f32]) {
-        let (hp, wp) = (h + 2 * p, w + 2 * p);
+        let size = (h + 2 * p) * (w + 2 * p) * c;
         for img in 0..b {
             let src = &x[img * h * w * c..(img + 1) * h * w * c];
             let (s, inv) = scale_of(if relu { max_relu(src) } else { max_abs(src) }, QMAX_A);
             scale[img] = s;
-            let dst = &mut out[img * hp * wp * c..(img + 1) * hp * wp * c];
-            dst[..p * wp * c].fill(0);
-            dst[(p + h) * wp * c..].fill(0);
-            for y in 0..h {
-                let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
-                row[..p * c].fill(0);
-                row[(p + w) * c..].fill(0);
-                let (dst, from) = (&mut row[p * c..(p + w) * c], &src[y * w * c..(y + 1) * w * c]);
+            pad_image(&mut out[img * size..(img + 1) * size], h, w, c, p, #[inline(always)] |y, dst| {
+                let from = &src[y * w * c..(y + 1) * w * c];
                 if relu {
                     for (o, &v) in dst.iter_mut().zip(from) {
                         *o = quantize(v.max(0.0), inv, QMAX_A);
@@ -306,7 +292,7 @@ multiversion! {
                         *o = quantize(v, inv, QMAX_A);
                     }
                 }
-            }
+            });
         }
     }
 }
@@ -336,45 +322,36 @@ pub fn gemm(isa: Isa, a: QRows, w: &QWeights, segments: usize, mut out: Out, ep:
     }
 }
 
-/// The portable product: `12 × 32` blocks of i32 sums, pair by pair in the
-/// order of the taps, dequantized as the AVX2 kernel does.
+/// The portable product ([`super::gemm::for_each_block!`]): `12 × 32`
+/// blocks of i32 sums, pair by pair in the order of the taps, dequantized as
+/// the AVX2 kernel does, `(acc as f32)·s_a·s_w`.
 fn blocked_portable(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &mut [f32]) {
-    let n = w.n;
-    let mut i0 = 0;
-    while i0 < a.m {
-        let rows = MR.min(a.m - i0);
-        let (mut j0, mut off) = (0, 0);
-        while j0 < n {
-            let width = panel_width(n - j0);
-            let panel = w.panel(off, width);
-            let mut block = [[0i32; NR]; MR];
-            let mut p = 0;
-            for &tap in a.taps {
-                for e in 0..w.seg_pairs {
-                    let brow = &panel[p * 2 * width..(p + 1) * 2 * width];
-                    for (r, row) in block.iter_mut().enumerate().take(rows) {
-                        let at = (i0 + r) * a.lda + tap + 2 * e;
-                        let (a0, a1) = (a.data[at] as i32, a.data[at + 1] as i32);
-                        for (x, b) in row[..width].iter_mut().zip(brow.chunks_exact(2)) {
-                            *x += a0 * b[0] as i32 + a1 * b[1] as i32;
-                        }
+    for_each_block!(a.m, w.n, 2 * w.pairs, acc, &mut out, ep, |blk| {
+        let (i0, rows, width) = (blk.i0, blk.rows, blk.panel.width);
+        let panel = w.panel(blk.panel.off, width);
+        let mut block = [[0i32; NR]; MR];
+        let mut p = 0;
+        for &tap in a.taps {
+            for e in 0..w.seg_pairs {
+                let brow = &panel[p * 2 * width..(p + 1) * 2 * width];
+                for (r, row) in block.iter_mut().enumerate().take(rows) {
+                    let at = (i0 + r) * a.lda + tap + 2 * e;
+                    let (a0, a1) = (a.data[at] as i32, a.data[at + 1] as i32);
+                    for (x, b) in row[..width].iter_mut().zip(brow.chunks_exact(2)) {
+                        *x += a0 * b[0] as i32 + a1 * b[1] as i32;
                     }
-                    p += 1;
                 }
+                p += 1;
             }
-            let sw = w.scales(j0, width);
-            for (r, row) in block.iter().enumerate().take(rows) {
-                let sa = a.row_scale(i0 + r);
-                for ((o, &x), &s) in acc[r * NR..r * NR + width].iter_mut().zip(&row[..width]).zip(sw) {
-                    *o = x as f32 * sa * s;
-                }
-            }
-            store_rows(i0, rows, width.min(n - j0), acc, NR, &mut out, j0, ep);
-            off += w.pairs * 2 * width;
-            j0 += width;
         }
-        i0 += rows;
-    }
+        let sw = w.scales(blk.panel.j0, width);
+        for (r, row) in block.iter().enumerate().take(rows) {
+            let sa = a.row_scale(i0 + r);
+            for ((o, &x), &s) in acc[r * NR..r * NR + width].iter_mut().zip(&row[..width]).zip(sw) {
+                *o = x as f32 * sa * s;
+            }
+        }
+    });
 }
 
 #[cfg(test)]
