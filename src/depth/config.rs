@@ -168,6 +168,38 @@ impl DepthModelConfig {
         (self.embed_dim / self.cdeb_reduction.max(1)).max(1)
     }
 
+    /// Multiply-adds of one frame's forward pass as the inference engine runs
+    /// it (`src/depth/engine/`), with the last two head convs at
+    /// `head_size × head_size`: the patch embedding, the blocks up to the last
+    /// tapped one (the engine skips the rest), attention products
+    /// (`2·T²·D` per block), adapters, CDEB (depthwise + pointwise), and the
+    /// DPT decoder (the deepest fusion block has no skip unit). Not counted:
+    /// LayerNorm, softmax, activations, bilinear resizes, the input resize.
+    pub fn multiply_adds(&self, head_size: usize) -> u64 {
+        let (d, f, c, k) = (self.embed_dim as u64, self.features as u64, self.out_channels.map(|x| x as u64), self.adapter_bottleneck as u64);
+        let g = (self.input_size / self.patch_size) as u64;
+        let p = self.patch_size as u64;
+        let (hw, t) = (g * g, g * g + 1);
+        let blocks = self.intermediate_layers.iter().copied().max().unwrap_or(0) as u64 + 1;
+        let per_block = t * (4 * d * d + 2 * d * self.ffn_dim as u64) + 2 * t * t * d + 2 * t * 2 * d * k;
+        let encoder = hw * d * 3 * p * p + blocks * per_block;
+        let cdeb = if self.cdeb { 4 * (9 * hw * d + hw * d * d + 2 * d * self.cdeb_hidden() as u64) } else { 0 };
+        let (l1, l2, l3, l4) = (4 * g, 2 * g, g, (g - 1) / 2 + 1);
+        let conv3 = |side: u64, cin: u64, cout: u64| side * side * 9 * cin * cout;
+        let reassemble = hw * d * c.iter().sum::<u64>()
+            + l1 * l1 * c[0] * c[0]
+            + l2 * l2 * c[1] * c[1]
+            + conv3(l4, c[3], c[3])
+            + [l1, l2, l3, l4].iter().zip(c).map(|(&side, cj)| conv3(side, cj, f)).sum::<u64>();
+        let fusion = 2 * conv3(l4, f, f) + l3 * l3 * f * f
+            + 4 * conv3(l3, f, f) + l2 * l2 * f * f
+            + 4 * conv3(l2, f, f) + l1 * l1 * f * f
+            + 4 * conv3(l1, f, f) + 4 * l1 * l1 * f * f;
+        let hs = head_size as u64;
+        let head = conv3(2 * l1, f, f / 2) + conv3(hs, f / 2, self.head_hidden as u64) + hs * hs * self.head_hidden as u64;
+        encoder + cdeb + reassemble + fusion + head
+    }
+
     /// Checks every field; the error names the first bad one.
     pub fn validate(&self) -> Result<(), DepthError> {
         let positive = [
@@ -231,6 +263,24 @@ mod tests {
         for p in ["vits", "cpu", "tiny"] {
             DepthModelConfig::preset(p).unwrap().validate().unwrap();
         }
+    }
+
+    #[test]
+    fn multiply_adds_of_the_navigation_shape() {
+        // configs/depth_c0_depthcolnet_nav.toml: 12 blocks (11 run), width 64, features 32.
+        let mut c = DepthModelConfig::cpu();
+        (c.embed_dim, c.depth, c.ffn_dim, c.intermediate_layers, c.out_channels) = (64, 12, 256, [2, 4, 7, 10], [32, 64, 64, 64]);
+        // Counted layer by layer from src/depth/engine/{encoder,decoder}.rs, head 56.
+        let enc = 25 * 64 * 588 + 11 * (26 * (4 * 64 * 64 + 2 * 64 * 256) + 2 * 26 * 26 * 64 + 2 * 26 * 2 * 64 * 16);
+        let cdeb = 4 * (9 * 25 * 64 + 25 * 64 * 64 + 2 * 64 * 8);
+        let reassemble = 25 * 64 * 224 + 400 * 32 * 32 + 100 * 64 * 64 + 4 * 9 * 64 * 64 + 9 * (400 * 32 * 32 + 100 * 64 * 32 + 25 * 64 * 32 + 9 * 64 * 32);
+        let fusion = 9 * 32 * 32 * (2 * 9 + 4 * 25 + 4 * 100 + 4 * 400) + 32 * 32 * (25 + 100 + 400 + 1600);
+        let head = 1600 * 9 * 32 * 16 + 56 * 56 * 9 * 16 * 16 + 56 * 56 * 16;
+        assert_eq!(c.multiply_adds(56), (enc + cdeb + reassemble + fusion + head) as u64);
+        // Halving the decoder's widths quarters its 3 × 3 convs.
+        let mut half = c.clone();
+        (half.features, half.head_hidden) = (16, 8);
+        assert!(half.multiply_adds(56) < c.multiply_adds(56) / 2);
     }
 
     #[test]

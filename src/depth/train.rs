@@ -148,6 +148,9 @@ pub struct DepthTrainer {
     /// `(set, sample)` of every training sample.
     index: Vec<(usize, usize)>,
     device: Device,
+    /// What `train.init_partial` loaded and initialised fresh (`None` when
+    /// the run resumed from its checkpoint or loads strictly).
+    pub init_report: Option<weights::PartialLoad>,
 }
 
 impl DepthTrainer {
@@ -162,6 +165,7 @@ impl DepthTrainer {
         let mut model = DepthAnything::init(&model_cfg, cfg.seed, &device)?;
         let mut moments = BTreeMap::new();
         let mut state = TrainState::default();
+        let mut init_report = None;
         let last = cfg.train.out_dir.join("last.safetensors");
         if last.exists() {
             let w = read_safetensors(&last)?;
@@ -191,10 +195,16 @@ impl DepthTrainer {
         } else if let Some(init) = &cfg.train.init_weights {
             let (file, _, w) = weights::resolve(init)?;
             let t: Tensors = w.tensors.into_iter().filter(|(k, _)| !k.starts_with("optim.")).collect();
-            model = load_tensors(model, &t, detect_scheme(&t), true, &file)?;
+            if cfg.train.init_partial {
+                let (m, report) = weights::load_tensors_partial(model, &t, detect_scheme(&t));
+                model = m;
+                init_report = Some(report);
+            } else {
+                model = load_tensors(model, &t, detect_scheme(&t), true, &file)?;
+            }
         }
         let model = model.with_train_mode(cfg.train.mode);
-        Ok(Self { cfg, model_cfg, model: Some(model), moments, state, sets, index, device })
+        Ok(Self { cfg, model_cfg, model: Some(model), moments, state, sets, index, device, init_report })
     }
 
     /// Batches per epoch (the last partial batch is dropped).
@@ -456,6 +466,7 @@ mod tests {
             train: TrainSection {
                 mode,
                 init_weights: None,
+                init_partial: false,
                 epochs,
                 batch_size: 4,
                 lr: 3e-3,
@@ -534,5 +545,69 @@ mod tests {
         while r.step().unwrap().is_some() {}
         let resumed = weights::export_tensors(&r.model().valid());
         assert_eq!(straight, resumed);
+    }
+
+    /// `train.init_partial`: a narrower decoder on a file's encoder.
+    #[test]
+    fn partial_init_loads_matching_tensors_bit_for_bit_and_lists_the_fresh_ones() {
+        let dir = tmp("partial");
+        synthetic_set(&dir.join("set"), 8, 4);
+        // The "foundation": the tiny base model (no adapters, no CDEB), random weights.
+        let mut base_cfg = DepthModelConfig::tiny();
+        base_cfg.adapter_bottleneck = 0;
+        base_cfg.cdeb = false;
+        let device = Device::flex();
+        let base = DepthAnything::init(&base_cfg, 77, &device).unwrap();
+        let file = dir.join("foundation.safetensors");
+        // Plus a block the candidate does not have (as a 12-block foundation under an 11-block model).
+        let extra: Tensors = [("pretrained.blocks.4.norm1.weight".to_string(), (vec![32], vec![1.0; 32]))].into_iter().collect();
+        std::fs::write(&file, weights::encode_model(&base, extra, HashMap::new())).unwrap();
+        let file_t = weights::export_tensors(&base);
+        // The candidate: DepthColNet with a narrower decoder.
+        let mut small = DepthModelConfig::tiny();
+        small.features = 4;
+        small.out_channels = [4, 8, 8, 8];
+        small.head_hidden = 4;
+        let mut c = cfg(&dir, TrainMode::ExtensionsDecoder, 1);
+        c.model_preset = None;
+        c.model = Some(small.clone());
+        c.train.init_weights = Some(file.clone());
+        // Without the opt-in: today's error, one line naming the file and a tensor.
+        let e = DepthTrainer::new(c.clone()).err().expect("strict load refuses a narrower decoder").to_string();
+        assert!(e.contains("foundation.safetensors") && e.contains("depth_head.projects.0.weight"), "{e}");
+        assert!(!e.contains('\n'), "{e}");
+        // With it: matching tensors bit for bit, the others fresh and listed.
+        c.train.init_partial = true;
+        let tr = DepthTrainer::new(c.clone()).unwrap();
+        let report = tr.init_report.clone().expect("a partial load reports");
+        let got = weights::export_tensors(&tr.model().valid());
+        let fresh_model = weights::export_tensors(&DepthAnything::init(&small, c.seed, &device).unwrap());
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<u32>>();
+        let fresh_keys: Vec<&String> = report.fresh.iter().map(|(k, _)| k).collect();
+        for (k, (shape, v)) in &got {
+            match file_t.get(k) {
+                Some((fs, fv)) if fs == shape => {
+                    assert_eq!(bits(v), bits(fv), "{k}: not loaded bit for bit");
+                    assert!(report.loaded.contains(k) && !fresh_keys.contains(&k), "{k}");
+                }
+                _ => {
+                    assert_eq!(bits(v), bits(&fresh_model[k].1), "{k}: not the fresh initialisation");
+                    assert!(fresh_keys.contains(&k) && !report.loaded.contains(k), "{k} not listed as fresh");
+                }
+            }
+        }
+        assert!(report.loaded.iter().any(|k| k == "pretrained.blocks.0.attn.qkv.weight"));
+        assert!(!report.loaded.iter().any(|k| k == "depth_head.projects.0.bias"));
+        let why = |k: &str| report.fresh.iter().find(|(f, _)| f == k).map(|(_, w)| w.clone()).unwrap_or_default();
+        assert!(why("depth_head.scratch.layer1_rn.weight").contains("model [4, 8, 3, 3], file [8, 8, 3, 3]"), "{report:?}");
+        assert_eq!(why("pretrained.blocks.0.adapter_attn.down.weight"), "not in the file");
+        assert_eq!(report.ignored, ["pretrained.blocks.4.norm1.weight"], "{report:?}");
+        assert_eq!(report.loaded.len() + report.fresh.len(), got.len());
+        let line = report.summary();
+        assert!(line.contains("initialised fresh") && line.contains("depth_head.scratch.layer1_rn.weight") && !line.contains('\n'), "{line}");
+        // The opt-in without a file to load is a config error naming the field.
+        c.train.init_weights = None;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("train.init_partial"), "{e}");
     }
 }

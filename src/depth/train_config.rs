@@ -30,6 +30,13 @@ pub struct TrainSection {
     /// Weights to start from (ours, official or a Hugging Face directory); random if absent.
     #[serde(default)]
     pub init_weights: Option<PathBuf>,
+    /// Load from `init_weights` only the tensors whose names and shapes match
+    /// the model, initialise the rest fresh (reported by `depth-train`), and
+    /// ignore the file's other tensors — e.g. a narrower DPT decoder on the
+    /// foundation's encoder. Off: every tensor must match (an error names the
+    /// file and the tensors). Needs `init_weights`.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub init_partial: bool,
     /// Passes over the training sets.
     pub epochs: usize,
     /// Images per step (paper: 8).
@@ -68,6 +75,27 @@ pub struct DepthTrainConfig {
     pub data: DataConfig,
     /// Optimisation.
     pub train: TrainSection,
+}
+
+/// The architecture a TOML file names: its `model_preset` or its `[model]`
+/// table, validated — a depth-training config (the rest of it is not read or
+/// checked) or a file holding only a `[model]` table. Errors name the file and
+/// the field.
+pub fn load_model_section(path: &Path) -> Result<DepthModelConfig, DepthError> {
+    let text = std::fs::read_to_string(path).map_err(|e| DepthError::io(path, e))?;
+    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| DepthError::format(path, e.to_string().trim().replace('\n', " ")))?;
+    let cfg = match (table.get("model_preset"), table.get("model")) {
+        (Some(_), Some(_)) => return Err(DepthError::format(path, "give either model_preset or [model], not both")),
+        (None, None) => return Err(DepthError::format(path, "no `model_preset` and no [model] table")),
+        (Some(p), None) => {
+            let name = p.as_str().ok_or_else(|| DepthError::format(path, "field `model_preset`: must be a string"))?;
+            DepthModelConfig::preset(name).ok_or_else(|| DepthError::format(path, format!("field `model_preset`: unknown preset {name:?} (vits, cpu, tiny)")))?
+        }
+        (None, Some(m)) => serde_path_to_error::deserialize::<_, DepthModelConfig>(m.clone())
+            .map_err(|e| DepthError::format(path, format!("field `model.{}`: {}", e.path(), e.inner().message())))?,
+    };
+    cfg.validate().map_err(|e| DepthError::format(path, e.to_string()))?;
+    Ok(cfg)
 }
 
 impl DepthTrainConfig {
@@ -143,6 +171,9 @@ impl DepthTrainConfig {
         if self.data.train.is_empty() {
             return Err(DepthError::config("data.train", "needs at least one data set"));
         }
+        if t.init_partial && t.init_weights.is_none() {
+            return Err(DepthError::config("train.init_partial", "needs train.init_weights (the file to load the matching tensors from)"));
+        }
         if t.epochs == 0 {
             return Err(DepthError::config("train.epochs", "must be > 0"));
         }
@@ -217,6 +248,25 @@ out_dir = "out"
         let bad: Vec<crate::config::Override> = vec!["train.lrr=3.0".parse().unwrap()];
         let e = DepthTrainConfig::load_with(&p, &bad).unwrap_err().to_string();
         assert!(e.contains("lrr") && e.contains("--set train.lrr=3.0"), "{e}");
+    }
+
+    #[test]
+    fn model_section_of_a_train_config_or_a_model_file() {
+        let p = write("ms_train.toml", GOOD);
+        assert_eq!(load_model_section(&p).unwrap(), DepthModelConfig::tiny());
+        let mut t = DepthModelConfig::tiny();
+        t.features = 6;
+        let p = write("ms_model.toml", &format!("[model]\n{}", toml::to_string(&t).unwrap()));
+        assert_eq!(load_model_section(&p).unwrap(), t);
+        let p = write("ms_bad.toml", &format!("[model]\n{}", toml::to_string(&t).unwrap().replace("features = 6", "features = 0")));
+        let e = load_model_section(&p).unwrap_err().to_string();
+        assert!(e.contains("ms_bad.toml") && e.contains("model.features") && !e.contains('\n'), "{e}");
+        let p = write("ms_typo.toml", &format!("[model]\n{}\nfeaturez = 3\n", toml::to_string(&t).unwrap()));
+        let e = load_model_section(&p).unwrap_err().to_string();
+        assert!(e.contains("ms_typo.toml") && e.contains("featurez") && !e.contains('\n'), "{e}");
+        let p = write("ms_none.toml", "seed = 1\n");
+        let e = load_model_section(&p).unwrap_err().to_string();
+        assert!(e.contains("ms_none.toml") && e.contains("[model]"), "{e}");
     }
 
     #[test]

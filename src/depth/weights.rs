@@ -150,9 +150,85 @@ pub fn load_tensors(
     allow_missing_extensions: bool,
     path: &Path,
 ) -> Result<DepthAnything, DepthError> {
+    let (model, m) = match_tensors(model, tensors, scheme, allow_missing_extensions);
+    let unexpected: Vec<&String> = m.unused.iter().collect();
+    let missing: Vec<&String> = m.missing.iter().map(|(_, file_key)| file_key).collect();
+    let misshaped: Vec<String> = m.misshaped.iter().map(|(_, why)| why.clone()).collect();
+    let parts: Vec<String> = [
+        summarise("missing", &missing),
+        summarise("unexpected", &unexpected),
+        summarise("mis-shaped", &misshaped),
+    ]
+    .into_iter()
+    .flatten()
+    .collect();
+    if parts.is_empty() {
+        Ok(model)
+    } else {
+        Err(DepthError::WeightMismatch { path: path.to_path_buf(), summary: parts.join("; ") })
+    }
+}
+
+/// What [`load_tensors_partial`] did, parameter by parameter (official keys).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PartialLoad {
+    /// Model parameters copied from the file.
+    pub loaded: Vec<String>,
+    /// Model parameters left at their fresh initialisation, each with the
+    /// reason: `not in the file` or `model [..], file [..]`.
+    pub fresh: Vec<(String, String)>,
+    /// File tensors that no model parameter took.
+    pub ignored: Vec<String>,
+}
+
+impl PartialLoad {
+    /// One line: counts, then the fresh parameters (all of them) and the ignored tensors.
+    pub fn summary(&self) -> String {
+        let fresh: Vec<String> = self.fresh.iter().map(|(k, why)| format!("{k} ({why})")).collect();
+        let mut s = format!("{} tensors loaded, {} initialised fresh", self.loaded.len(), self.fresh.len());
+        if !fresh.is_empty() {
+            s += &format!(": {}", fresh.join(", "));
+        }
+        if !self.ignored.is_empty() {
+            s += &format!("; {} file tensors ignored: {}", self.ignored.len(), self.ignored.join(", "));
+        }
+        s
+    }
+}
+
+/// Loads from `tensors` every parameter of `model` the file has with the same
+/// shape, bit for bit, and leaves the others at `model`'s (fresh)
+/// initialisation; file tensors the model does not take are ignored. The
+/// report names all three groups. This is `train.init_partial`: a decoder of
+/// another width starts fresh on the foundation's encoder.
+pub fn load_tensors_partial(model: DepthAnything, tensors: &Tensors, scheme: KeyScheme) -> (DepthAnything, PartialLoad) {
+    let (model, m) = match_tensors(model, tensors, scheme, false);
+    let mut fresh: Vec<(String, String)> = m.missing.into_iter().map(|(k, _)| (k, "not in the file".to_string())).collect();
+    fresh.extend(m.misshaped);
+    fresh.sort();
+    (model, PartialLoad { loaded: m.loaded, fresh, ignored: m.unused })
+}
+
+/// The outcome of matching a file's tensors to a model's parameters.
+struct Matched {
+    /// Model keys loaded.
+    loaded: Vec<String>,
+    /// `(model key, file key)` absent from the file.
+    missing: Vec<(String, String)>,
+    /// `(model key, "file key (model [..], file [..])")`.
+    misshaped: Vec<(String, String)>,
+    /// File keys no parameter used.
+    unused: Vec<String>,
+}
+
+/// Copies every parameter of `model` that `tensors` holds with its shape; the
+/// others keep their values and are reported (absent extensions are not, when
+/// `allow_missing_extensions`).
+fn match_tensors(model: DepthAnything, tensors: &Tensors, scheme: KeyScheme, allow_missing_extensions: bool) -> (DepthAnything, Matched) {
     let mut used = BTreeSet::<String>::new();
-    let mut missing = Vec::<String>::new();
-    let mut misshaped = Vec::<String>::new();
+    let mut loaded = Vec::<String>::new();
+    let mut missing = Vec::<(String, String)>::new();
+    let mut misshaped = Vec::<(String, String)>::new();
     let model = map_params(model, |key, shape| {
         let linear = is_linear_weight(key, shape.len());
         let file_shape: Vec<usize> = if linear { vec![shape[1], shape[0]] } else { shape.to_vec() };
@@ -172,7 +248,7 @@ pub fn load_tensors(
         for s in &sources {
             match tensors.get(s) {
                 None => {
-                    missing.push(s.clone());
+                    missing.push((key.to_string(), s.clone()));
                     return None;
                 }
                 Some((sh, v)) => {
@@ -182,7 +258,7 @@ pub fn load_tensors(
                     } else if !sh.is_empty() && sh[1..] == got_shape[1..] {
                         got_shape[0] += sh[0];
                     } else {
-                        misshaped.push(format!("{s} (cannot concatenate {sh:?} onto {got_shape:?})"));
+                        misshaped.push((key.to_string(), format!("{s} (cannot concatenate {sh:?} onto {got_shape:?})")));
                         return None;
                     }
                     values.extend_from_slice(v);
@@ -190,25 +266,15 @@ pub fn load_tensors(
             }
         }
         if got_shape != file_shape {
-            misshaped.push(format!("{} (model {file_shape:?}, file {got_shape:?})", sources.join("+")));
+            misshaped.push((key.to_string(), format!("{} (model {file_shape:?}, file {got_shape:?})", sources.join("+"))));
             return None;
         }
+        loaded.push(key.to_string());
         Some(if linear { transpose(&values, file_shape[0], file_shape[1]) } else { values })
     });
-    let unexpected: Vec<&String> = tensors.keys().filter(|k| !used.contains(*k)).collect();
-    let parts: Vec<String> = [
-        summarise("missing", &missing),
-        summarise("unexpected", &unexpected),
-        summarise("mis-shaped", &misshaped),
-    ]
-    .into_iter()
-    .flatten()
-    .collect();
-    if parts.is_empty() {
-        Ok(model)
-    } else {
-        Err(DepthError::WeightMismatch { path: path.to_path_buf(), summary: parts.join("; ") })
-    }
+    // Mis-shaped tensors count as used: they are reported as mis-shaped, not as unexpected.
+    let unused: Vec<String> = tensors.keys().filter(|k| !used.contains(*k)).cloned().collect();
+    (model, Matched { loaded, missing, misshaped, unused })
 }
 
 fn shape_of<'a>(t: &'a Tensors, key: &str, path: &Path) -> Result<&'a [usize], DepthError> {

@@ -9,6 +9,11 @@
 //! to depth maps at the frame size (normalise, resize, forward, resize back),
 //! exactly what the inference actor calls per batch, so it is comparable with
 //! `experiments/perf/bench_depth_torch.py`, which times the same steps.
+//!
+//! A model is a named architecture, a weight file, or a TOML file whose
+//! `[model]` table (or `model_preset`) gives the shape — a depth-training
+//! config or a file with only that table — built with random weights (seed 0):
+//! the engine's speed depends on the shape, not on the values.
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -31,7 +36,9 @@ pub struct BenchDepthArgs {
     /// Batch sizes (comma-separated).
     #[arg(long, default_value = "1,8,32")]
     batches: String,
-    /// Architectures (comma-separated): cpu_base, cpu, design_192x12_112, or a weight file.
+    /// Architectures (comma-separated): cpu_base, cpu, design_192x12_112, a
+    /// weight file, or a `.toml` file with a `[model]` table or `model_preset`
+    /// (random weights).
     #[arg(long, default_value = "cpu_base,cpu,design_192x12_112")]
     models: String,
     /// Implementations (comma-separated): burn, f32, bf16, int16.
@@ -48,9 +55,9 @@ pub struct BenchDepthArgs {
     /// cannot run are skipped with a note.
     #[arg(long, default_value = "best")]
     isas: String,
-    /// Head size of the engine (default: the input size).
+    /// Head sizes of the engine rows (comma-separated; default: the input size).
     #[arg(long)]
-    head_size: Option<usize>,
+    head_size: Option<String>,
     /// Also write the results as JSON here.
     #[arg(long)]
     json: Option<PathBuf>,
@@ -62,6 +69,10 @@ struct Row {
     model: String,
     implementation: String,
     kernels: String,
+    /// The engine's head size (`None`: the burn reference, at the input size).
+    head_size: Option<usize>,
+    /// Multiply-adds per frame at that head size ([`DepthModelConfig::multiply_adds`]).
+    multiply_adds: u64,
     batch: usize,
     threads: usize,
     frames_per_s: f64,
@@ -100,6 +111,7 @@ fn model(name: &str) -> anyhow::Result<DepthModel> {
         "cpu_base" => cpu_base(),
         "cpu" => DepthModelConfig::cpu(),
         "design_192x12_112" => design_row(),
+        path if path.ends_with(".toml") => colonav::depth::train_config::load_model_section(std::path::Path::new(path)).with_context(|| format!("--models: {path}"))?,
         path => return DepthModel::load(std::path::Path::new(path)).with_context(|| format!("--models: {path}")),
     };
     Ok(DepthModel::random(&cfg, 0)?)
@@ -134,9 +146,13 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
     let (w, h) = (64usize, 64usize);
     let max_b = batches.iter().copied().max().unwrap_or(1);
     let frames: Vec<Vec<u8>> = (0..max_b).map(|k| (0..w * h * 3).map(|i| ((i * 7 + k * 13) % 251) as u8).collect()).collect();
+    let head_sizes: Vec<Option<usize>> = match &a.head_size {
+        None => vec![None],
+        Some(s) => s.split(',').map(|v| v.trim().parse().map(Some)).collect::<Result<_, _>>().context("--head-size: comma-separated sizes")?,
+    };
     let mut rows = Vec::new();
-    println!("| model | implementation | kernels | batch | threads | frames/s |");
-    println!("|---|---|---|---|---|---|");
+    println!("| model | implementation | kernels | head | batch | threads | MMAC/frame | frames/s |");
+    println!("|---|---|---|---|---|---|---|---|");
     for name in a.models.split(',').map(str::trim) {
         let m = model(name)?;
         let isas: Vec<Option<Isa>> = a
@@ -151,13 +167,14 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                 other => Err(anyhow::anyhow!("--isas: unknown kernel family {other:?} (best, portable, avx2, avx512, amx)")),
             })
             .collect::<anyhow::Result<_>>()?;
-        let runs: Vec<(&str, Option<Isa>)> = a.impls.split(',').map(str::trim).flat_map(|imp| {
+        let runs: Vec<(&str, Option<Isa>, Option<usize>)> = a.impls.split(',').map(str::trim).flat_map(|imp| {
             let isas: Vec<Option<Isa>> = if imp == "burn" { vec![None] } else { isas.clone() };
-            isas.into_iter().map(move |i| (imp, i))
+            let heads: Vec<Option<usize>> = if imp == "burn" { vec![None] } else { head_sizes.clone() };
+            isas.into_iter().flat_map(move |i| heads.clone().into_iter().map(move |h| (imp, i, h)))
         }).collect();
-        for (imp, isa) in runs {
+        for (imp, isa, head_size) in runs {
             if let Some(i) = isa.filter(|i| !i.is_available() || (*i == Isa::Amx && imp != "bf16")) {
-                println!("| {name} | {imp} | {} | – | {} | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp != "bf16" { " (AMX is bf16 only)" } else { "" });
+                println!("| {name} | {imp} | {} | – | – | {} | – | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp != "bf16" { " (AMX is bf16 only)" } else { "" });
                 continue;
             }
             let engine = match imp {
@@ -168,10 +185,12 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                         "int16" => Precision::Int16,
                         _ => Precision::Bf16,
                     };
-                    Some(DepthEngine::new(&m.model, EngineOptions { precision, isa, head_size: a.head_size })?)
+                    Some(DepthEngine::new(&m.model, EngineOptions { precision, isa, head_size })?)
                 }
                 other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16, int16)"),
             };
+            let head = engine.as_ref().map_or(m.model.cfg.input_size, |e| e.head_size());
+            let macs = m.model.cfg.multiply_adds(head);
             for &b in &batches {
                 let refs: Vec<&[u8]> = frames[..b].iter().map(|f| f.as_slice()).collect();
                 let mut out = vec![0.0f32; b * w * h];
@@ -183,21 +202,31 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                         (rate, e.isa().name().to_string(), Some(pool.workspaces()[0].times))
                     }
                 };
-                println!("| {name} | {imp} | {kernels} | {b} | {} | {rate:.1} |", a.threads);
-                rows.push(Row { model: name.into(), implementation: imp.into(), kernels, batch: b, threads: a.threads, frames_per_s: rate, stages });
+                println!("| {name} | {imp} | {kernels} | {head} | {b} | {} | {:.2} | {rate:.1} |", a.threads, macs as f64 / 1e6);
+                rows.push(Row {
+                    model: name.into(),
+                    implementation: imp.into(),
+                    kernels,
+                    head_size: engine.as_ref().map(|e| e.head_size()),
+                    multiply_adds: macs,
+                    batch: b,
+                    threads: a.threads,
+                    frames_per_s: rate,
+                    stages,
+                });
             }
         }
     }
     println!("\nwhere the engine's time goes (first thread, share of its time):");
-    println!("| model | impl | batch | frames | embed | attention | mlp | cdeb | reassemble | fusion | head | output |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("| model | impl | head | batch | frames | embed | attention | mlp | cdeb | reassemble | fusion | head | output |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows.iter().filter(|r| r.stages.is_some()) {
         let t = r.stages.expect("filtered");
         let total = t.frames + t.encoder + t.decoder + t.output;
         let p = |v: f64| format!("{:.1} %", 100.0 * v / total);
         println!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
-            r.model, r.implementation, r.batch, p(t.frames), p(t.enc_embed), p(t.enc_attention), p(t.enc_mlp),
+            "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+            r.model, r.implementation, r.head_size.map_or("–".to_string(), |h| h.to_string()), r.batch, p(t.frames), p(t.enc_embed), p(t.enc_attention), p(t.enc_mlp),
             p(t.dec_cdeb), p(t.dec_reassemble), p(t.dec_fusion), p(t.dec_head), p(t.output)
         );
     }

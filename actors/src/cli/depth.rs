@@ -158,6 +158,11 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         tr.steps_per_epoch(),
         tr.cfg.train.epochs
     );
+    if let (Some(r), Some(init)) = (&tr.init_report, &tr.cfg.train.init_weights) {
+        let line = format!("depth-train: train.init_partial from {}: {}", init.display(), r.summary());
+        println!("{line}");
+        write_atomic(&out_dir.join("init_partial.txt"), format!("{line}\n").as_bytes())?;
+    }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
