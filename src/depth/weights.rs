@@ -153,7 +153,7 @@ pub fn load_tensors(
     let (model, m) = match_tensors(model, tensors, scheme, allow_missing_extensions);
     let unexpected: Vec<&String> = m.unused.iter().collect();
     let missing: Vec<&String> = m.missing.iter().map(|(_, file_key)| file_key).collect();
-    let misshaped: Vec<String> = m.misshaped.iter().map(|(_, why)| why.clone()).collect();
+    let misshaped: Vec<String> = m.misshaped.iter().map(|(_, message, _)| message.clone()).collect();
     let parts: Vec<String> = [
         summarise("missing", &missing),
         summarise("unexpected", &unexpected),
@@ -204,7 +204,7 @@ impl PartialLoad {
 pub fn load_tensors_partial(model: DepthAnything, tensors: &Tensors, scheme: KeyScheme) -> (DepthAnything, PartialLoad) {
     let (model, m) = match_tensors(model, tensors, scheme, false);
     let mut fresh: Vec<(String, String)> = m.missing.into_iter().map(|(k, _)| (k, "not in the file".to_string())).collect();
-    fresh.extend(m.misshaped);
+    fresh.extend(m.misshaped.into_iter().map(|(k, _, why)| (k, why)));
     fresh.sort();
     (model, PartialLoad { loaded: m.loaded, fresh, ignored: m.unused })
 }
@@ -215,8 +215,8 @@ struct Matched {
     loaded: Vec<String>,
     /// `(model key, file key)` absent from the file.
     missing: Vec<(String, String)>,
-    /// `(model key, "file key (model [..], file [..])")`.
-    misshaped: Vec<(String, String)>,
+    /// `(model key, "file key (model [..], file [..])", "model [..], file [..]")`.
+    misshaped: Vec<(String, String, String)>,
     /// File keys no parameter used.
     unused: Vec<String>,
 }
@@ -228,7 +228,7 @@ fn match_tensors(model: DepthAnything, tensors: &Tensors, scheme: KeyScheme, all
     let mut used = BTreeSet::<String>::new();
     let mut loaded = Vec::<String>::new();
     let mut missing = Vec::<(String, String)>::new();
-    let mut misshaped = Vec::<(String, String)>::new();
+    let mut misshaped = Vec::<(String, String, String)>::new();
     let model = map_params(model, |key, shape| {
         let linear = is_linear_weight(key, shape.len());
         let file_shape: Vec<usize> = if linear { vec![shape[1], shape[0]] } else { shape.to_vec() };
@@ -258,7 +258,8 @@ fn match_tensors(model: DepthAnything, tensors: &Tensors, scheme: KeyScheme, all
                     } else if !sh.is_empty() && sh[1..] == got_shape[1..] {
                         got_shape[0] += sh[0];
                     } else {
-                        misshaped.push((key.to_string(), format!("{s} (cannot concatenate {sh:?} onto {got_shape:?})")));
+                        let why = format!("cannot concatenate {sh:?} onto {got_shape:?}");
+                        misshaped.push((key.to_string(), format!("{s} ({why})"), format!("{s}: {why}")));
                         return None;
                     }
                     values.extend_from_slice(v);
@@ -266,7 +267,8 @@ fn match_tensors(model: DepthAnything, tensors: &Tensors, scheme: KeyScheme, all
             }
         }
         if got_shape != file_shape {
-            misshaped.push((key.to_string(), format!("{} (model {file_shape:?}, file {got_shape:?})", sources.join("+"))));
+            let why = format!("model {file_shape:?}, file {got_shape:?}");
+            misshaped.push((key.to_string(), format!("{} ({why})", sources.join("+")), why));
             return None;
         }
         loaded.push(key.to_string());

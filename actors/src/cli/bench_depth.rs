@@ -50,6 +50,11 @@ pub struct BenchDepthArgs {
     /// Repeats (the median is reported).
     #[arg(long, default_value_t = 3)]
     repeats: usize,
+    /// Rounds: every row measured once per round, the rows of all models in
+    /// turn, so load that comes and goes during the invocation hits every
+    /// model alike; the summary gives each row's median, min and max.
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
     /// Kernel families of the engine rows (comma-separated): best (the
     /// engine's own choice), portable, avx2, avx512, amx; families this CPU
     /// cannot run are skipped with a note.
@@ -75,8 +80,11 @@ struct Row {
     multiply_adds: u64,
     batch: usize,
     threads: usize,
+    /// Median over the rounds.
     frames_per_s: f64,
-    /// Engine stage times of the first thread's workspace (s, summed over the calls).
+    /// Each round's figure.
+    rounds: Vec<f64>,
+    /// Engine stage times of the first thread's workspace (s, summed over the calls of the last round).
     stages: Option<colonav::depth::engine::StageTimes>,
 }
 
@@ -135,12 +143,25 @@ fn measure(frames: usize, seconds: f64, repeats: usize, f: &mut dyn FnMut()) -> 
     rates[rates.len() / 2]
 }
 
+/// One row to measure in every round: a model, an implementation, its engine.
+struct Case {
+    model: usize,
+    name: String,
+    implementation: String,
+    /// `None`: the burn reference.
+    engine: Option<DepthEngine>,
+    kernels: String,
+    head_size: Option<usize>,
+    multiply_adds: u64,
+}
+
 /// Runs `colonav bench-depth`.
 pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
     let rayon = std::env::var("RAYON_NUM_THREADS").ok();
     if rayon.as_deref() != Some(&a.threads.to_string()) {
         eprintln!("bench-depth: RAYON_NUM_THREADS is {rayon:?}; the burn rows use rayon, so set it to --threads = {}", a.threads);
     }
+    anyhow::ensure!(a.rounds >= 1, "--rounds: must be ≥ 1");
     println!("load average: {}", crate::cli::load_average());
     let batches: Vec<usize> = a.batches.split(',').map(|s| s.trim().parse()).collect::<Result<_, _>>().context("--batches")?;
     let (w, h) = (64usize, 64usize);
@@ -150,23 +171,24 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
         None => vec![None],
         Some(s) => s.split(',').map(|v| v.trim().parse().map(Some)).collect::<Result<_, _>>().context("--head-size: comma-separated sizes")?,
     };
-    let mut rows = Vec::new();
-    println!("| model | implementation | kernels | head | batch | threads | MMAC/frame | frames/s |");
-    println!("|---|---|---|---|---|---|---|---|");
+    let isas: Vec<Option<Isa>> = a
+        .isas
+        .split(',')
+        .map(|s| match s.trim() {
+            "best" => Ok(None),
+            "portable" => Ok(Some(Isa::Portable)),
+            "avx2" => Ok(Some(Isa::Avx2)),
+            "avx512" => Ok(Some(Isa::Avx512)),
+            "amx" => Ok(Some(Isa::Amx)),
+            other => Err(anyhow::anyhow!("--isas: unknown kernel family {other:?} (best, portable, avx2, avx512, amx)")),
+        })
+        .collect::<anyhow::Result<_>>()?;
+    // Every model and engine is built first, so the rounds only measure.
+    let mut models = Vec::new();
+    let mut cases = Vec::new();
+    let mut skipped = Vec::new();
     for name in a.models.split(',').map(str::trim) {
         let m = model(name)?;
-        let isas: Vec<Option<Isa>> = a
-            .isas
-            .split(',')
-            .map(|s| match s.trim() {
-                "best" => Ok(None),
-                "portable" => Ok(Some(Isa::Portable)),
-                "avx2" => Ok(Some(Isa::Avx2)),
-                "avx512" => Ok(Some(Isa::Avx512)),
-                "amx" => Ok(Some(Isa::Amx)),
-                other => Err(anyhow::anyhow!("--isas: unknown kernel family {other:?} (best, portable, avx2, avx512, amx)")),
-            })
-            .collect::<anyhow::Result<_>>()?;
         let runs: Vec<(&str, Option<Isa>, Option<usize>)> = a.impls.split(',').map(str::trim).flat_map(|imp| {
             let isas: Vec<Option<Isa>> = if imp == "burn" { vec![None] } else { isas.clone() };
             let heads: Vec<Option<usize>> = if imp == "burn" { vec![None] } else { head_sizes.clone() };
@@ -174,7 +196,7 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
         }).collect();
         for (imp, isa, head_size) in runs {
             if let Some(i) = isa.filter(|i| !i.is_available() || (*i == Isa::Amx && imp != "bf16")) {
-                println!("| {name} | {imp} | {} | – | – | {} | – | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp != "bf16" { " (AMX is bf16 only)" } else { "" });
+                skipped.push(format!("| {name} | {imp} | {} | – | – | {} | – | not run: not available on this CPU{} |", i.name(), a.threads, if i == Isa::Amx && imp != "bf16" { " (AMX is bf16 only)" } else { "" }));
                 continue;
             }
             let engine = match imp {
@@ -190,31 +212,85 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                 other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16, int16)"),
             };
             let head = engine.as_ref().map_or(m.model.cfg.input_size, |e| e.head_size());
-            let macs = m.model.cfg.multiply_adds(head);
-            for &b in &batches {
+            cases.push(Case {
+                model: models.len(),
+                name: name.to_string(),
+                implementation: imp.to_string(),
+                kernels: engine.as_ref().map_or("burn-flex".to_string(), |e| e.isa().name().to_string()),
+                head_size: engine.as_ref().map(|e| e.head_size()),
+                multiply_adds: m.model.cfg.multiply_adds(head),
+                engine,
+            });
+        }
+        models.push(m);
+    }
+    // rates[case][batch][round]
+    let mut rates = vec![vec![Vec::with_capacity(a.rounds); batches.len()]; cases.len()];
+    let mut stages = vec![vec![None; batches.len()]; cases.len()];
+    let header = |round: Option<usize>| {
+        if let Some(r) = round {
+            println!("\nround {} of {}", r + 1, a.rounds);
+        }
+        println!("| model | implementation | kernels | head | batch | threads | MMAC/frame | frames/s |");
+        println!("|---|---|---|---|---|---|---|---|");
+    };
+    for round in 0..a.rounds {
+        header((a.rounds > 1).then_some(round));
+        if round == 0 {
+            skipped.iter().for_each(|l| println!("{l}"));
+        }
+        for (ci, c) in cases.iter().enumerate() {
+            let m = &models[c.model];
+            for (bi, &b) in batches.iter().enumerate() {
                 let refs: Vec<&[u8]> = frames[..b].iter().map(|f| f.as_slice()).collect();
                 let mut out = vec![0.0f32; b * w * h];
-                let (rate, kernels, stages) = match &engine {
-                    None => (measure(b, a.seconds, a.repeats, &mut || m.predict_batch(&refs, w, h, &mut out)), "burn-flex".to_string(), None),
+                let rate = match &c.engine {
+                    None => measure(b, a.seconds, a.repeats, &mut || m.predict_batch(&refs, w, h, &mut out)),
                     Some(e) => {
                         let mut pool = DepthPool::new(a.threads)?;
                         let rate = measure(b, a.seconds, a.repeats, &mut || pool.predict(e, &refs, w, h, &mut out));
-                        (rate, e.isa().name().to_string(), Some(pool.workspaces()[0].times))
+                        stages[ci][bi] = Some(pool.workspaces()[0].times);
+                        rate
                     }
                 };
-                println!("| {name} | {imp} | {kernels} | {head} | {b} | {} | {:.2} | {rate:.1} |", a.threads, macs as f64 / 1e6);
-                rows.push(Row {
-                    model: name.into(),
-                    implementation: imp.into(),
-                    kernels,
-                    head_size: engine.as_ref().map(|e| e.head_size()),
-                    multiply_adds: macs,
-                    batch: b,
-                    threads: a.threads,
-                    frames_per_s: rate,
-                    stages,
-                });
+                let head = c.head_size.map_or("–".to_string(), |h| h.to_string());
+                println!("| {} | {} | {} | {head} | {b} | {} | {:.2} | {rate:.1} |", c.name, c.implementation, c.kernels, a.threads, c.multiply_adds as f64 / 1e6);
+                rates[ci][bi].push(rate);
             }
+        }
+    }
+    let median = |v: &[f64]| {
+        let mut v = v.to_vec();
+        v.sort_by(f64::total_cmp);
+        if v.len() % 2 == 1 { v[v.len() / 2] } else { (v[v.len() / 2 - 1] + v[v.len() / 2]) / 2.0 }
+    };
+    if a.rounds > 1 {
+        println!("\nover the {} rounds (each model's rows interleaved with the others'):", a.rounds);
+        println!("| model | implementation | kernels | head | batch | threads | MMAC/frame | median frames/s | min | max |");
+        println!("|---|---|---|---|---|---|---|---|---|---|");
+    }
+    let mut rows = Vec::new();
+    for (ci, c) in cases.iter().enumerate() {
+        for (bi, &b) in batches.iter().enumerate() {
+            let r = &rates[ci][bi];
+            let med = median(r);
+            if a.rounds > 1 {
+                let (lo, hi) = (r.iter().copied().fold(f64::INFINITY, f64::min), r.iter().copied().fold(0.0, f64::max));
+                let head = c.head_size.map_or("–".to_string(), |h| h.to_string());
+                println!("| {} | {} | {} | {head} | {b} | {} | {:.2} | {med:.1} | {lo:.1} | {hi:.1} |", c.name, c.implementation, c.kernels, a.threads, c.multiply_adds as f64 / 1e6);
+            }
+            rows.push(Row {
+                model: c.name.clone(),
+                implementation: c.implementation.clone(),
+                kernels: c.kernels.clone(),
+                head_size: c.head_size,
+                multiply_adds: c.multiply_adds,
+                batch: b,
+                threads: a.threads,
+                frames_per_s: med,
+                rounds: r.clone(),
+                stages: stages[ci][bi],
+            });
         }
     }
     println!("\nwhere the engine's time goes (first thread, share of its time):");
