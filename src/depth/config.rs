@@ -270,17 +270,20 @@ mod tests {
         // configs/depth_c0_depthcolnet_nav.toml: 12 blocks (11 run), width 64, features 32.
         let mut c = DepthModelConfig::cpu();
         (c.embed_dim, c.depth, c.ffn_dim, c.intermediate_layers, c.out_channels) = (64, 12, 256, [2, 4, 7, 10], [32, 64, 64, 64]);
-        // Counted layer by layer from src/depth/engine/{encoder,decoder}.rs, head 56.
+        // Counted layer by layer from src/depth/engine/{encoder,decoder}.rs, head 56
+        // (the stride-2 conv maps 5 × 5 to 3 × 3).
         let enc = 25 * 64 * 588 + 11 * (26 * (4 * 64 * 64 + 2 * 64 * 256) + 2 * 26 * 26 * 64 + 2 * 26 * 2 * 64 * 16);
         let cdeb = 4 * (9 * 25 * 64 + 25 * 64 * 64 + 2 * 64 * 8);
-        let reassemble = 25 * 64 * 224 + 400 * 32 * 32 + 100 * 64 * 64 + 4 * 9 * 64 * 64 + 9 * (400 * 32 * 32 + 100 * 64 * 32 + 25 * 64 * 32 + 9 * 64 * 32);
+        let reassemble = 25 * 64 * 224 + 400 * 32 * 32 + 100 * 64 * 64 + 9 * 9 * 64 * 64 + 9 * (400 * 32 * 32 + 100 * 64 * 32 + 25 * 64 * 32 + 9 * 64 * 32);
         let fusion = 9 * 32 * 32 * (2 * 9 + 4 * 25 + 4 * 100 + 4 * 400) + 32 * 32 * (25 + 100 + 400 + 1600);
         let head = 1600 * 9 * 32 * 16 + 56 * 56 * 9 * 16 * 16 + 56 * 56 * 16;
         assert_eq!(c.multiply_adds(56), (enc + cdeb + reassemble + fusion + head) as u64);
-        // Halving the decoder's widths quarters its 3 × 3 convs.
+        // Halving every decoder width quarters its convs: less than half the total is left.
         let mut half = c.clone();
-        (half.features, half.head_hidden) = (16, 8);
+        (half.features, half.out_channels, half.head_hidden) = (16, [16, 32, 32, 32], 8);
         assert!(half.multiply_adds(56) < c.multiply_adds(56) / 2);
+        // The head size only moves the last two convs.
+        assert_eq!(c.multiply_adds(56) - c.multiply_adds(40), (56 * 56 - 40 * 40) * (9 * 16 * 16 + 16));
     }
 
     #[test]

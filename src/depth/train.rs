@@ -598,8 +598,10 @@ mod tests {
         }
         assert!(report.loaded.iter().any(|k| k == "pretrained.blocks.0.attn.qkv.weight"));
         assert!(!report.loaded.iter().any(|k| k == "depth_head.projects.0.bias"));
+        // A decoder tensor whose shape happens to match is loaded too (projects.1: D → 8 in both).
+        assert!(report.loaded.iter().any(|k| k == "depth_head.projects.1.weight"));
         let why = |k: &str| report.fresh.iter().find(|(f, _)| f == k).map(|(_, w)| w.clone()).unwrap_or_default();
-        assert!(why("depth_head.scratch.layer1_rn.weight").contains("model [4, 8, 3, 3], file [8, 8, 3, 3]"), "{report:?}");
+        assert!(why("depth_head.scratch.layer2_rn.weight").contains("model [4, 8, 3, 3], file [8, 8, 3, 3]"), "{report:?}");
         assert_eq!(why("pretrained.blocks.0.adapter_attn.down.weight"), "not in the file");
         assert_eq!(report.ignored, ["pretrained.blocks.4.norm1.weight"], "{report:?}");
         assert_eq!(report.loaded.len() + report.fresh.len(), got.len());
