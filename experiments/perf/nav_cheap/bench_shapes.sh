@@ -5,7 +5,7 @@
 # /work/bin/quiet (the background sweep paused ≤ 300 s; other processes are not), with
 # the load printed beside it. The rows run in ROUNDS rounds (all shapes in turn each
 # round), so load that comes and goes hits every shape alike; the summary is per row.
-# PAUSE="pid ..." also SIGSTOPs those processes (your own, e.g. a depth-train) meanwhile.
+# JSON=path also writes the rows as JSON. PAUSE="pid ..." also SIGSTOPs those processes (your own, e.g. a depth-train) meanwhile.
 #   B=path/to/colonav bash experiments/perf/nav_cheap/bench_shapes.sh [shape.toml|weights ...] > out.md
 cd "$(dirname "$0")/../../.."
 B=${B:?set B to the colonav binary}
@@ -20,7 +20,7 @@ REPEATS=${REPEATS:-1}
 ROUNDS=${ROUNDS:-5}
 echo "# $(date -u +%FT%TZ); $(grep -m1 'model name' /proc/cpuinfo); $(nproc) CPUs; binary $B ($(md5sum < $B | cut -c1-12))"
 echo; echo "uptime before: $(uptime); runnable/total tasks: $(cut -d' ' -f4 /proc/loadavg); busiest: $(ps -eo pcpu,comm --sort=-pcpu | sed -n 2,4p | tr -s ' ' | tr '\n' ';')"
-CMD=(env RAYON_NUM_THREADS=2 $B bench-depth --threads 2 --models $MODELS --impls $IMPLS --isas avx2 --batches 16 --head-size $HEADS --seconds $SECONDS_PER --repeats $REPEATS --rounds $ROUNDS)
+CMD=(env RAYON_NUM_THREADS=2 $B bench-depth --threads 2 --models $MODELS --impls $IMPLS --isas avx2 --batches 16 --head-size $HEADS --seconds $SECONDS_PER --repeats $REPEATS --rounds $ROUNDS ${JSON:+--json $JSON})
 echo; echo "\`/work/bin/quiet ${CMD[*]}\`"; echo '```'
 [ -n "${PAUSE:-}" ] && kill -STOP $PAUSE
 /work/bin/quiet "${CMD[@]}" 2>&1
