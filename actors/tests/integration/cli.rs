@@ -691,25 +691,28 @@ fn a_killed_sweep_process_leaves_a_claim_that_goes_stale_and_its_cell_is_finishe
 }
 
 /// The committed navigation weights (models/, SHA-256 in models/SHA256SUMS)
-/// are a working depth model in the rollout setting (bf16 engine, head 56):
-/// on 16 held-out C0 views (the first of the validation set's seed, never
-/// trained on) the quantile target lands near the true one and the gate
-/// agrees (committed figures on 200 views: 2.0 % error, agreement 1.000).
+/// are working depth models in the rollout setting (head 56; the navigation
+/// model in bf16, the fast one in int16): on 16 held-out C0 views (the
+/// first of the validation set's seed, never trained on) the quantile
+/// target lands near the true one and the gate agrees (committed figures on
+/// 200 views: 2.0 % / 1.9 % error, agreement 1.000).
 #[test]
 fn the_committed_navigation_weights_predict_the_target_on_held_out_c0_views() {
     let d = scratch("committed_weights");
-    let weights = configs_dir().parent().unwrap().join("models/depth_c0_depthcolnet_nav.safetensors");
-    assert!(weights.exists(), "{} is committed", weights.display());
     let set = d.join("c0_val16");
     let o = colonav(&["datagen", "--model", "c0", "--count", "16", "--seed", "22", "--out", set.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let json = d.join("eval.json");
-    let o = colonav(&["depth-eval", "--weights", weights.to_str().unwrap(), "--data", set.to_str().unwrap(), "--engine", "bf16", "--head-size", "56", "--json", json.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
-    let r = &v["results"][0];
-    let (abs_rel, err, gate) = (r["metrics"]["abs_rel"].as_f64().unwrap(), r["target"]["mean_error"].as_f64().unwrap(), r["target"]["gate_agreement"].as_f64().unwrap());
-    assert!(abs_rel < 0.12 && err < 0.04 && gate >= 0.9, "Abs.Rel {abs_rel}, target error {err}, gate agreement {gate}");
+    for (file, engine) in [("depth_c0_depthcolnet_nav", "bf16"), ("depth_c0_depthcolnet_fast", "int16")] {
+        let weights = configs_dir().parent().unwrap().join(format!("models/{file}.safetensors"));
+        assert!(weights.exists(), "{} is committed", weights.display());
+        let json = d.join(format!("eval-{file}.json"));
+        let o = colonav(&["depth-eval", "--weights", weights.to_str().unwrap(), "--data", set.to_str().unwrap(), "--engine", engine, "--head-size", "56", "--json", json.to_str().unwrap()]);
+        assert!(o.status.success(), "{file}: {}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
+        let r = &v["results"][0];
+        let (abs_rel, err, gate) = (r["metrics"]["abs_rel"].as_f64().unwrap(), r["target"]["mean_error"].as_f64().unwrap(), r["target"]["gate_agreement"].as_f64().unwrap());
+        assert!(abs_rel < 0.12 && err < 0.04 && gate >= 0.9, "{file}: Abs.Rel {abs_rel}, target error {err}, gate agreement {gate}");
+    }
 }
 
 /// `scripts/install_models.sh` (run on a copy of the repository layout with
