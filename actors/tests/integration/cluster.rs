@@ -54,6 +54,27 @@ fn comparable(path: &Path) -> (Vec<u8>, serde_json::Value) {
     (c.to_bytes(), numbers)
 }
 
+/// The one-host reference run `train CFG --quiet --out D/one-host ARGS…`,
+/// which must succeed; its output directory.
+fn one_host_run(d: &Path, cfg: &Path, args: &[&str]) -> PathBuf {
+    let one = d.join("one-host");
+    let mut all = vec!["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap()];
+    all.extend_from_slice(args);
+    let o = colonav(&all);
+    assert!(o.status.success(), "one host: {}", stderr(&o));
+    one
+}
+
+/// The checkpoints at `updates` of the one-host run `one` and of `other`
+/// are the same: training numbers first (the readable difference), then
+/// every byte but the update's timings ([`comparable`]); `what` names `other`.
+fn assert_same_checkpoint(one: &Path, other: &Path, updates: u64, what: &str) {
+    let (a, an) = comparable(&ckpt(one, updates));
+    let (b, bn) = comparable(&ckpt(other, updates));
+    assert_eq!(an, bn, "{what}, update {updates}: training numbers differ");
+    assert!(a == b, "{what}, update {updates}: the checkpoint differs from the one-host run's ({} vs {} bytes)", b.len(), a.len());
+}
+
 /// Env actor 0 on the learner's host, env actor 1 on a rollout host: the
 /// checkpoints are the one-host run's. The learner that reaches its last
 /// update releases the host, which exits with status 0 (it is not needed
@@ -62,12 +83,9 @@ fn comparable(path: &Path) -> (Vec<u8>, serde_json::Value) {
 fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
     let d = scratch("cluster-split");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let cfg_s = cfg.to_str().unwrap();
 
     // The same envs on one host.
-    let one = d.join("one-host");
-    let o = colonav(&["train", cfg_s, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "3"]);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &["--max-updates", "3"]);
 
     let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "3"]);
     let host_dir = d.join("host");
@@ -81,10 +99,7 @@ fn a_run_split_over_a_rollout_host_is_bitwise_the_run_on_one_host() {
     assert!(!hs.contains("waiting up to"), "a host of a finished run waits: {hs}");
 
     for updates in [2, 3] {
-        let (a, an) = comparable(&ckpt(&one, updates));
-        let (b, bn) = comparable(&ckpt(&run.out, updates));
-        assert_eq!(an, bn, "update {updates}: training numbers differ");
-        assert!(a == b, "update {updates}: the split run's checkpoint differs from the one-host run's ({} vs {} bytes)", b.len(), a.len());
+        assert_same_checkpoint(&one, &run.out, updates, "the split run");
     }
 
     // The learner's own env actor as a child process (`--isolation process`): the same run again.
@@ -206,9 +221,7 @@ fn a_killed_rollout_host_is_reported_lost_and_a_killed_learner_stops_its_host() 
 fn ctrl_c_on_the_learner_checkpoints_and_its_rollout_host_rejoins_the_resumed_run() {
     let d = scratch("cluster-ctrl-c");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let one = d.join("one-host");
-    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "60"]);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &["--max-updates", "60"]);
 
     let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "60"]);
     run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
@@ -237,10 +250,7 @@ fn ctrl_c_on_the_learner_checkpoints_and_its_rollout_host_rejoins_the_resumed_ru
     assert!(ls.contains("joined: env actors 1..2 (envs 2..4)"), "{ls}");
     assert!(hs.contains(&format!("env actors 1..2 (envs 2..4), from update {stopped}")), "{hs}");
     assert!(hs.contains("finished the run at update 60") && hs.contains("joined 2 time(s)"), "{hs}");
-    let (a, an) = comparable(&ckpt(&one, 60));
-    let (b, bn) = comparable(&ckpt(&run.out, 60));
-    assert_eq!(an, bn, "training numbers differ");
-    assert!(a == b, "the interrupted and resumed split run's checkpoint differs from the one-host run's");
+    assert_same_checkpoint(&one, &run.out, 60, "the interrupted and resumed split run");
 }
 
 /// A rollout host whose learner stopped (Ctrl-C) and does not come back
@@ -270,10 +280,7 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
     use zenoh::Wait;
     let d = scratch("cluster-malformed");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let c = cfg.to_str().unwrap();
-    let one = d.join("one-host");
-    let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "2"]);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &["--max-updates", "2"]);
 
     let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "2"]);
     let listen = run.listen.clone();
@@ -321,10 +328,7 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
         assert!(text.contains(needle), "{needle}: {text}");
     }
     assert!(!text.contains("panicked"), "{text}");
-    let (a, an) = comparable(&ckpt(&one, 2));
-    let (b, bn) = comparable(&ckpt(&run.out, 2));
-    assert_eq!(an, bn, "training numbers differ");
-    assert!(a == b, "the checkpoint differs from the one-host run's");
+    assert_same_checkpoint(&one, &run.out, 2, "the split run with a rogue peer");
 }
 
 /// A split run that ended at update 2 (`--max-updates 2`: its host exits)
@@ -335,9 +339,7 @@ fn malformed_messages_from_the_network_are_dropped_and_counted() {
 fn a_split_run_resumes_with_its_rollout_host_bitwise() {
     let d = scratch("cluster-resume");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let one = d.join("one-host");
-    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "4"]);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &["--max-updates", "4"]);
     let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "2"]);
     run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
     run.finish();
@@ -345,10 +347,7 @@ fn a_split_run_resumes_with_its_rollout_host_bitwise() {
     run.host(&["--env-actors", "1", "--envs-per-actor", "2"]);
     let (_, hosts) = run.finish();
     assert!(hosts[0].1.contains("from update 2"), "{}", hosts[0].1);
-    let (a, an) = comparable(&ckpt(&one, 4));
-    let (b, bn) = comparable(&ckpt(&run.out, 4));
-    assert_eq!(an, bn, "training numbers differ");
-    assert!(a == b, "the resumed split run's checkpoint differs from the one-host run's");
+    assert_same_checkpoint(&one, &run.out, 4, "the resumed split run");
 }
 
 /// A credentials file with `text`, readable only by its owner.
@@ -495,13 +494,9 @@ fn split_run_losing_a_host(d: &Path, tag: &str, updates: &str, m: &str, hosts: &
 fn a_rollout_host_killed_mid_run_is_replaced_and_the_run_finishes_bitwise() {
     let d = scratch("cluster-rejoin");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let one = d.join("one-host");
     let layout = ["--env-actors", "4", "--envs-per-actor", "1"];
     // The split run's config differs by its heartbeat timeout only, which is part of the resolved config.
-    let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"];
-    args.extend_from_slice(&layout);
-    let o = colonav(&args);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &[&["--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"][..], &layout[..]].concat());
 
     let mut run = split_run_losing_a_host(&d, "split", "30", "1", &["2", "1"], &layout);
     let text = run.await_learner("rolled back to");
@@ -512,10 +507,7 @@ fn a_rollout_host_killed_mid_run_is_replaced_and_the_run_finishes_bitwise() {
     let a_log = &hosts[0].1;
     assert!(a_log.contains("the learner rolled the run back to its last checkpoint (a rollout host was lost); joining again"), "{a_log}");
     assert_eq!(text.matches(" joined: env actors ").count(), 4, "{text}");
-    let (a, an) = comparable(&ckpt(&one, 30));
-    let (b, bn) = comparable(&ckpt(&run.out, 30));
-    assert_eq!(an, bn, "training numbers differ");
-    assert!(a == b, "the run with a replaced host differs from the one-host run's checkpoint");
+    assert_same_checkpoint(&one, &run.out, 30, "the run with a replaced host");
 }
 
 /// `on_host_loss = "wait"` before the run has any checkpoint (they are
@@ -528,11 +520,7 @@ fn a_host_lost_before_the_first_checkpoint_restarts_the_run_from_update_0_bitwis
     let d = scratch("cluster-rollback-to-start");
     let cfg = crate::common::write_tiny_config(&d, TINY);
     let settings = ["--set", "runtime.heartbeat_timeout_s=3", "--set", "train.checkpoint_every=1000"];
-    let one = d.join("one-host");
-    let mut args = vec!["train", cfg.to_str().unwrap(), "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "60"];
-    args.extend_from_slice(&settings);
-    let o = colonav(&args);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &[&["--max-updates", "60"][..], &settings[..]].concat());
     let ckpts = |out: &Path| std::fs::read_dir(out.join("checkpoints")).map_or(0, |d| d.filter(|e| e.as_ref().unwrap().file_name().to_string_lossy().starts_with("ckpt-")).count());
     assert_eq!(ckpts(&one), 1, "one checkpoint, at the end");
 
@@ -550,10 +538,7 @@ fn a_host_lost_before_the_first_checkpoint_restarts_the_run_from_update_0_bitwis
     let (text, hosts) = run.finish();
     assert!(hosts[0].1.contains("env actors 1..2 (envs 2..4), from update 0"), "{}", hosts[0].1);
     assert_eq!(text.matches("joined: env actors 1..2 (envs 2..4) from rollout 0").count(), 2, "{text}");
-    let (a, an) = comparable(&ckpt(&one, 60));
-    let (b, bn) = comparable(&ckpt(&run.out, 60));
-    assert_eq!(an, bn, "training numbers differ");
-    assert!(a == b, "the run restarted from update 0 differs from the one-host run's checkpoint");
+    assert_same_checkpoint(&one, &run.out, 60, "the run restarted from update 0");
 }
 
 /// `on_host_loss = "continue"`: after a `kill -9` of the only rollout host
@@ -663,10 +648,7 @@ impl Relay {
 fn after_a_dropped_connection_the_host_rejoins_by_itself_and_the_run_is_bitwise() {
     let d = scratch("cluster-partition");
     let cfg = crate::common::write_tiny_config(&d, TINY);
-    let c = cfg.to_str().unwrap();
-    let one = d.join("one-host");
-    let o = colonav(&["train", c, "--quiet", "--out", one.to_str().unwrap(), "--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"]);
-    assert!(o.status.success(), "one host: {}", stderr(&o));
+    let one = one_host_run(&d, &cfg, &["--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"]);
 
     let mut run = Split::learner(&d, "split", &cfg, &["--max-updates", "30", "--set", "runtime.heartbeat_timeout_s=3"]);
     let port: u16 = run.listen.rsplit(':').next().unwrap().parse().unwrap();
@@ -681,10 +663,7 @@ fn after_a_dropped_connection_the_host_rejoins_by_itself_and_the_run_is_bitwise(
     let htext = &hosts[0].1;
     assert!(htext.contains("waiting up to 600 s for it to answer again (--rejoin-timeout)"), "{htext}");
     assert_eq!(ltext.matches("joined: env actors 1..2").count(), 2, "{ltext}");
-    let (a, an) = comparable(&ckpt(&one, 30));
-    let (b, bn) = comparable(&ckpt(&run.out, 30));
-    assert_eq!(an, bn, "training numbers differ");
-    assert!(a == b, "the run with a dropped connection differs from the one-host run's checkpoint");
+    assert_same_checkpoint(&one, &run.out, 30, "the run with a dropped connection");
 }
 
 /// A learner waiting for rollout hosts that never come stops on a second
