@@ -77,6 +77,26 @@ pub struct DepthTrainConfig {
     pub train: TrainSection,
 }
 
+/// The architecture part of a depth config (the rest of the file is not read).
+#[derive(Deserialize)]
+struct ModelSection {
+    #[serde(default)]
+    model_preset: Option<String>,
+    #[serde(default)]
+    model: Option<DepthModelConfig>,
+}
+
+/// The architecture `model_preset` or `[model]` names; exactly one of them
+/// must be given (the error names `model_preset`).
+fn resolve_model(preset: Option<&str>, model: Option<&DepthModelConfig>) -> Result<DepthModelConfig, DepthError> {
+    match (preset, model) {
+        (Some(_), Some(_)) => Err(DepthError::config("model_preset", "give either model_preset or [model], not both")),
+        (None, None) => Err(DepthError::config("model_preset", "give model_preset or a [model] table")),
+        (Some(p), None) => DepthModelConfig::preset(p).ok_or_else(|| DepthError::config("model_preset", format!("unknown preset {p:?} (vits, cpu, tiny)"))),
+        (None, Some(m)) => Ok(m.clone()),
+    }
+}
+
 /// The architecture a TOML file names: its `model_preset` or its `[model]`
 /// table, validated — a depth-training config (the rest of it is not read or
 /// checked) or a file holding only a `[model]` table. Errors name the file and
@@ -84,16 +104,9 @@ pub struct DepthTrainConfig {
 pub fn load_model_section(path: &Path) -> Result<DepthModelConfig, DepthError> {
     let text = std::fs::read_to_string(path).map_err(|e| DepthError::io(path, e))?;
     let table: toml::Table = text.parse().map_err(|e: toml::de::Error| DepthError::format(path, e.to_string().trim().replace('\n', " ")))?;
-    let cfg = match (table.get("model_preset"), table.get("model")) {
-        (Some(_), Some(_)) => return Err(DepthError::format(path, "give either model_preset or [model], not both")),
-        (None, None) => return Err(DepthError::format(path, "no `model_preset` and no [model] table")),
-        (Some(p), None) => {
-            let name = p.as_str().ok_or_else(|| DepthError::format(path, "field `model_preset`: must be a string"))?;
-            DepthModelConfig::preset(name).ok_or_else(|| DepthError::format(path, format!("field `model_preset`: unknown preset {name:?} (vits, cpu, tiny)")))?
-        }
-        (None, Some(m)) => serde_path_to_error::deserialize::<_, DepthModelConfig>(m.clone())
-            .map_err(|e| DepthError::format(path, format!("field `model.{}`: {}", e.path(), e.inner().message())))?,
-    };
+    let section: ModelSection = serde_path_to_error::deserialize(toml::Value::Table(table))
+        .map_err(|e| DepthError::format(path, format!("field `{}`: {}", e.path(), e.inner().message())))?;
+    let cfg = resolve_model(section.model_preset.as_deref(), section.model.as_ref()).map_err(|e| DepthError::format(path, e.to_string()))?;
     cfg.validate().map_err(|e| DepthError::format(path, e.to_string()))?;
     Ok(cfg)
 }
@@ -155,13 +168,7 @@ impl DepthTrainConfig {
 
     /// The architecture (preset or explicit).
     pub fn model_config(&self) -> Result<DepthModelConfig, DepthError> {
-        match (&self.model_preset, &self.model) {
-            (Some(_), Some(_)) => Err(DepthError::config("model_preset", "give either model_preset or [model], not both")),
-            (None, None) => Err(DepthError::config("model_preset", "give model_preset or a [model] table")),
-            (Some(p), None) => DepthModelConfig::preset(p)
-                .ok_or_else(|| DepthError::config("model_preset", format!("unknown preset {p:?} (vits, cpu, tiny)"))),
-            (None, Some(m)) => Ok(m.clone()),
-        }
+        resolve_model(self.model_preset.as_deref(), self.model.as_ref())
     }
 
     /// Checks every field; the error names the first bad one.
