@@ -68,15 +68,23 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 60.0)]
     soak_checkpoint_every_s: f64,
     /// Also run the `sync` and actor variants with learned depth from these
-    /// DepthColNet weights (`nav.depth_source = "model"`), in the same invocation.
+    /// DepthColNet weights (`nav.depth_source = "model"`), in the same
+    /// invocation; repeatable: every weights file × every precision is a row
+    /// set, so models are compared back to back.
     #[arg(long)]
-    depth_weights: Option<PathBuf>,
-    /// `nav.depth_precision` of the learned-depth rows.
-    #[arg(long, default_value = "bf16")]
-    depth_precision: String,
+    depth_weights: Vec<PathBuf>,
+    /// `nav.depth_precision` of the learned-depth rows (comma-separated:
+    /// each one is a row set per weights file).
+    #[arg(long, default_value = "bf16", value_delimiter = ',')]
+    depth_precision: Vec<String>,
     /// `nav.depth_head_size` of the learned-depth rows (default: the model's input side).
     #[arg(long)]
     depth_head_size: Option<usize>,
+    /// Run the selected `sync` / actor rows (ground truth and every learned-depth
+    /// row set) this many times, interleaved (round 1 of every row set, then
+    /// round 2, …), so slow drift of the machine shows in every row set alike.
+    #[arg(long, default_value_t = 1)]
+    rounds: usize,
 }
 
 /// Percentile `q` in [0, 1] of `xs` (µs), 0 if empty.
@@ -93,6 +101,14 @@ fn percentile(xs: &[u32], q: f64) -> u32 {
 #[derive(Debug, Clone, serde::Serialize)]
 struct Row {
     variant: String,
+    /// The layout key (`bare`, `sync`, `t1`, …) and the perception of the row
+    /// (`ground truth`, or the learned-depth row set), for the ratio column.
+    layout: String,
+    depth: String,
+    /// 1-based round of `--rounds`.
+    round: usize,
+    /// The 1-, 5- and 15-minute load averages when the row started.
+    load_average: String,
     env_actors: usize,
     envs: usize,
     steps_per_s: f64,
@@ -165,27 +181,40 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     let mut split_text = String::new();
     if want("bare") {
         let (steps, split) = bare_loop(&base, m, (a.updates as usize * horizon).max(200))?;
-        rows.push(Row { variant: "bare simulator loop, 1 thread".into(), env_actors: 0, envs: m, steps_per_s: steps, ..empty_row() });
+        rows.push(Row { variant: "bare simulator loop, 1 thread".into(), layout: "bare".into(), env_actors: 0, envs: m, steps_per_s: steps, ..empty_row() });
         split_text = split;
     }
-    let mut bases = vec![(String::new(), base.clone())];
-    if let Some(w) = &a.depth_weights {
-        let mut cfg = base.clone();
-        cfg.nav.depth_source = colonav::nav::DepthSource::Model;
-        cfg.nav.depth_weights = Some(w.clone());
-        cfg.nav.depth_precision = match a.depth_precision.as_str() {
-            "f32" => colonav::depth::engine::Precision::F32,
-            "bf16" => colonav::depth::engine::Precision::Bf16,
-            "int16" => colonav::depth::engine::Precision::Int16,
-            other => anyhow::bail!("--depth-precision: {other:?} is not f32, bf16 or int16"),
-        };
-        cfg.nav.depth_head_size = a.depth_head_size;
-        cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("--depth-*: field `{f}`: {msg}"))?;
-        let head = a.depth_head_size.map_or(String::new(), |h| format!(", head {h}"));
-        bases.push((format!(" + DepthColNet ({}{head})", a.depth_precision), cfg));
+    anyhow::ensure!(a.rounds >= 1, "--rounds {}: must be at least 1", a.rounds);
+    let mut bases = vec![(String::new(), "ground truth".to_string(), base.clone())];
+    for w in &a.depth_weights {
+        for p in &a.depth_precision {
+            let mut cfg = base.clone();
+            cfg.nav.depth_source = colonav::nav::DepthSource::Model;
+            cfg.nav.depth_weights = Some(w.clone());
+            cfg.nav.depth_precision = match p.trim() {
+                "f32" => colonav::depth::engine::Precision::F32,
+                "bf16" => colonav::depth::engine::Precision::Bf16,
+                "int16" => colonav::depth::engine::Precision::Int16,
+                other => anyhow::bail!("--depth-precision: {other:?} is not f32, bf16 or int16"),
+            };
+            cfg.nav.depth_head_size = a.depth_head_size;
+            cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("--depth-* ({}): field `{f}`: {msg}", w.display()))?;
+            let head = a.depth_head_size.map_or(String::new(), |h| format!(", head {h}"));
+            let name = w.file_name().map_or_else(|| w.display().to_string(), |n| n.to_string_lossy().into_owned());
+            let label = if a.depth_weights.len() > 1 { format!("{name}, {}{head}", p.trim()) } else { format!("{}{head}", p.trim()) };
+            bases.push((format!(" + DepthColNet ({label})"), label, cfg));
+        }
     }
-    for (suffix, base) in &bases {
-        variant_rows(&a, base, suffix, m, ice_rtt, xb_rtt, &mut rows)?;
+    for round in 1..=a.rounds {
+        for (suffix, depth, base) in &bases {
+            let suffix = if a.rounds > 1 { format!("{suffix}, round {round}") } else { suffix.clone() };
+            let from = rows.len();
+            variant_rows(&a, base, &suffix, m, ice_rtt, xb_rtt, &mut rows)?;
+            for r in &mut rows[from..] {
+                r.depth = depth.clone();
+                r.round = round;
+            }
+        }
     }
     let (two_host_text, two_host_json) = if want("h2") { two_host(&base, m, a.updates)? } else { (String::new(), serde_json::Value::Null) };
 
@@ -223,13 +252,22 @@ fn variant_rows(a: &BenchArgs, base: &ExperimentConfig, suffix: &str, m: usize, 
         let mut cfg = base.clone();
         cfg.train.envs = m;
         fix_minibatch(&mut cfg);
+        let load_average = crate::cli::load_average();
         let mut t = SyncTrainer::new(&cfg)?;
         let t0 = Instant::now();
         for _ in 0..a.updates {
             t.iteration()?;
         }
         let sps = t.counters().env_steps as f64 / t0.elapsed().as_secs_f64();
-        rows.push(Row { variant: format!("synchronous trainer, 1 thread{suffix}"), env_actors: 0, envs: m, steps_per_s: sps, ..empty_row() });
+        rows.push(Row {
+            variant: format!("synchronous trainer, 1 thread{suffix}"),
+            layout: "sync".into(),
+            load_average,
+            env_actors: 0,
+            envs: m,
+            steps_per_s: sps,
+            ..empty_row()
+        });
     }
     let variants: [(&str, &str, usize, Isolation, TransportKind); 5] = [
         ("t1", "actors: 1 env actor (thread), iceoryx2", 1, Isolation::Thread, TransportKind::Iceoryx2),
@@ -250,9 +288,10 @@ fn variant_rows(a: &BenchArgs, base: &ExperimentConfig, suffix: &str, m: usize, 
         cfg.train.checkpoint_every = 1_000_000;
         fix_minibatch(&mut cfg);
         cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("bench config: field `{f}`: {msg}"))?;
+        let load_average = crate::cli::load_average();
         let s = actors_run(&cfg, a.updates)?;
         let rtt = if tr == TransportKind::Iceoryx2 { ice_rtt } else { xb_rtt };
-        rows.push(row_of(&format!("{name}{suffix}"), &cfg, &s, rtt));
+        rows.push(Row { layout: key.into(), load_average, ..row_of(&format!("{name}{suffix}"), &cfg, &s, rtt) });
         eprintln!("{name}{suffix}: {:.0} steps/s", s.log.sps);
     }
 
@@ -262,6 +301,10 @@ fn variant_rows(a: &BenchArgs, base: &ExperimentConfig, suffix: &str, m: usize, 
 fn empty_row() -> Row {
     Row {
         variant: String::new(),
+        layout: String::new(),
+        depth: "ground truth".into(),
+        round: 1,
+        load_average: crate::cli::load_average(),
         env_actors: 0,
         envs: 0,
         steps_per_s: 0.0,
@@ -518,11 +561,23 @@ fn row_of(name: &str, cfg: &ExperimentConfig, s: &RunSummary, rtt_us: u32) -> Ro
         policy_us_per_step: l.inference_policy_s * 1e6 / frames,
         batch_occupancy: if l.inference_batches > 0 { l.inference_rows as f64 / l.inference_batches as f64 / max_rows } else { 0.0 },
         learner_share: l.learner_share,
+        ..empty_row()
     }
 }
 
 fn plan_envs_per_actor(cfg: &ExperimentConfig) -> usize {
     cfg.runtime.envs_per_actor(cfg.train.envs)
+}
+
+/// Steps/s of a learned-depth row over the ground-truth row of the same
+/// layout and round (`None` for ground-truth rows and rows without one).
+fn ratio_to_ground_truth(rows: &[Row], r: &Row) -> Option<f64> {
+    if r.depth == "ground truth" {
+        return None;
+    }
+    rows.iter()
+        .find(|g| g.depth == "ground truth" && g.layout == r.layout && g.round == r.round && g.steps_per_s > 0.0)
+        .map(|g| r.steps_per_s / g.steps_per_s)
 }
 
 fn markdown(rows: &[Row], cfg: &ExperimentConfig, updates: u64) -> String {
@@ -540,17 +595,23 @@ Batch occupancy: rows per policy forward pass over all envs (one half of every a
 Bytes copied: frame payload (RGB + depth) copied between buffers from the renderer to the inference actor, per frame; \
 fragment payload copied from the env actors' rollout stores into the learner's batch (encode, copy into the loan, decode, batch assembly), per env step. \
 Env busy: the env actors' share of time stepping (not waiting for replies). Perceive / policy: the inference actor's time per step.\n\n");
-    s.push_str("| variant | envs | steps/s | round trip p50/p99 µs | frames p50/p99 µs | reply p50/p99 µs | transport share | frame bytes copied/frame | fragment bytes copied/step | env busy | perceive µs/step | policy µs/step | batch occupancy | learner share |\n");
-    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    s.push_str("× GT: steps/s over the ground-truth row of the same layout and round. Load: the 1-, 5- and 15-minute load averages when the row started.\n\n");
+    s.push_str("| variant | envs | steps/s | × GT | load | round trip p50/p99 µs | frames p50/p99 µs | reply p50/p99 µs | transport share | frame bytes copied/frame | fragment bytes copied/step | env busy | perceive µs/step | policy µs/step | batch occupancy | learner share |\n");
+    s.push_str("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
+        let ratio = ratio_to_ground_truth(rows, r).map_or("–".to_string(), |x| format!("{x:.2}"));
         if r.env_actors == 0 {
-            s.push_str(&format!("| {} | {} | {:.0} | – | – | – | – | – | – | – | – | – | – | – |\n", r.variant, r.envs, r.steps_per_s));
+            s.push_str(&format!(
+                "| {} | {} | {:.0} | {ratio} | {} | – | – | – | – | – | – | – | – | – | – | – |\n",
+                r.variant, r.envs, r.steps_per_s, r.load_average
+            ));
         } else {
             s.push_str(&format!(
-                "| {} | {} | {:.0} | {}/{} | {}/{} | {}/{} | {:.2} % | {:.0} | {:.0} | {:.0} % | {:.1} | {:.1} | {:.0} % | {:.1} % |\n",
+                "| {} | {} | {:.0} | {ratio} | {} | {}/{} | {}/{} | {}/{} | {:.2} % | {:.0} | {:.0} | {:.0} % | {:.1} | {:.1} | {:.0} % | {:.1} % |\n",
                 r.variant,
                 r.envs,
                 r.steps_per_s,
+                r.load_average,
                 r.round_trip_p50_us,
                 r.round_trip_p99_us,
                 r.frames_transport_p50_us,
