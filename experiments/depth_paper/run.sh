@@ -6,13 +6,27 @@
 # held-out C0, C1, C2 and a foreign texture family (`datagen --family foreign`),
 # default and wall-facing views: Abs.Rel, delta1, target error, gate agreement.
 # Skips what exists; every training resumes.  --jobs J trainings at a time.
-#   bash experiments/depth_paper/run.sh [--jobs 2]
+#   bash experiments/depth_paper/run.sh [--jobs 2] [--committed-foundation] [--out DIR]
 #   COLONAV_BIN=/path/to/colonav bash experiments/depth_paper/run.sh --jobs 2
+# --committed-foundation: adapt the foundation committed in models/
+# (scripts/install_models.sh, checked against models/SHA256SUMS) instead of
+# pretraining one (skips the 20,000 foundation views and the ~45 min
+# training); its checksum goes to DIR/foundation.txt.
+# --out DIR: results there (default experiments/depth_paper/results).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/../.." && pwd)"
 cd "$ROOT"
 JOBS=1
-[ "${1:-}" = "--jobs" ] && JOBS="$2"
+COMMITTED=0
+OUT=experiments/depth_paper/results
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --jobs) JOBS="$2"; shift 2 ;;
+    --committed-foundation) COMMITTED=1; shift ;;
+    --out) OUT="$2"; shift 2 ;;
+    *) echo "run.sh: unknown argument $1 (--jobs J, --committed-foundation, --out DIR)" >&2; exit 2 ;;
+  esac
+done
 # COLONAV_BIN=path: run every step with that binary (one build for the
 # whole table, whatever is rebuilt meanwhile); else build and use the release binary.
 if [ -n "${COLONAV_BIN:-}" ]; then
@@ -33,16 +47,21 @@ gen c0_val_wide --config configs/datagen_c0_wide.toml --model c0 --count 200 --s
 gen c1_val --model c1 --count 200 --seed 32
 gen c1_val_wide --config configs/datagen_c0_wide.toml --model c1 --count 200 --seed 34
 gen c2_val --model c2 --count 200 --seed 42
-[ -f data/depth/foundation_broad/family.json ] && [ -d data/depth/foundation_broad/colon-039 ] || \
+if [ $COMMITTED -eq 0 ] && ! { [ -f data/depth/foundation_broad/family.json ] && [ -d data/depth/foundation_broad/colon-039 ]; }; then
   "$BIN" datagen --config configs/datagen_foundation.toml --family foundation --colons 40 --count 20000 --seed 101 --jobs 2 --out data/depth/foundation_broad
+fi
 [ -d data/depth/foreign_val/colon-009 ] || \
   "$BIN" datagen --family foreign --colons 10 --count 200 --seed 202 --jobs 2 --out data/depth/foreign_val
 
-OUT=experiments/depth_paper/results
 mkdir -p "$OUT"
+if [ $COMMITTED -eq 1 ]; then
+  bash scripts/install_models.sh > /dev/null
+  sum=$(sha256sum < runs/depth/depth_foundation_broad/last.safetensors | cut -d' ' -f1)
+  grep -q "^$sum  depth_foundation_broad.safetensors$" models/SHA256SUMS || { echo "run.sh: runs/depth/depth_foundation_broad/last.safetensors is not the committed foundation" >&2; exit 1; }
+  echo "foundation: models/depth_foundation_broad.safetensors (committed), sha256 $sum" > "$OUT/foundation.txt"
 # Each (re)started foundation training appends its wall time; a finished one
 # (its curve already copied) is not started again, so a resume records nothing.
-if [ ! -f "$OUT/foundation_log.csv" ]; then
+elif [ ! -f "$OUT/foundation_log.csv" ]; then
   { echo "# $(date -u +%FT%TZ) depth-train --config configs/depth_foundation_broad.toml"
     { time "$BIN" depth-train --config configs/depth_foundation_broad.toml --quiet; } 2>&1; } >> "$OUT/foundation_time.txt"
   cp runs/depth/depth_foundation_broad/log.csv "$OUT/foundation_log.csv"
