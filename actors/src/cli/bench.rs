@@ -696,3 +696,45 @@ fn latency_table(cfg: &ExperimentConfig, m: usize) -> anyhow::Result<(String, u3
     }
     Ok((s, ice_frame, xb_frame))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(layout: &str, depth: &str, round: usize, sps: f64) -> Row {
+        Row { layout: layout.into(), depth: depth.into(), round, steps_per_s: sps, ..empty_row() }
+    }
+
+    #[test]
+    fn a_learned_depth_row_is_compared_with_ground_truth_of_its_own_layout_and_round() {
+        let rows = vec![
+            row("sync", "ground truth", 1, 1000.0),
+            row("t2", "ground truth", 1, 2000.0),
+            row("t2", "fast, int16", 1, 500.0),
+            row("t2", "ground truth", 2, 2500.0),
+            row("t2", "fast, int16", 2, 1000.0),
+            row("t1", "fast, int16", 1, 300.0),
+        ];
+        assert_eq!(ratio_to_ground_truth(&rows, &rows[2]), Some(0.25));
+        assert_eq!(ratio_to_ground_truth(&rows, &rows[4]), Some(0.4));
+        // Ground-truth rows have no ratio, nor do rows without a ground-truth row of their layout.
+        assert_eq!(ratio_to_ground_truth(&rows, &rows[1]), None);
+        assert_eq!(ratio_to_ground_truth(&rows, &rows[5]), None);
+    }
+
+    #[test]
+    fn minibatch_is_kept_a_divisor_of_the_batch() {
+        let mut cfg = ExperimentConfig::default();
+        cfg.train.envs = 12;
+        cfg.ppo.horizon = 32;
+        cfg.ppo.minibatch_size = 512;
+        fix_minibatch(&mut cfg);
+        // 12 × 32 = 384: the largest divisor ≤ 512 is 384 itself.
+        assert_eq!(cfg.ppo.minibatch_size, 384);
+        cfg.train.envs = 16;
+        cfg.ppo.minibatch_size = 100;
+        fix_minibatch(&mut cfg);
+        // 512's largest divisor ≤ 100 is 64.
+        assert_eq!(cfg.ppo.minibatch_size, 64);
+    }
+}
