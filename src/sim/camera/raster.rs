@@ -164,7 +164,7 @@ fn flush(geo: &Geometry, cands: &[Candidate], marker: Option<[f32; 2]>, view: &V
         // SAFETY: as above.
         SimdLevel::Avx2 => unsafe { flush_avx2(cands, geo.verts, marker, view, zb) },
         #[cfg(not(target_arch = "x86_64"))]
-        _ => flush_lanes(cands, geo.verts, marker, view, zb),
+        _ => flush_lanes::<CANDIDATE_BLOCK_AVX2>(cands, geo.verts, marker, view, zb),
     }
 }
 
@@ -172,30 +172,34 @@ fn flush(geo: &Geometry, cands: &[Candidate], marker: Option<[f32; 2]>, view: &V
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2")]
 unsafe fn flush_avx512(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
-    flush_lanes(cands, verts, marker, view, zb)
+    flush_lanes::<CANDIDATE_BLOCK_AVX512>(cands, verts, marker, view, zb)
 }
 
 /// [`flush_lanes`] with AVX2 enabled.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 unsafe fn flush_avx2(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
-    flush_lanes(cands, verts, marker, view, zb)
+    flush_lanes::<CANDIDATE_BLOCK_AVX2>(cands, verts, marker, view, zb)
 }
 
-/// Candidates per block of [`flush_lanes`].
-const CANDIDATE_BLOCK: usize = 16;
+/// Candidates per block of [`flush_lanes`]: one register of `f32` lanes
+/// (a chunk's last block is padded, so wider blocks waste more lanes).
+const CANDIDATE_BLOCK_AVX512: usize = 16;
+const CANDIDATE_BLOCK_AVX2: usize = 8;
 
 /// Draws candidates block by block. Most far-wall triangles lie in front of
-/// the near plane and hold one pixel centre: for those the lane loop runs
-/// [`raster_triangle`]'s one-centre path (back-face test, edge functions,
-/// tie rule, `1/z` and weights — the same operations, branch-free), for all
-/// lanes at once; then, in candidate order, each lane either plots its
-/// centre (if covered) or, for the other triangles, goes through
-/// [`draw_triangle`]. The z-buffer therefore sees the very same writes in
-/// the same order as drawing the candidates one by one.
+/// the near plane and have a bounding box of at most 2×2 pixel centres: for
+/// those the lane loop runs [`raster_triangle`]'s operations (back-face
+/// test, edge functions, tie rule, `1/z` and weights — the same operations
+/// as [`raster_rows`], branch-free) at the box's (up to) four centres, for
+/// all lanes at once, as well as [`draw_triangle`]'s early exit for
+/// triangles entirely behind the near plane; then, in candidate order, each lane either
+/// plots its covered centres (row-major, as [`raster_rows`] does), is
+/// skipped, or, for the other triangles, goes through [`draw_triangle`]. The z-buffer therefore sees
+/// the very same writes in the same order as drawing the candidates one by
+/// one.
 #[inline(always)]
-fn flush_lanes(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
-    const N: usize = CANDIDATE_BLOCK;
+fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
     let near = view.near;
     let w = zb.width;
     let last = verts.len().saturating_sub(1);
@@ -204,8 +208,10 @@ fn flush_lanes(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]
     }
     for block in cands.chunks(N) {
         let m = block.len();
-        let (mut fast, mut hit) = ([false; N], [false; N]);
-        let (mut pixel, mut izs, mut q1s, mut q2s) = ([0u32; N], [0f32; N], [0f32; N], [0f32; N]);
+        // Per lane: bit 0..4 = centre (x0, y0), (x0+1, y0), (x0, y0+1), (x0+1, y0+1) covered.
+        let (mut fast, mut skip, mut hit) = ([false; N], [false; N], [0u8; N]);
+        let mut pixel = [0u32; N];
+        let (mut izs, mut q1s, mut q2s) = ([[0f32; N]; 4], [[0f32; N]; 4], [[0f32; N]; 4]);
         for l in 0..N {
             // Lanes past the block's end repeat its first candidate (never applied).
             let c = if l < m { block[l] } else { block[0] };
@@ -213,30 +219,53 @@ fn flush_lanes(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]
             let vx = |k: usize| unsafe { *verts.get_unchecked((c.tri[k] as usize).min(last)) };
             let (c0, c1, c2) = (vx(0), vx(1), vx(2));
             let front = (c0.p.z >= near) & (c1.p.z >= near) & (c2.p.z >= near);
+            // `draw_triangle`'s first exit: entirely behind the near plane.
+            skip[l] = (c0.p.z < near) & (c1.p.z < near) & (c2.p.z < near);
             let [x0, y0, x1, y1] = c.bounds;
-            fast[l] = front & (x0 == x1) & (y0 == y1);
+            let (wide, tall) = (x1 > x0, y1 > y0);
+            fast[l] = front & (x1 <= x0 + 1) & (y1 <= y0 + 1);
             let v = [c0.screen(), c1.screen(), c2.screen()];
             let area = (v[1].x - v[0].x) * (v[2].y - v[0].y) - (v[1].y - v[0].y) * (v[2].x - v[0].x);
             let facing = area < 0.0;
             let (a, b, cc) = (v[0], v[2], v[1]);
             let area = -area;
             let (ea, eb, ec) = (Edge::new(b, cc), Edge::new(cc, a), Edge::new(a, b));
-            let (px, py) = (x0 as usize as f32 + 0.5, y0 as usize as f32 + 0.5);
-            let (fa, fb, fc) = (ea.eval(ea.row(py), px), eb.eval(eb.row(py), px), ec.eval(ec.row(py), px));
-            let inside = ea.inside(fa) & eb.inside(fb) & ec.inside(fc);
             let inv_area = 1.0 / area;
-            let (qa, qb, qc) = (fa * (a.iz * inv_area), fb * (b.iz * inv_area), fc * (cc.iz * inv_area));
-            hit[l] = facing & inside;
+            let (wa, wb, wc) = (a.iz * inv_area, b.iz * inv_area, cc.iz * inv_area);
+            let (px0, px1) = (x0 as usize as f32 + 0.5, (x0 + 1) as usize as f32 + 0.5);
+            let (py0, py1) = (y0 as usize as f32 + 0.5, (y0 + 1) as usize as f32 + 0.5);
+            let rows = [(ea.row(py0), eb.row(py0), ec.row(py0)), (ea.row(py1), eb.row(py1), ec.row(py1))];
+            let mut bits = 0u8;
+            for k in 0..4 {
+                let (ra, rb, rc) = rows[k >> 1];
+                let px = if k & 1 == 0 { px0 } else { px1 };
+                let (fa, fb, fc) = (ea.eval(ra, px), eb.eval(rb, px), ec.eval(rc, px));
+                let inside = ea.inside(fa) & eb.inside(fb) & ec.inside(fc);
+                let in_box = (k & 1 == 0 || wide) & (k & 2 == 0 || tall);
+                let (qa, qb, qc) = (fa * wa, fb * wb, fc * wc);
+                bits |= u8::from(facing & inside & in_box) << k;
+                izs[k][l] = qa + qb + qc;
+                (q1s[k][l], q2s[k][l]) = (qc, qb);
+            }
+            hit[l] = bits;
             pixel[l] = y0 * w as u32 + x0;
-            izs[l] = qa + qb + qc;
-            (q1s[l], q2s[l]) = (qc, qb);
         }
         for l in 0..m {
             let c = block[l];
+            if skip[l] {
+                // Entirely behind the near plane: `draw_triangle` draws nothing.
+                continue;
+            }
             if !fast[l] {
                 draw_triangle(c.tri, c.id, c.bounds.map(|b| b as usize), marker, verts, view, true, zb);
-            } else if hit[l] {
-                zb.plot(pixel[l] as usize, izs[l], c.id, marker.unwrap_or([q1s[l], q2s[l]]));
+                continue;
+            }
+            let mut bits = hit[l];
+            while bits != 0 {
+                let k = bits.trailing_zeros() as usize;
+                let px = pixel[l] as usize + (k & 1) + (k >> 1) * w;
+                zb.plot(px, izs[k][l], c.id, marker.unwrap_or([q1s[k][l], q2s[k][l]]));
+                bits &= bits - 1;
             }
         }
     }

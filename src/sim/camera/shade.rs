@@ -204,6 +204,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
     let (mut ia, mut ib, mut ic) = ([0u32; N], [0u32; N], [0u32; N]);
     let (mut l0, mut l1, mut l2) = ([0f32; N], [0f32; N], [0f32; N]);
     let mut cap = [false; N];
+    let mut any_lit = false;
     for l in 0..N {
         let c = ids[l] != NO_TRIANGLE;
         covered[l] = c;
@@ -214,11 +215,17 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         ib[l] = (t[1] as usize).min(last_vert) as u32;
         ic[l] = (t[2] as usize).min(last_vert) as u32;
         cap[l] = id >= mesh.cap_start;
+        any_lit |= c & !cap[l];
         // `interpolation_weights(q1·z, q2·z)`; NaN weights (ray-cast lanes) read as 0 here.
         let (q1, q2) = if q[l][0].is_nan() { (0.0, 0.0) } else { (q[l][0], q[l][1]) };
         let a = clamp(q1 * z[l], 0.0, 1.0);
         let b = clamp(q2 * z[l], 0.0, 1.0 - a);
         (l0[l], l1[l], l2[l]) = (1.0 - a - b, a, b);
+    }
+    if !any_lit {
+        // Only background and end-cap pixels: all black (step 4's result).
+        rgb[3 * p0..3 * (p0 + N)].fill(0);
+        return;
     }
     for l in 0..N {
         if covered[l] && q[l][0].is_nan() {
@@ -271,7 +278,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         let (kr, kg, kb) = (k(albedo[0][l]), k(albedo[1][l]), k(albedo[2][l]));
         let top = greater(kr, greater(kg, kb));
         let scale = (SRGB_LUT - 1) as f32 / (1.0 + top);
-        let t = |x: f32| ((x * scale + 0.5) as u32).min(SRGB_LUT as u32 - 1);
+        let t = |x: f32| table_index(x * scale + 0.5);
         idx[0][l] = t(kr);
         idx[1][l] = t(kg);
         idx[2][l] = t(kb);
@@ -285,6 +292,18 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
             out[3 * l + c] = if lit { sh.srgb[idx[c][l] as usize] } else { 0 };
         }
     }
+}
+
+/// `(v as u32).min(SRGB_LUT − 1)` (what [`Shading::encode`] computes) for
+/// every `f32`, including NaN and negatives (both 0), clamped in `f32` first
+/// so the conversion needs no saturation (which AVX2 lacks for `u32`).
+#[inline(always)]
+fn table_index(v: f32) -> u32 {
+    const TOP: f32 = (SRGB_LUT - 1) as f32;
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < TOP { v } else { TOP };
+    // SAFETY: `v ∈ [0, SRGB_LUT − 1]`, so its truncation fits an `i32`.
+    (unsafe { v.to_int_unchecked::<i32>() }) as u32
 }
 
 /// `if a > b { a } else { b }`: glam's `Vec3::max` / `max_element` per component.

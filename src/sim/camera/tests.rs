@@ -589,3 +589,119 @@ fn every_simd_level_renders_the_scalar_frames_bitwise() {
     }
     assert!(frames > 60, "{frames}");
 }
+
+/// FNV-1a (64 bit) of a frame's RGB bytes followed by its depth bits
+/// (little-endian): a stable fingerprint for the pinned-hash test.
+fn frame_hash(rgb: &[u8], depth: &[f32]) -> u64 {
+    let mut h = 0xcbf2_9ce4_8422_2325u64;
+    for &b in rgb.iter().chain(depth.iter().flat_map(|d| d.to_bits().to_le_bytes()).collect::<Vec<_>>().iter()) {
+        h = (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    h
+}
+
+/// The poses of the pinned-hash test on `model`: [`c1_poses`], then on and
+/// off the centerline at 5 / 20 / 50 / 80 / 97 % of its length.
+fn pinned_poses(model: &ColonModel) -> Vec<CameraPose> {
+    let mut poses: Vec<CameraPose> = c1_poses(model).into_iter().map(|(_, p)| p).collect();
+    for f in [0.05, 0.2, 0.5, 0.8, 0.97] {
+        let fr = model.frame_at(f * model.length());
+        poses.push(CameraPose::looking(fr.pos, fr.tangent, fr.normal));
+        poses.push(CameraPose::looking(fr.point_at(0.8 * model.local_radius(fr.s), 0.7), fr.normal, fr.tangent));
+    }
+    poses
+}
+
+/// Frames pinned to the hashes the renderer gave at main 38d231a (before the
+/// camera-speed work), at every SIMD level: C0 / C1 / C2 × 14 poses × 4
+/// cameras, one combined hash per model × camera. Any change of a single RGB
+/// byte or depth bit of any of these 168 frames fails it.
+#[test]
+fn frames_match_the_pinned_hashes_at_every_level() {
+    let cams = [config(64, 64), config(61, 47), CameraConfig { fov_deg: 140.0, near_mm: 0.5, ..config(96, 80) }, config(128, 128)];
+    let mut got = Vec::new();
+    for level in SimdLevel::available() {
+        let mut hashes = Vec::new();
+        for name in [ColonModelName::C0, ColonModelName::C1, ColonModelName::C2] {
+            let model = ColonModel::builtin(name);
+            let poses = pinned_poses(&model);
+            for cam in &cams {
+                let mut r = Renderer::new();
+                assert!(r.set_simd(level));
+                let mut h = 0u64;
+                for pose in &poses {
+                    let (rgb, depth) = render(&mut r, &model, pose, cam);
+                    h = h.rotate_left(7) ^ frame_hash(&rgb, &depth);
+                }
+                hashes.push(format!("{h:016x}"));
+            }
+        }
+        println!("{level:?}: {hashes:?}");
+        got.push((level, hashes));
+    }
+    let pinned: [&str; 12] = PINNED_FRAME_HASHES;
+    for (level, hashes) in got {
+        assert_eq!(hashes, pinned, "{level:?}");
+    }
+}
+
+/// Filled in from main 38d231a's renderer (see the test above).
+const PINNED_FRAME_HASHES: [&str; 12] = [
+    "9205a8faa8da9a26",
+    "6f94644aea098e88",
+    "68345de59d028a7d",
+    "66129c5a698b9ab1",
+    "336e2924d078c49b",
+    "449404200d57e7be",
+    "f4c6b5c4b8dc6b48",
+    "211aa5047cac7595",
+    "1b2d93ca8b41f6d3",
+    "a70fd3fe7d6e62fa",
+    "454bc50fa6aa9d55",
+    "eb215341b744eb0d",
+];
+
+/// Probe for instruction counts (`valgrind --tool=callgrind`): renders the 6
+/// bench poses (C0 / C1 at 20 / 50 / 80 % of the centerline, 64×64)
+/// `CAMERA_PROBE_ROUNDS` times (default 20) at `CAMERA_PROBE_LEVEL` (`scalar`,
+/// `sse2`, `avx2`, `avx512`; default the widest), after one warm-up round.
+#[test]
+#[ignore]
+fn camera_probe() {
+    let rounds: usize = std::env::var("CAMERA_PROBE_ROUNDS").ok().and_then(|s| s.parse().ok()).unwrap_or(20);
+    let level = match std::env::var("CAMERA_PROBE_LEVEL").as_deref() {
+        Ok("scalar") => SimdLevel::Scalar,
+        Ok("sse2") => SimdLevel::Sse2,
+        Ok("avx2") => SimdLevel::Avx2,
+        Ok("avx512") => SimdLevel::Avx512,
+        _ => SimdLevel::detect(),
+    };
+    let cam = config(64, 64);
+    let models = [ColonModel::builtin(ColonModelName::C0), ColonModel::builtin(ColonModelName::C1)];
+    let poses: Vec<(usize, CameraPose)> = models
+        .iter()
+        .enumerate()
+        .flat_map(|(m, model)| {
+            [0.2, 0.5, 0.8].map(|f| {
+                let fr = model.frame_at(f * model.length());
+                (m, CameraPose::looking(fr.pos, fr.tangent, fr.normal))
+            })
+        })
+        .collect();
+    let mut r = Renderer::with_capacity(64, 64);
+    assert!(r.set_simd(level));
+    let (mut rgb, mut depth) = (vec![0u8; 3 * 64 * 64], vec![0f32; 64 * 64]);
+    let mut hashes = Vec::new();
+    for &(m, pose) in &poses {
+        r.render(&models[m], &pose, &cam, &mut rgb, &mut depth).unwrap();
+        hashes.push(format!("{:016x}", frame_hash(&rgb, &depth)));
+    }
+    let t0 = std::time::Instant::now();
+    for _ in 0..rounds {
+        for &(m, pose) in &poses {
+            r.render(&models[m], &pose, &cam, &mut rgb, &mut depth).unwrap();
+        }
+    }
+    let frames = rounds * poses.len();
+    println!("probe {level:?}: {frames} frames, {:.1} µs/frame (wall), hashes {hashes:?}", t0.elapsed().as_secs_f64() * 1e6 / frames as f64);
+}
