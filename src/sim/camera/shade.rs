@@ -20,6 +20,8 @@ pub(super) const MIN_LIGHT_DISTANCE_MM: f32 = 2.0;
 pub(super) const EXPOSURE: f32 = 2.0;
 /// Entries of the tone-mapped-value → sRGB byte table.
 pub(super) const SRGB_LUT: usize = 4096;
+// `shade_block` masks table indices with `SRGB_LUT − 1`.
+const _: () = assert!(SRGB_LUT.is_power_of_two());
 
 /// The finished z-buffer, read by the shading stage.
 pub(super) struct GBuffer<'a> {
@@ -199,29 +201,39 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
     // gathers below are in bounds whatever the mesh holds.
     let (last_tri, last_vert) = (mesh.indices.len() - 1, mesh.vertices.len().min(mesh.normals.len()).min(mesh.surface_uv.len()) - 1);
 
-    // 2. Triangle, cap flag and barycentrics per lane.
+    // 2. Triangle, cap flag and barycentrics per lane (integer and float
+    // loops apart, so both vectorize). Meshes have fewer than `u32::MAX`
+    // triangles and vertices (ids are `u32`), so the clamps can be done in `u32`.
+    let (last_tri, last_vert) = (last_tri.min(u32::MAX as usize) as u32, last_vert.min(u32::MAX as usize) as u32);
+    let cap_start = mesh.cap_start.min(u32::MAX as usize) as u32;
     let mut covered = [false; N];
     let (mut ia, mut ib, mut ic) = ([0u32; N], [0u32; N], [0u32; N]);
     let (mut l0, mut l1, mut l2) = ([0f32; N], [0f32; N], [0f32; N]);
     let mut cap = [false; N];
-    let mut any_lit = false;
     for l in 0..N {
         let c = ids[l] != NO_TRIANGLE;
         covered[l] = c;
-        let id = if c { (ids[l] as usize).min(last_tri) } else { 0 };
+        let id = if c { ids[l].min(last_tri) } else { 0 };
         // SAFETY: `id ≤ last_tri < indices.len()`.
-        let t = unsafe { *mesh.indices.get_unchecked(id) };
-        ia[l] = (t[0] as usize).min(last_vert) as u32;
-        ib[l] = (t[1] as usize).min(last_vert) as u32;
-        ic[l] = (t[2] as usize).min(last_vert) as u32;
-        cap[l] = id >= mesh.cap_start;
-        any_lit |= c & !cap[l];
+        let t = unsafe { *mesh.indices.get_unchecked(id as usize) };
+        ia[l] = t[0].min(last_vert);
+        ib[l] = t[1].min(last_vert);
+        ic[l] = t[2].min(last_vert);
+        cap[l] = id >= cap_start;
+    }
+    for l in 0..N {
         // `interpolation_weights(q1·z, q2·z)`; NaN weights (ray-cast lanes) read as 0 here.
-        let (q1, q2) = if q[l][0].is_nan() { (0.0, 0.0) } else { (q[l][0], q[l][1]) };
+        let nan = q[l][0].is_nan();
+        let (q1, q2) = (if nan { 0.0 } else { q[l][0] }, if nan { 0.0 } else { q[l][1] });
         let a = clamp(q1 * z[l], 0.0, 1.0);
         let b = clamp(q2 * z[l], 0.0, 1.0 - a);
         (l0[l], l1[l], l2[l]) = (1.0 - a - b, a, b);
     }
+    let mut lit = [false; N];
+    for l in 0..N {
+        lit[l] = covered[l] & !cap[l];
+    }
+    let any_lit = lit.iter().any(|&x| x);
     if !any_lit {
         // Only background and end-cap pixels: all black (step 4's result).
         rgb[3 * p0..3 * (p0 + N)].fill(0);
@@ -231,7 +243,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         if covered[l] && q[l][0].is_nan() {
             // Clipped or coarse triangle: the scalar ray cast.
             let (tri, w) = surface_triangle(mesh, f.verts, ids[l], q[l], Vec3::new(dx[l], dy[l], 1.0), z[l]);
-            let v = |k: u32| (k as usize).min(last_vert) as u32;
+            let v = |k: u32| k.min(last_vert);
             (ia[l], ib[l], ic[l]) = (v(tri[0]), v(tri[1]), v(tri[2]));
             (l0[l], l1[l], l2[l]) = (w[0], w[1], w[2]);
         }
@@ -269,8 +281,10 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         let cos = (-dot / (nlen * len[l]).max(1e-12)).max(0.0);
         let dist = (z[l] * len[l]).max(MIN_LIGHT_DISTANCE_MM);
         let irradiance = sh.gain / (dist * dist);
-        // `fast_pow` for `x > 0` (lanes with `cos ≤ spec_cut ≥ 0` are not lit).
-        let spec = if cos > sh.spec_cut { sh.specular * fast_exp2((sh.shininess * fast_log2(cos)).max(-126.0)) } else { 0.0 };
+        // `fast_pow` for `x > 0` (lanes with `cos ≤ spec_cut ≥ 0` are not lit),
+        // computed for every lane and selected, so the loop has no branch.
+        let lit_spec = sh.specular * fast_exp2_wrapping((sh.shininess * fast_log2(cos)).max(-126.0));
+        let spec = if cos > sh.spec_cut { lit_spec } else { 0.0 };
         let k = |a: f32| {
             let x = (a * cos + spec) * irradiance * vig[l] * EXPOSURE;
             if x > 0.0 { x } else { 0.0 }
@@ -283,13 +297,28 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         idx[1][l] = t(kg);
         idx[2][l] = t(kb);
     }
+    // Unlit lanes read entry 0, which is black (checked below).
+    for c in 0..3 {
+        for l in 0..N {
+            idx[c][l] = if lit[l] { idx[c][l] } else { 0 };
+        }
+    }
 
     // 4. Bytes (wall lanes lit; the end cap and lanes without a triangle black).
     let out = &mut rgb[3 * p0..3 * (p0 + N)];
-    for l in 0..N {
-        let lit = covered[l] && !cap[l];
-        for c in 0..3 {
-            out[3 * l + c] = if lit { sh.srgb[idx[c][l] as usize] } else { 0 };
+    let srgb: &[u8; SRGB_LUT] = sh.srgb.try_into().expect("sRGB table of SRGB_LUT entries");
+    if srgb[0] == 0 {
+        for l in 0..N {
+            for c in 0..3 {
+                // `idx ≤ SRGB_LUT − 1` (`table_index`).
+                out[3 * l + c] = srgb[idx[c][l] as usize & (SRGB_LUT - 1)];
+            }
+        }
+    } else {
+        for l in 0..N {
+            for c in 0..3 {
+                out[3 * l + c] = if lit[l] { srgb[idx[c][l] as usize & (SRGB_LUT - 1)] } else { 0 };
+            }
         }
     }
 }
@@ -506,6 +535,18 @@ pub(super) fn fast_log2(x: f32) -> f32 {
     let t2 = t * t;
     let ln_m = 2.0 * t * (1.0 + t2 * (1.0 / 3.0 + t2 * (1.0 / 5.0 + t2 * (1.0 / 7.0 + t2 * (1.0 / 9.0)))));
     e as f32 + ln_m * std::f32::consts::LOG2_E
+}
+
+/// [`fast_exp2`] with a wrapping exponent add: the same value wherever
+/// `fast_exp2` does not overflow, and no overflow check for the lanes of
+/// [`shade_block`] whose result is discarded (computed branch-free).
+#[inline(always)]
+fn fast_exp2_wrapping(x: f32) -> f32 {
+    let i = x as i32 as f32;
+    let i = if i > x { i - 1.0 } else { i };
+    let f = (x - i) * std::f32::consts::LN_2;
+    let p = 1.0 + f * (1.0 + f * (0.5 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
+    p * f32::from_bits(((i as i32).wrapping_add(127) as u32) << 23)
 }
 
 /// `2^x` for `x ∈ [−126, 0]`: integer part in the exponent bits, a degree-6
