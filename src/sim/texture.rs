@@ -190,12 +190,12 @@ impl MucosaTexture {
             let y = s[l] / self.texel_s;
             let y = if y < 0.0 { 0.0 } else { y };
             let y = if y > y_max { y_max } else { y };
-            let x = (u[l] - floor(u[l])) * w as f32;
-            let (x0, y0) = (floor(x), floor(y));
+            let x = (u[l] - floor_lanes(u[l])) * w as f32;
+            let (x0, y0) = (floor_lanes(x), floor_lanes(y));
             (fx[l], fy[l]) = (x - x0, y - y0);
-            let x0 = (x0 as u32 as usize).min(w);
+            let x0 = index_lanes(x0, w);
             let x0 = if x0 == w { 0 } else { x0 };
-            let y0 = (y0 as u32 as usize).min(h - 1);
+            let y0 = index_lanes(y0, h - 1);
             let x1 = if x0 + 1 == w { 0 } else { x0 + 1 };
             let y1 = (y0 + 1).min(h - 1);
             at[0][l] = (y0 * w + x0) as u32;
@@ -242,9 +242,50 @@ fn texel(d: [u8; 4]) -> Vec4 {
 /// `⌊v⌋` for `|v| < 2³¹` without a libm call (baseline x86-64 has no
 /// rounding instruction); NaN gives 0.
 #[inline(always)]
-fn floor(v: f32) -> f32 {
+pub(crate) fn floor(v: f32) -> f32 {
     let t = v as i32 as f32;
     if t > v { t - 1.0 } else { t }
+}
+
+/// `v as i32` (saturating, NaN → 0) for every `f32`, from selects and an
+/// in-range conversion, so lane loops vectorize it (the saturating
+/// conversion itself is done one lane at a time on x86-64).
+#[inline(always)]
+pub(crate) fn saturating_i32(v: f32) -> i32 {
+    const LIM: f32 = 2_147_483_648.0; // 2³¹
+    let in_range = v.abs() < LIM; // false for NaN
+    let safe = if in_range { v } else { 0.0 };
+    // SAFETY: `|safe| < 2³¹`, so its truncation fits an `i32`.
+    let t = unsafe { safe.to_int_unchecked::<i32>() };
+    if in_range {
+        t
+    } else if v >= LIM {
+        i32::MAX
+    } else if v <= -LIM {
+        i32::MIN
+    } else {
+        0
+    }
+}
+
+/// [`floor`] (bitwise the same for every `f32`) for lane loops.
+#[inline(always)]
+pub(crate) fn floor_lanes(v: f32) -> f32 {
+    let t = saturating_i32(v) as f32;
+    if t > v { t - 1.0 } else { t }
+}
+
+/// `(v as u32 as usize).min(max)` for every `f32` `v` and `max < 2²⁴`
+/// (texture sizes), without the saturating conversion: NaN and negatives
+/// give 0 as `as u32` does.
+#[inline(always)]
+pub(crate) fn index_lanes(v: f32, max: usize) -> usize {
+    debug_assert!(max < 1 << 24);
+    let top = max as f32; // exact
+    let v = if v > 0.0 { v } else { 0.0 };
+    let v = if v < top { v } else { top };
+    // SAFETY: `v ∈ [0, max]`, so its truncation fits an `i32`.
+    (unsafe { v.to_int_unchecked::<i32>() }) as usize
 }
 
 /// Thin lines where the noise `n ∈ [0, 1]` crosses 0.5: `1` on the line.

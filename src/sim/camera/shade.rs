@@ -10,7 +10,7 @@ use super::transform::CamVertex;
 use super::view::{Intrinsics, View};
 use crate::config::CameraConfig;
 use crate::sim::mesh::TubeMesh;
-use crate::sim::texture::MucosaTexture;
+use crate::sim::texture::{MucosaTexture, saturating_i32};
 
 /// Distance at which the light gives nominal exposure, mm.
 pub(super) const NOMINAL_DISTANCE_MM: f32 = 20.0;
@@ -327,7 +327,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
 /// every `f32`, including NaN and negatives (both 0), clamped in `f32` first
 /// so the conversion needs no saturation (which AVX2 lacks for `u32`).
 #[inline(always)]
-fn table_index(v: f32) -> u32 {
+pub(super) fn table_index(v: f32) -> u32 {
     const TOP: f32 = (SRGB_LUT - 1) as f32;
     let v = if v > 0.0 { v } else { 0.0 };
     let v = if v < TOP { v } else { TOP };
@@ -537,16 +537,18 @@ pub(super) fn fast_log2(x: f32) -> f32 {
     e as f32 + ln_m * std::f32::consts::LOG2_E
 }
 
-/// [`fast_exp2`] with a wrapping exponent add: the same value wherever
-/// `fast_exp2` does not overflow, and no overflow check for the lanes of
-/// [`shade_block`] whose result is discarded (computed branch-free).
+/// [`fast_exp2`] with a wrapping exponent add (the same value wherever
+/// `fast_exp2` does not overflow; no overflow check for the lanes of
+/// [`shade_block`] whose result is discarded, computed branch-free) and the
+/// saturating conversions written as selects ([`saturating_i32`]), so the
+/// lane loop vectorizes.
 #[inline(always)]
 fn fast_exp2_wrapping(x: f32) -> f32 {
-    let i = x as i32 as f32;
+    let i = saturating_i32(x) as f32;
     let i = if i > x { i - 1.0 } else { i };
     let f = (x - i) * std::f32::consts::LN_2;
     let p = 1.0 + f * (1.0 + f * (0.5 + f * (1.0 / 6.0 + f * (1.0 / 24.0 + f * (1.0 / 120.0 + f * (1.0 / 720.0))))));
-    p * f32::from_bits(((i as i32).wrapping_add(127) as u32) << 23)
+    p * f32::from_bits((saturating_i32(i).wrapping_add(127) as u32) << 23)
 }
 
 /// `2^x` for `x ∈ [−126, 0]`: integer part in the exponent bits, a degree-6

@@ -705,3 +705,37 @@ fn camera_probe() {
     let frames = rounds * poses.len();
     println!("probe {level:?}: {frames} frames, {:.1} µs/frame (wall), hashes {hashes:?}", t0.elapsed().as_secs_f64() * 1e6 / frames as f64);
 }
+
+/// Every `f32` of interest for the conversion rewrites: special values,
+/// the limits of `i32` / `u32`, the texture and table sizes, and a sweep.
+fn conversion_inputs() -> Vec<f32> {
+    let mut v = vec![f32::NAN, -f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, -0.0, f32::MIN_POSITIVE, -f32::MIN_POSITIVE, f32::MAX, f32::MIN, f32::EPSILON];
+    for base in [1.0f32, 2.0, 255.0, 256.0, 1023.0, 1024.0, 4095.0, 4096.0, 8388608.0, 16777216.0, 2147483520.0, 2147483648.0, 4294967040.0, 4294967296.0] {
+        for x in [base, -base] {
+            v.extend([x, f32::from_bits(x.to_bits() + 1), f32::from_bits(x.to_bits() - 1), x + 0.5, x - 0.5]);
+        }
+    }
+    let mut r = 0x9e37_79b9_7f4a_7c15u64;
+    for _ in 0..200_000 {
+        r ^= r << 13;
+        r ^= r >> 7;
+        r ^= r << 17;
+        v.push(f32::from_bits((r >> 32) as u32));
+        v.push(((r & 0xffff) as f32 - 20_000.0) / 7.0);
+    }
+    v
+}
+
+#[test]
+fn lane_conversions_equal_the_saturating_casts_bitwise() {
+    use crate::sim::texture::{floor, floor_lanes, index_lanes, saturating_i32};
+    for x in conversion_inputs() {
+        assert_eq!(saturating_i32(x), x as i32, "{x:e}");
+        assert_eq!(floor_lanes(x).to_bits(), floor(x).to_bits(), "{x:e}");
+        for max in [0usize, 1, 255, 511, 1023, 4095] {
+            assert_eq!(index_lanes(x, max), (x as u32 as usize).min(max), "{x:e} {max}");
+        }
+        assert_eq!(table_index(x), (x as u32).min(SRGB_LUT as u32 - 1), "{x:e}");
+    }
+    assert_eq!(srgb_table()[0], 0, "shade_block reads entry 0 for unlit lanes");
+}
