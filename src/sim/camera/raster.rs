@@ -291,8 +291,8 @@ pub(super) fn draw_triangles(geo: &Geometry, tris: std::ops::Range<u32>, zb: &ZB
     let spans = geo.spans;
     for t in tris {
         let tri = geo.mesh.indices[t as usize];
-        if let Some(bounds) = PixelSpan::bounds([spans[tri[0] as usize], spans[tri[1] as usize], spans[tri[2] as usize]], w, h) {
-            cands.push(Candidate { tri, id: t, bounds: bounds.map(|b| b as u32) });
+        if let Some(bounds) = PixelSpan::bounds_u32([spans[tri[0] as usize], spans[tri[1] as usize], spans[tri[2] as usize]], w, h, geo.simd) {
+            cands.push(Candidate { tri, id: t, bounds });
         }
     }
 }
@@ -311,8 +311,8 @@ pub(super) fn draw_coarse_chunk(geo: &Geometry, lod: &ChunkLod, k: usize, zb: &Z
         for_each_hit_quad(row_a, row_b, w, h, geo.simd, |j| {
             for t in 2 * (i * p + j)..2 * (i * p + j) + 2 {
                 let tri = coarse_triangle(geo.mesh.indices[t], i, k, p);
-                if let Some(bounds) = PixelSpan::bounds([spans[tri[0] as usize], spans[tri[1] as usize], spans[tri[2] as usize]], w, h) {
-                    cands.push(Candidate { tri, id: t as u32, bounds: bounds.map(|b| b as u32) });
+                if let Some(bounds) = PixelSpan::bounds_u32([spans[tri[0] as usize], spans[tri[1] as usize], spans[tri[2] as usize]], w, h, geo.simd) {
+                    cands.push(Candidate { tri, id: t as u32, bounds });
                 }
             }
         });

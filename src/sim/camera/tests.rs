@@ -739,3 +739,33 @@ fn lane_conversions_equal_the_saturating_casts_bitwise() {
     }
     assert_eq!(srgb_table()[0], 0, "shade_block reads entry 0 for unlit lanes");
 }
+
+#[test]
+fn sse2_triangle_bounds_equal_the_scalar_bounds() {
+    let mut r = 0x2545_f491_4f6c_dd1du64;
+    let mut next = || {
+        r ^= r << 13;
+        r ^= r >> 7;
+        r ^= r << 17;
+        r
+    };
+    let mut hits = 0;
+    for k in 0..300_000 {
+        let mut span = || {
+            let v = next();
+            if v % 13 == 0 {
+                return PixelSpan { x_lo: i16::MIN, x_hi: i16::MAX, y_lo: i16::MIN, y_hi: i16::MAX };
+            }
+            let c = |b: u64| ((v >> b) % 90) as i16 - 10;
+            let (x, y) = (c(8), c(24));
+            PixelSpan { x_lo: x, x_hi: x - ((v >> 40) % 2) as i16, y_lo: y, y_hi: y - ((v >> 41) % 2) as i16 }
+        };
+        let s = [span(), span(), span()];
+        let (w, h) = [(64, 64), (61, 47), (1, 1), (80, 3)][k % 4];
+        let reference = PixelSpan::bounds(s, w, h).map(|b| b.map(|v| v as u32));
+        hits += usize::from(reference.is_some());
+        assert_eq!(PixelSpan::bounds_u32(s, w, h, true), reference, "{s:?} {w}x{h}");
+        assert_eq!(PixelSpan::bounds_u32(s, w, h, false), reference);
+    }
+    assert!(hits > 10_000, "{hits}");
+}

@@ -234,6 +234,18 @@ impl PixelSpan {
 }
 
 impl PixelSpan {
+    /// [`PixelSpan::bounds`] as `u32`s, with SSE2 on x86-64 when `simd`
+    /// (exact integer operations, so the same result).
+    #[inline(always)]
+    pub(super) fn bounds_u32(s: [PixelSpan; 3], w: usize, h: usize, simd: bool) -> Option<[u32; 4]> {
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            return sse2::bounds(s, w, h);
+        }
+        let _ = simd;
+        Self::bounds(s, w, h).map(|b| b.map(|v| v as u32))
+    }
+
     /// The span of the bounding box of both spans.
     #[inline(always)]
     pub(super) fn union(self, o: PixelSpan) -> PixelSpan {
@@ -267,6 +279,34 @@ mod sse2 {
     use super::{CamVertex, PixelSpan};
     use crate::sim::camera::chunks::VertexSoa;
     use crate::sim::camera::view::View;
+
+    /// [`PixelSpan::bounds`] of three spans in one register: per-lane
+    /// minimum (`lo` lanes) or maximum (`hi` lanes), clamped to the image.
+    #[inline(always)]
+    pub(super) fn bounds(s: [PixelSpan; 3], w: usize, h: usize) -> Option<[u32; 4]> {
+        // SAFETY: SSE2 is part of the x86-64 baseline. `PixelSpan` is
+        // `repr(C)` of four `i16` (8 bytes): each load reads one span.
+        unsafe {
+            let load = |p: &PixelSpan| _mm_loadl_epi64((p as *const PixelSpan).cast());
+            let (a, b, c) = (load(&s[0]), load(&s[1]), load(&s[2]));
+            let (mn, mx) = (_mm_min_epi16(_mm_min_epi16(a, b), c), _mm_max_epi16(_mm_max_epi16(a, b), c));
+            // Lanes (x_lo, x_hi, y_lo, y_hi): the minimum of `lo`, the maximum of `hi`.
+            let lo_lanes = _mm_set_epi16(0, 0, 0, 0, 0, -1, 0, -1);
+            let u = _mm_or_si128(_mm_and_si128(lo_lanes, mn), _mm_andnot_si128(lo_lanes, mx));
+            let floor = _mm_set_epi16(0, 0, 0, 0, i16::MIN, 0, i16::MIN, 0);
+            let ceil = _mm_set_epi16(0, 0, 0, 0, h as i16 - 1, i16::MAX, w as i16 - 1, i16::MAX);
+            let q = _mm_min_epi16(_mm_max_epi16(u, floor), ceil);
+            // Lanes 0 / 2: lo > hi means no centre on that axis.
+            let miss = _mm_movemask_epi8(_mm_cmpgt_epi16(q, _mm_srli_epi64(q, 16))) & 0x0011;
+            if miss != 0 {
+                return None;
+            }
+            let v = _mm_cvtsi128_si64(q) as u64;
+            let lane = |k: u32| u32::from((v >> (16 * k)) as u16);
+            // Lanes of a hit are within [0, w) / [0, h), non-negative.
+            Some([lane(0), lane(2), lane(1), lane(3)])
+        }
+    }
 
     /// `(⌈v⌉, ⌊v⌋)` of four lanes clamped to `[−1, n]`, NaN giving `(n, −1)`:
     /// the lane-wise twin of [`super::centre_range`].
