@@ -736,6 +736,9 @@ fn lane_conversions_equal_the_saturating_casts_bitwise() {
             assert_eq!(index_lanes(x, max), (x as u32 as usize).min(max), "{x:e} {max}");
         }
         assert_eq!(table_index(x), (x as u32).min(SRGB_LUT as u32 - 1), "{x:e}");
+        for n in [1usize, 47, 64, 128, 4096] {
+            assert_eq!(centre_range_lanes(x, n), centre_range(x, n), "{x:e} {n}");
+        }
     }
     assert_eq!(srgb_table()[0], 0, "shade_block reads entry 0 for unlit lanes");
 }
