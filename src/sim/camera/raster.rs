@@ -202,7 +202,9 @@ const CANDIDATE_BLOCK_AVX2: usize = 8;
 fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
     let near = view.near;
     let w = zb.width;
-    let last = verts.len().saturating_sub(1);
+    // Clamping in `u32` (the index type) vectorizes; `last` saturates, so the
+    // clamp is a no-op for any buffer of more than `u32::MAX` vertices.
+    let last = verts.len().saturating_sub(1).min(u32::MAX as usize) as u32;
     if cands.is_empty() || verts.is_empty() {
         return;
     }
@@ -216,7 +218,7 @@ fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker:
             // Lanes past the block's end repeat its first candidate (never applied).
             let c = if l < m { block[l] } else { block[0] };
             // SAFETY: indices clamped to `last < verts.len()` (a no-op for valid meshes).
-            let vx = |k: usize| unsafe { *verts.get_unchecked((c.tri[k] as usize).min(last)) };
+            let vx = |k: usize| unsafe { *verts.get_unchecked(c.tri[k].min(last) as usize) };
             let (c0, c1, c2) = (vx(0), vx(1), vx(2));
             let front = (c0.p.z >= near) & (c1.p.z >= near) & (c2.p.z >= near);
             // `draw_triangle`'s first exit: entirely behind the near plane.
