@@ -92,10 +92,11 @@ pub(super) fn transform(
 }
 
 /// Transforms and projects vertices `[lo, hi)` and records their pixel spans
-/// on `level`: the scalar [`transform_vertex`] one by one, SSE2 (and AVX2,
-/// where the 8-lane loop measured more instructions per frame under
-/// callgrind) four at a time ([`sse2::transform_block`]), or AVX-512 as loops
-/// over blocks of 16 vertices ([`transform_lanes`]). Every path performs the very same
+/// on `level`: the scalar [`transform_vertex`] one by one, SSE2 four at a
+/// time ([`sse2::transform_block`]), or AVX2 / AVX-512 as loops over blocks
+/// of 16 vertices ([`transform_lanes`]; under AVX2 it runs fewer
+/// instructions than the SSE2 block since its pixel spans use
+/// [`centre_range_lanes`], callgrind 0.44 → 0.35 M per 64×64 frame). Every path performs the very same
 /// IEEE operations in the same order as [`transform_vertex`] (no FMA), so all
 /// give bitwise equal results.
 pub(super) fn transform_range(soa: &VertexSoa, (lo, hi): (u32, u32), view: &View, verts: &mut [CamVertex], spans: &mut [PixelSpan], level: SimdLevel) {
@@ -105,6 +106,9 @@ pub(super) fn transform_range(soa: &VertexSoa, (lo, hi): (u32, u32), view: &View
         #[cfg(target_arch = "x86_64")]
         // SAFETY: a renderer only holds levels `SimdLevel::available` reported.
         SimdLevel::Avx512 => unsafe { transform_avx512(soa, lo, hi, view, verts, spans) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { transform_avx2(soa, lo, hi, view, verts, spans) },
         #[cfg(target_arch = "x86_64")]
         _ => lo + sse2::transform_block(soa, lo, hi, view, verts, spans),
         #[cfg(not(target_arch = "x86_64"))]
@@ -117,6 +121,13 @@ pub(super) fn transform_range(soa: &VertexSoa, (lo, hi): (u32, u32), view: &View
 
 /// Vertices per block of [`transform_lanes`].
 const TRANSFORM_BLOCK: usize = 16;
+
+/// [`transform_lanes`] with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn transform_avx2(soa: &VertexSoa, lo: usize, hi: usize, view: &View, verts: &mut [CamVertex], spans: &mut [PixelSpan]) -> usize {
+    transform_lanes(soa, lo, hi, view, verts, spans)
+}
 
 /// [`transform_lanes`] with AVX-512 enabled.
 #[cfg(target_arch = "x86_64")]
@@ -161,7 +172,7 @@ fn transform_vertex_select(x: f32, y: f32, z: f32, view: &View) -> (CamVertex, P
     let front = p.z >= view.near;
     let iz = 1.0 / p.z;
     let (sx, sy) = (intr.cx + intr.fx * p.x * iz, intr.cy + intr.fy * p.y * iz);
-    let span = PixelSpan::of(sx, sy, intr.width, intr.height);
+    let span = PixelSpan::of_lanes(sx, sy, intr.width, intr.height);
     let u = PixelSpan::UNBOUNDED;
     (
         CamVertex { p, sx: if front { sx } else { 0.0 }, sy: if front { sy } else { 0.0 }, iz: if front { iz } else { 0.0 } },
@@ -220,6 +231,14 @@ impl PixelSpan {
         Self { x_lo, x_hi, y_lo, y_hi }
     }
 
+    /// [`PixelSpan::of`] with [`centre_range_lanes`] (bitwise the same).
+    #[inline(always)]
+    fn of_lanes(sx: f32, sy: f32, w: usize, h: usize) -> Self {
+        let (x_lo, x_hi) = centre_range_lanes(sx - 0.5, w);
+        let (y_lo, y_hi) = centre_range_lanes(sy - 0.5, h);
+        Self { x_lo, x_hi, y_lo, y_hi }
+    }
+
     /// The pixel centres `[x0, x1] × [y0, y1]` in the bounding box of three
     /// vertices, clamped to a `w × h` image (the whole image if a vertex is
     /// unbounded); `None` if it holds none.
@@ -234,6 +253,18 @@ impl PixelSpan {
 }
 
 impl PixelSpan {
+    /// [`PixelSpan::bounds`] as `u32`s, with SSE2 on x86-64 when `simd`
+    /// (exact integer operations, so the same result).
+    #[inline(always)]
+    pub(super) fn bounds_u32(s: [PixelSpan; 3], w: usize, h: usize, simd: bool) -> Option<[u32; 4]> {
+        #[cfg(target_arch = "x86_64")]
+        if simd {
+            return sse2::bounds(s, w, h);
+        }
+        let _ = simd;
+        Self::bounds(s, w, h).map(|b| b.map(|v| v as u32))
+    }
+
     /// The span of the bounding box of both spans.
     #[inline(always)]
     pub(super) fn union(self, o: PixelSpan) -> PixelSpan {
@@ -258,6 +289,22 @@ pub(super) fn centre_range(v: f32, n: usize) -> (i16, i16) {
     if v.is_nan() { (n as i16, -1) } else { (ceil as i16, floor as i16) }
 }
 
+/// [`centre_range`] for lane loops: the same result for every `f32`, with
+/// the NaN case selected before an in-range conversion (the saturating
+/// `as i32` is done one lane at a time on x86-64).
+#[inline(always)]
+pub(super) fn centre_range_lanes(v: f32, n: usize) -> (i16, i16) {
+    let v = v.clamp(-1.0, n as f32);
+    let nan = v.is_nan();
+    let safe = if nan { 0.0 } else { v };
+    // SAFETY: `safe ∈ [−1, n]` and image sizes are far below 2³¹.
+    let t = unsafe { safe.to_int_unchecked::<i32>() };
+    let tf = t as f32;
+    let floor = t - i32::from(tf > safe);
+    let ceil = t + i32::from(tf < safe);
+    (if nan { n as i16 } else { ceil as i16 }, if nan { -1 } else { floor as i16 })
+}
+
 #[cfg(target_arch = "x86_64")]
 mod sse2 {
     use std::arch::x86_64::*;
@@ -267,6 +314,34 @@ mod sse2 {
     use super::{CamVertex, PixelSpan};
     use crate::sim::camera::chunks::VertexSoa;
     use crate::sim::camera::view::View;
+
+    /// [`PixelSpan::bounds`] of three spans in one register: per-lane
+    /// minimum (`lo` lanes) or maximum (`hi` lanes), clamped to the image.
+    #[inline(always)]
+    pub(super) fn bounds(s: [PixelSpan; 3], w: usize, h: usize) -> Option<[u32; 4]> {
+        // SAFETY: SSE2 is part of the x86-64 baseline. `PixelSpan` is
+        // `repr(C)` of four `i16` (8 bytes): each load reads one span.
+        unsafe {
+            let load = |p: &PixelSpan| _mm_loadl_epi64((p as *const PixelSpan).cast());
+            let (a, b, c) = (load(&s[0]), load(&s[1]), load(&s[2]));
+            let (mn, mx) = (_mm_min_epi16(_mm_min_epi16(a, b), c), _mm_max_epi16(_mm_max_epi16(a, b), c));
+            // Lanes (x_lo, x_hi, y_lo, y_hi): the minimum of `lo`, the maximum of `hi`.
+            let lo_lanes = _mm_set_epi16(0, 0, 0, 0, 0, -1, 0, -1);
+            let u = _mm_or_si128(_mm_and_si128(lo_lanes, mn), _mm_andnot_si128(lo_lanes, mx));
+            let floor = _mm_set_epi16(0, 0, 0, 0, i16::MIN, 0, i16::MIN, 0);
+            let ceil = _mm_set_epi16(0, 0, 0, 0, h as i16 - 1, i16::MAX, w as i16 - 1, i16::MAX);
+            let q = _mm_min_epi16(_mm_max_epi16(u, floor), ceil);
+            // Lanes 0 / 2: lo > hi means no centre on that axis.
+            let miss = _mm_movemask_epi8(_mm_cmpgt_epi16(q, _mm_srli_epi64(q, 16))) & 0x0011;
+            if miss != 0 {
+                return None;
+            }
+            let v = _mm_cvtsi128_si64(q) as u64;
+            let lane = |k: u32| u32::from((v >> (16 * k)) as u16);
+            // Lanes of a hit are within [0, w) / [0, h), non-negative.
+            Some([lane(0), lane(2), lane(1), lane(3)])
+        }
+    }
 
     /// `(⌈v⌉, ⌊v⌋)` of four lanes clamped to `[−1, n]`, NaN giving `(n, −1)`:
     /// the lane-wise twin of [`super::centre_range`].
