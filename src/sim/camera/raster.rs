@@ -192,12 +192,12 @@ const CANDIDATE_BLOCK_AVX2: usize = 8;
 /// those the lane loop runs [`raster_triangle`]'s operations (back-face
 /// test, edge functions, tie rule, `1/z` and weights — the same operations
 /// as [`raster_rows`], branch-free) at the box's (up to) four centres, for
-/// all lanes at once, as well as [`draw_triangle`]'s early exit for
-/// triangles entirely behind the near plane; then, in candidate order, each lane either
-/// plots its covered centres (row-major, as [`raster_rows`] does), is
-/// skipped, or, for the other triangles, goes through [`draw_triangle`]. The z-buffer therefore sees
-/// the very same writes in the same order as drawing the candidates one by
-/// one.
+/// all lanes at once, as well as [`draw_triangle`]'s first exit (triangles
+/// entirely behind the near plane). Then, in candidate order, each lane
+/// either plots its covered centres (row-major, as [`raster_rows`] does),
+/// is skipped, or goes through [`draw_triangle`]. The z-buffer therefore
+/// sees the very same writes in the same order as drawing the candidates one
+/// by one.
 #[inline(always)]
 fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f32; 2]>, view: &View, zb: &mut ZBuffer) {
     let near = view.near;
