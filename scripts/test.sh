@@ -25,4 +25,10 @@ mkdir -p "$target"
 bash scripts/python-venv.sh > /dev/null 2> "$target/py-venv.log" &
 venv_pid=$!
 trap 'kill $venv_pid 2> /dev/null || true' EXIT  # a failed build or Ctrl-C stops the pip install too
+# Four test threads per test binary (libtest's default is one per core): the
+# runtime's integration tests mostly wait — on child processes, sockets and
+# timeouts — and kept two cores 58 % busy with two threads (136 CPU-s in
+# 118 s); with four they take 88 s instead of 118. Set RUST_TEST_THREADS to
+# override.
+export RUST_TEST_THREADS="${RUST_TEST_THREADS:-4}"
 cargo test --workspace --locked --profile bench "$@"

@@ -371,6 +371,20 @@ fn try_lock(file: &File) -> io::Result<bool> {
     if e.raw_os_error() == Some(libc::EWOULDBLOCK) { Ok(false) } else { Err(e) }
 }
 
+/// [`try_lock`], retried for up to 100 ms: a writer that has just stopped
+/// may still be named by a forked child that has not reached its `exec`
+/// (the child's copy of the descriptor keeps the `flock` until then), so a
+/// lock refused once is not yet proof of a running writer.
+fn try_lock_briefly(file: &File) -> io::Result<bool> {
+    for _ in 0..10 {
+        if try_lock(file)? {
+            return Ok(true);
+        }
+        std::thread::sleep(std::time::Duration::from_millis(10));
+    }
+    try_lock(file)
+}
+
 impl McapLog {
     /// Creates `path` with every channel of [`CHANNELS`] declared; the file
     /// is a valid (empty) MCAP file from this moment on.
@@ -544,7 +558,7 @@ pub fn recover(path: &Path) -> anyhow::Result<Option<Recovered>> {
         return Ok(None);
     }
     let file = File::open(path).with_context(|| format!("{}: cannot open", path.display()))?;
-    if !try_lock(&file).with_context(|| format!("{}: cannot lock", path.display()))? {
+    if !try_lock_briefly(&file).with_context(|| format!("{}: cannot lock", path.display()))? {
         anyhow::bail!("{}: a running colonav is still writing this log; recover it after the run stops", path.display());
     }
     let dir = path.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
