@@ -735,6 +735,34 @@ mod tests {
     }
 
     #[test]
+    fn a_lock_released_within_100_ms_is_waited_for_and_a_longer_one_refused() {
+        // A writer that has just stopped can stay locked for a moment (a
+        // forked child's copy of its descriptor, until that child's exec).
+        let d = scratch("lock-window");
+        let path = d.join("run.mcap");
+        let mut log = McapLog::create(&path).unwrap();
+        log.write("/metrics/update", 1, &metric(1)).unwrap();
+        log.flush().unwrap();
+        log.abandon();
+        let hold = |ms: u64| {
+            let f = File::open(&path).unwrap();
+            assert!(try_lock(&f).unwrap());
+            std::thread::spawn(move || {
+                std::thread::sleep(std::time::Duration::from_millis(ms));
+                drop(f);
+            })
+        };
+        let long = hold(400);
+        let e = recover(&path).unwrap_err();
+        assert!(format!("{e:#}").contains("still writing this log"), "{e:#}");
+        long.join().unwrap();
+        let short = hold(30);
+        assert_eq!(recover(&path).unwrap().map(|r| r.messages), Some(1), "a lock gone after 30 ms is waited for");
+        short.join().unwrap();
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
     fn large_messages_reach_the_file_in_chunks_of_at_most_the_size_limit() {
         let d = scratch("size");
         let path = d.join("run.mcap");
