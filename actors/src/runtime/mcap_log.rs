@@ -371,12 +371,12 @@ fn try_lock(file: &File) -> io::Result<bool> {
     if e.raw_os_error() == Some(libc::EWOULDBLOCK) { Ok(false) } else { Err(e) }
 }
 
-/// [`try_lock`], retried for up to 100 ms: a writer that has just stopped
+/// [`try_lock`], retried for up to 500 ms: a writer that has just stopped
 /// may still be named by a forked child that has not reached its `exec`
 /// (the child's copy of the descriptor keeps the `flock` until then), so a
 /// lock refused once is not yet proof of a running writer.
 fn try_lock_briefly(file: &File) -> io::Result<bool> {
-    for _ in 0..10 {
+    for _ in 0..50 {
         if try_lock(file)? {
             return Ok(true);
         }
@@ -735,7 +735,7 @@ mod tests {
     }
 
     #[test]
-    fn a_lock_released_within_100_ms_is_waited_for_and_a_longer_one_refused() {
+    fn a_lock_released_within_500_ms_is_waited_for_and_a_longer_one_refused() {
         // A writer that has just stopped can stay locked for a moment (a
         // forked child's copy of its descriptor, until that child's exec).
         let d = scratch("lock-window");
@@ -752,12 +752,12 @@ mod tests {
                 drop(f);
             })
         };
-        let long = hold(400);
+        let long = hold(3000);
         let e = recover(&path).unwrap_err();
         assert!(format!("{e:#}").contains("still writing this log"), "{e:#}");
         long.join().unwrap();
-        let short = hold(30);
-        assert_eq!(recover(&path).unwrap().map(|r| r.messages), Some(1), "a lock gone after 30 ms is waited for");
+        let short = hold(20);
+        assert_eq!(recover(&path).unwrap().map(|r| r.messages), Some(1), "a lock gone after 20 ms is waited for");
         short.join().unwrap();
         let _ = std::fs::remove_dir_all(&d);
     }
