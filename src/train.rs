@@ -303,6 +303,11 @@ impl SyncTrainer {
         let mut tasks = (0..n)
             .map(|i| NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(cfg.seed, "env", i as u64), true))
             .collect::<Result<Vec<_>, _>>()?;
+        // Frames read as depth alone are rendered without colour (bitwise the
+        // same depth); the logged frames take `Trainer::frame_with_rgb`.
+        for t in &mut tasks {
+            t.set_render_rgb(cfg.nav.reads_rgb());
+        }
         let mut stepper = BatchStepper::new(Perception::from_config(&cfg.nav)?);
         stepper.perceive(&mut tasks)?;
         let depth_digest = crate::perception::weights_digest(&cfg.nav)?;
@@ -537,6 +542,15 @@ impl SyncTrainer {
     /// The envs' tasks (env 0's frame goes to the logs).
     pub fn tasks(&self) -> &[NavTask] {
         &self.tasks
+    }
+
+    /// Env `env`'s current frame with its colour ([`NavTask::frame_with_rgb`]:
+    /// the trainer renders frames read as depth alone without it).
+    ///
+    /// # Panics
+    /// If `env` is not below `train.envs`.
+    pub fn frame_with_rgb(&mut self, env: usize) -> Result<(&[u8], &[f32]), TrainError> {
+        Ok(self.tasks[env].frame_with_rgb()?)
     }
 
     /// The episodes that ended in the last rollout, in the order they ended.

@@ -120,6 +120,17 @@ pub struct NavConfig {
     pub depth_head_size: Option<usize>,
 }
 
+impl NavConfig {
+    /// Whether the navigation pipeline reads the RGB frame: the dark-lumen
+    /// target does, and so does DepthColNet (`depth_source = "model"`); the
+    /// depth-quantile target of ground-truth depth reads depth alone, so its
+    /// frames may be rendered without colour
+    /// ([`crate::sim::camera::Renderer::render_depth`]).
+    pub fn reads_rgb(&self) -> bool {
+        self.target == TargetMethod::DarkLumen || self.depth_source == DepthSource::Model
+    }
+}
+
 fn is_f32(p: &Precision) -> bool {
     *p == Precision::F32
 }

@@ -176,6 +176,22 @@ impl ColonEnv {
         r
     }
 
+    /// Renders only the tip camera's z-depth in mm `[H·W]`: bitwise the
+    /// `depth` of [`ColonEnv::render`], without the colour (see
+    /// [`Renderer::render_depth`]).
+    pub fn render_depth(&mut self, depth: &mut [f32]) -> Result<(), RenderError> {
+        let t = Instant::now();
+        let pose = self.camera_pose();
+        let r = THREAD_RENDERER.with_borrow_mut(|renderer| {
+            let before = renderer.stage_times();
+            let r = renderer.render_depth(&self.model, &pose, &self.camera, depth);
+            self.render_stages.add_since(&renderer.stage_times(), &before);
+            r
+        });
+        self.times.render += t.elapsed();
+        r
+    }
+
     /// The dynamic state, for checkpoints.
     pub fn state(&self) -> EnvState {
         EnvState { robot: self.robot.state(), rng: RngState::capture(&self.rng), tip: self.tip }

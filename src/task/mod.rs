@@ -116,6 +116,10 @@ pub struct NavTask {
     record: EpisodeRecord,
     dt_s: f64,
     last_env_step: Option<EnvStep>,
+    /// Whether the task's own renders include colour ([`NavTask::set_render_rgb`]).
+    render_rgb: bool,
+    /// `rgb` is older than `depth` (rendered depth-only since).
+    rgb_stale: bool,
 }
 
 impl NavTask {
@@ -156,6 +160,8 @@ impl NavTask {
             record: EpisodeRecord::default(),
             dt_s: cfg.robot.dt_s as f64,
             last_env_step: None,
+            render_rgb: true,
+            rgb_stale: false,
         };
         task.begin_episode()?;
         Ok(task)
@@ -189,8 +195,36 @@ impl NavTask {
     /// Renders the tip camera into the task's frame ([`NavTask::frame`])
     /// without extracting a target (see [`batch::BatchStepper`]).
     pub fn render(&mut self) -> Result<(), TaskError> {
-        self.env.render(&mut self.rgb, &mut self.depth)?;
+        if self.render_rgb {
+            self.env.render(&mut self.rgb, &mut self.depth)?;
+            self.rgb_stale = false;
+        } else {
+            self.env.render_depth(&mut self.depth)?;
+            self.rgb_stale = true;
+        }
         Ok(())
+    }
+
+    /// Whether the task renders colour with every frame (the default) or
+    /// depth alone (bitwise the same depth; ≈ 30 % less camera time). Only
+    /// for tasks whose frames are read as depth — `!nav.reads_rgb()` and no
+    /// RGB observation or image log: while off, the RGB of [`NavTask::frame`]
+    /// and [`Reached`] is that of the last colour frame, and
+    /// [`NavTask::frame_with_rgb`] gives the current one. Rewards, targets and
+    /// episodes do not depend on it.
+    pub fn set_render_rgb(&mut self, on: bool) {
+        self.render_rgb = on;
+    }
+
+    /// The current frame with its colour, rendered now if the task has drawn
+    /// depth alone since ([`NavTask::set_render_rgb`]; the depth is re-drawn
+    /// bitwise the same).
+    pub fn frame_with_rgb(&mut self) -> Result<(&[u8], &[f32]), TaskError> {
+        if self.rgb_stale {
+            self.env.render(&mut self.rgb, &mut self.depth)?;
+            self.rgb_stale = false;
+        }
+        Ok((&self.rgb, &self.depth))
     }
 
     /// The task's `[nav]` settings.
@@ -265,7 +299,8 @@ impl NavTask {
         &self.env
     }
 
-    /// The current frame: RGB8 `[H·W·3]` and depth in mm `[H·W]`.
+    /// The current frame: RGB8 `[H·W·3]` and depth in mm `[H·W]` (the RGB
+    /// of the last colour frame if [`NavTask::set_render_rgb`] is off).
     pub fn frame(&self) -> (&[u8], &[f32]) {
         (&self.rgb, &self.depth)
     }
@@ -392,6 +427,13 @@ impl NavTask {
         Ok(())
     }
 
+    /// [`NavTask::render_into`] without the colour: depth in mm `[H·W]`,
+    /// bitwise the depth `render_into` writes (for frames read as depth alone).
+    pub fn render_depth_into(&mut self, depth: &mut [f32]) -> Result<(), TaskError> {
+        self.env.render_depth(depth)?;
+        Ok(())
+    }
+
     /// Perceives a frame with ground-truth depth and this task's `nav`
     /// settings (depth quantile or dark lumen), using `scratch`.
     pub fn target_of(nav: &NavConfig, width: usize, height: usize, rgb: &[u8], depth: &[f32], scratch: &mut NavScratch) -> Result<Perceived, TaskError> {
@@ -403,7 +445,8 @@ impl NavTask {
 /// `[H·W·3]`, ground-truth depth in mm `[H·W]`, and its perceived targets.
 #[derive(Debug, Clone, Copy)]
 pub struct Reached<'a> {
-    /// RGB8 `[H·W·3]`.
+    /// RGB8 `[H·W·3]` (of the last colour frame while
+    /// [`NavTask::set_render_rgb`] is off).
     pub rgb: &'a [u8],
     /// Ground-truth z-depth in mm `[H·W]`.
     pub depth: &'a [f32],
@@ -467,6 +510,66 @@ pub struct Advanced {
 mod tests {
     use super::*;
     use crate::sim::world::wall_shape;
+
+    /// A task that renders depth alone steps through the same MDP — rewards,
+    /// observations, targets, depth and episodes — as one that renders
+    /// colour, across episode ends; `frame_with_rgb` gives the colour frame
+    /// of the current state, and the split step's `render_depth_into` the
+    /// depth of `render_into`.
+    #[test]
+    fn depth_only_rendering_changes_nothing_but_the_colour() {
+        let mut cfg = ExperimentConfig::default();
+        cfg.camera.width = 32;
+        cfg.camera.height = 32;
+        cfg.reward.horizon_steps = 29;
+        cfg.reward.max_collisions = 5;
+        assert!(!cfg.nav.reads_rgb(), "ground-truth depth-quantile targets read depth alone");
+        let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new("")).unwrap());
+        let wall = wall_shape(&model).unwrap();
+        let mut full = NavTask::new(&cfg, Arc::clone(&model), wall.clone(), 7, true).unwrap();
+        let mut lean = NavTask::new(&cfg, Arc::clone(&model), wall.clone(), 7, true).unwrap();
+        let mut split = NavTask::new(&cfg, model, wall, 7, true).unwrap();
+        lean.set_render_rgb(false);
+        let n = 32 * 32;
+        let (mut rgb, mut depth, mut depth2) = (vec![0u8; 3 * n], vec![0f32; n], vec![f32::NAN; n]);
+        let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        let mut episodes = 0;
+        for t in 0..120 {
+            let act = [((t * 5) % 9) as f32 / 4.5 - 1.0, ((t * 3) % 7) as f32 / 3.5 - 1.0, 0.6];
+            let a = full.step(act).unwrap();
+            let b = lean.step(act).unwrap();
+            assert_eq!((a.reward, a.termination, a.final_obs), (b.reward, b.termination, b.final_obs), "step {t}");
+            assert_eq!(a.episode, b.episode, "step {t}");
+            episodes += a.episode.is_some() as usize;
+            assert_eq!((full.target(), full.truth()), (lean.target(), lean.truth()), "step {t}");
+            assert_eq!(bits(full.frame().1), bits(lean.frame().1), "step {t}");
+            if t % 10 == 3 {
+                let (full_rgb, full_depth) = (full.frame().0.to_vec(), bits(full.frame().1));
+                assert_ne!(lean.frame().0, &full_rgb[..], "step {t}: the lean task's colour is stale");
+                let (rgb_now, depth_now) = lean.frame_with_rgb().unwrap();
+                assert_eq!(rgb_now, &full_rgb[..], "step {t}");
+                assert_eq!(bits(depth_now), full_depth, "step {t}");
+            }
+            let adv = split.advance(act);
+            split.render_into(&mut rgb, &mut depth).unwrap();
+            split.render_depth_into(&mut depth2).unwrap();
+            assert_eq!(bits(&depth), bits(&depth2), "step {t}");
+            let target = NavTask::target_of(&cfg.nav, 32, 32, &rgb, &depth, &mut scratch_of()).unwrap();
+            match split.end_episode(adv) {
+                Ok(ending) => {
+                    let _ = ending.finish(target);
+                    split.render_into(&mut rgb, &mut depth).unwrap();
+                    split.set_perceived(NavTask::target_of(&cfg.nav, 32, 32, &rgb, &depth, &mut scratch_of()).unwrap());
+                }
+                Err(adv) => split.continue_episode(adv, target),
+            }
+        }
+        assert!(episodes >= 2, "{episodes} episode ends");
+    }
+
+    fn scratch_of() -> NavScratch {
+        NavScratch::new()
+    }
 
     /// The actor runtime's path — advance, render into outside buffers, find the
     /// target there, then continue or end the episode — is the same MDP step as

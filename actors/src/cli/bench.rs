@@ -338,7 +338,8 @@ pub(super) fn fix_minibatch(cfg: &mut ExperimentConfig) {
 }
 
 /// Steps/s of `m` tasks stepped with random actions, render + target + physics,
-/// one thread; and a markdown table of where a step's time goes (the envs'
+/// one thread, rendering colour only where the navigation reads it (as the
+/// trainer and the env actors do, see `NavConfig::reads_rgb`); and a markdown table of where a step's time goes (the envs'
 /// stage timers; the navigation target timed separately on the final frames).
 fn bare_loop(cfg: &ExperimentConfig, m: usize, steps_per_env: usize) -> anyhow::Result<(f64, String)> {
     let model = Arc::new(ColonModel::from_config(&cfg.colon, std::path::Path::new(""))?);
@@ -346,6 +347,9 @@ fn bare_loop(cfg: &ExperimentConfig, m: usize, steps_per_env: usize) -> anyhow::
     let mut tasks = (0..m)
         .map(|i| NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(cfg.seed, "env", i as u64), true))
         .collect::<Result<Vec<_>, _>>()?;
+    for t in &mut tasks {
+        t.set_render_rgb(cfg.nav.reads_rgb());
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
     let before: Vec<StageTimes> = tasks.iter().map(|t| t.env().stage_times()).collect();
     let t0 = Instant::now();

@@ -455,10 +455,10 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         if log.image_due() {
             // Env 0's current frame.
             let task = &trainer.tasks()[0];
-            let (rgb, depth) = task.frame();
             let cam = task.env().camera();
             let (w, h) = (cam.width as usize, cam.height as usize);
-            let t = task.target();
+            let t = *task.target();
+            let (rgb, depth) = trainer.frame_with_rgb(0)?;
             let strip = crate::runtime::tensorboard::frame_strip(w, h, rgb, depth, (t.x, t.y));
             log.image("frames/rgb_depth_target", 3 * w as u32, h as u32, &strip);
         }

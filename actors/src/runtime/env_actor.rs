@@ -540,11 +540,16 @@ fn send_frames(
     let mut sample: Option<Vec<u8>> = None;
     let mut result: anyhow::Result<()> = Ok(());
     let mut scratch: Vec<f32> = Vec::new();
+    // Frames read as depth alone (ground-truth depth-quantile targets) are
+    // rendered without colour, except the logger's sample; their RGB bytes
+    // in the batch are left as they were (no reader).
+    let rgb_read = cfg.nav.reads_rgb();
     frames_pub.send_with(layout.len(), &mut |buf| {
         let mut i = 0;
         for e in half.envs.clone() {
             let (rgb_r, depth_r) = layout.ranges(i);
-            match render_slot(&mut envs[e].task, buf, rgb_r.clone(), depth_r.clone(), &mut scratch) {
+            let with_rgb = rgb_read || (sample_now && e == 0);
+            match render_slot(&mut envs[e].task, buf, rgb_r.clone(), depth_r.clone(), with_rgb, &mut scratch) {
                 Ok(copied) => ctx.frame_copies.set(ctx.frame_copies.get() + copied),
                 Err(err) => result = Err(err),
             }
@@ -558,7 +563,7 @@ fn send_frames(
                     Ok(ending) => {
                         let truncated = slot.task.bootstraps(ending.termination());
                         let (rgb_r, depth_r) = layout.ranges(i);
-                        match render_slot(&mut slot.task, buf, rgb_r, depth_r, &mut scratch) {
+                        match render_slot(&mut slot.task, buf, rgb_r, depth_r, rgb_read, &mut scratch) {
                             Ok(copied) => ctx.frame_copies.set(ctx.frame_copies.get() + copied),
                             Err(err) => result = Err(err),
                         }
@@ -583,26 +588,30 @@ fn send_frames(
 
 /// Renders a task's current frame into a slot of a loaned batch: RGB in
 /// place; depth in place when the slot is `f32`-aligned (always with
-/// iceoryx2's 64-byte payload alignment), else through `scratch`. Returns
-/// the bytes copied (the depth slot when it went through `scratch`).
+/// iceoryx2's 64-byte payload alignment), else through `scratch`. Without
+/// `with_rgb` only the depth is rendered (bitwise the same), the RGB slot
+/// left as it was. Returns the bytes copied (the depth slot when it went
+/// through `scratch`).
 fn render_slot(
     task: &mut NavTask,
     buf: &mut [u8],
     rgb_r: std::ops::Range<usize>,
     depth_r: std::ops::Range<usize>,
+    with_rgb: bool,
     scratch: &mut Vec<f32>,
 ) -> anyhow::Result<u64> {
     let (head, tail) = buf.split_at_mut(depth_r.start);
     let rgb = &mut head[rgb_r];
     let depth_bytes = &mut tail[..depth_r.len()];
+    let mut draw = |depth: &mut [f32]| if with_rgb { task.render_into(rgb, depth) } else { task.render_depth_into(depth) };
     match bytemuck::try_cast_slice_mut::<u8, f32>(depth_bytes) {
         Ok(depth) => {
-            task.render_into(rgb, depth)?;
+            draw(depth)?;
             Ok(0)
         }
         Err(_) => {
             scratch.resize(depth_bytes.len() / 4, 0.0);
-            task.render_into(rgb, scratch)?;
+            draw(scratch)?;
             write_f32s(depth_bytes, scratch);
             Ok(depth_bytes.len() as u64)
         }

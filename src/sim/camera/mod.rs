@@ -226,6 +226,33 @@ impl Renderer {
         Ok(())
     }
 
+    /// The depth map of [`Renderer::render`] alone: stages 1–3 as there and
+    /// of stage 4 only the depth output, bitwise the `depth` that
+    /// [`Renderer::render`] writes for the same inputs (no colour: for
+    /// callers whose frames are read only as depth, e.g. ground-truth
+    /// depth-quantile targets; the shading is ≈ 30 % of a 64×64 frame).
+    /// Errors as [`Renderer::render`]'s, leaving `depth` untouched.
+    pub fn render_depth(&mut self, model: &ColonModel, pose: &CameraPose, cam: &CameraConfig, depth: &mut [f32]) -> Result<(), RenderError> {
+        let rgb_len = 3 * cam.width as usize * cam.height as usize;
+        let view = validate(pose, cam, rgb_len, depth.len())?;
+        let mut clock = StageClock(Instant::now());
+        let mut times = self.times;
+        let slot = self.chunks_for(&model.mesh);
+        clock.lap(&mut times.prepare);
+        self.cull(slot, &view, model.mesh.per_ring);
+        clock.lap(&mut times.cull);
+        self.transform(slot, &model.mesh, &view);
+        clock.lap(&mut times.transform);
+        self.rasterize(slot, &model.mesh, &view);
+        clock.lap(&mut times.raster);
+        let g = GBuffer { inv_z: &self.inv_z, ids: &self.ids, weights: &self.weights };
+        shade::depth_only(&g, &view, self.simd, depth);
+        clock.lap(&mut times.shade);
+        times.frames += 1;
+        self.times = times;
+        Ok(())
+    }
+
     /// The instruction-set level the stages run on (the widest this CPU
     /// runs, unless set); every level renders bitwise the same frames.
     pub fn simd(&self) -> SimdLevel {

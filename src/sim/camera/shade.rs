@@ -173,11 +173,7 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     let view = f.view;
     let n = view.intr.width * view.intr.height;
-    let (inv_z, ids, depth) = (&f.g.inv_z[..n], &f.g.ids[..n], &mut depth[..n]);
-    for ((d, &iz), &id) in depth.iter_mut().zip(inv_z).zip(ids) {
-        let z = clamp(1.0 / iz, view.near, view.far);
-        *d = if id == NO_TRIANGLE { view.far } else { z };
-    }
+    write_depth(&f.g, view, depth);
     let blocks = n / BLOCK;
     for b in 0..blocks {
         shade_block(f, b * BLOCK, rgb, depth);
@@ -185,6 +181,50 @@ fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     for px in blocks * BLOCK..n {
         shade_pixel(f, px, rgb, depth);
     }
+}
+
+/// The depth output of stage 4 alone (step 1 of [`shade_blocks`]): `1/z`
+/// of the z-buffer inverted and clamped to `[near, far]`, `far` where no wall
+/// was drawn — the same operations as [`shade_pixel`]'s depth, so a
+/// depth-only frame ([`super::Renderer::render_depth`]) has bitwise the
+/// depth of a full one.
+#[inline(always)]
+pub(super) fn write_depth(g: &GBuffer, view: &View, depth: &mut [f32]) {
+    let n = view.intr.width * view.intr.height;
+    let (inv_z, ids, depth) = (&g.inv_z[..n], &g.ids[..n], &mut depth[..n]);
+    for ((d, &iz), &id) in depth.iter_mut().zip(inv_z).zip(ids) {
+        let z = clamp(1.0 / iz, view.near, view.far);
+        *d = if id == NO_TRIANGLE { view.far } else { z };
+    }
+}
+
+/// [`write_depth`] compiled for `level` (it vectorizes at the width the
+/// target features allow; every level gives the same bits).
+#[inline(never)]
+pub(super) fn depth_only(g: &GBuffer, view: &View, level: SimdLevel, depth: &mut [f32]) {
+    match level {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: a renderer only holds levels `SimdLevel::available` reported.
+        SimdLevel::Avx512 => unsafe { depth_only_avx512(g, view, depth) },
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: as above.
+        SimdLevel::Avx2 => unsafe { depth_only_avx2(g, view, depth) },
+        _ => write_depth(g, view, depth),
+    }
+}
+
+/// [`write_depth`] with AVX-512 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512dq,avx512vl,avx2")]
+unsafe fn depth_only_avx512(g: &GBuffer, view: &View, depth: &mut [f32]) {
+    write_depth(g, view, depth)
+}
+
+/// [`write_depth`] with AVX2 enabled.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn depth_only_avx2(g: &GBuffer, view: &View, depth: &mut [f32]) {
+    write_depth(g, view, depth)
 }
 
 /// Shades pixels `p0 .. p0 + BLOCK` (all inside the image) whose depth is

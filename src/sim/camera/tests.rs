@@ -590,6 +590,44 @@ fn every_simd_level_renders_the_scalar_frames_bitwise() {
     assert!(frames > 60, "{frames}");
 }
 
+#[test]
+fn depth_only_frames_have_the_full_frames_depth_bitwise_at_every_level() {
+    let bits = |d: &[f32]| d.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let mut frames = 0;
+    for name in [ColonModelName::C0, ColonModelName::C1, ColonModelName::C2] {
+        let model = ColonModel::builtin(name);
+        let poses = pinned_poses(&model);
+        for cam in [config(64, 64), config(61, 47), CameraConfig { fov_deg: 140.0, near_mm: 0.5, ..config(96, 80) }] {
+            for level in SimdLevel::available() {
+                let (mut full, mut depth_only) = (Renderer::new(), Renderer::new());
+                assert!(full.set_simd(level) && depth_only.set_simd(level));
+                for (k, pose) in poses.iter().enumerate() {
+                    let (_, depth) = render(&mut full, &model, pose, &cam);
+                    // Poison the buffer: every value must be written.
+                    let mut d = vec![f32::NAN; depth.len()];
+                    depth_only.render_depth(&model, pose, &cam, &mut d).expect("render_depth");
+                    assert_eq!(bits(&depth), bits(&d), "{name:?} {}x{} {level:?} pose {k}", cam.width, cam.height);
+                    // A full frame in between leaves the next depth-only one unchanged (history-free).
+                    if k % 3 == 0 {
+                        let _ = render(&mut depth_only, &model, &poses[poses.len() - 1 - k], &cam);
+                    }
+                    frames += 1;
+                }
+            }
+        }
+    }
+    assert!(frames >= 3 * 3 * 14, "{frames}");
+    // The same typed errors as `render`, leaving the buffer untouched.
+    let model = ColonModel::builtin(ColonModelName::C0);
+    let pose = pinned_poses(&model)[0];
+    let mut r = Renderer::new();
+    let mut short = vec![7.0f32; 10];
+    assert_eq!(r.render_depth(&model, &pose, &config(8, 8), &mut short), Err(RenderError::DepthBufferSize { expected: 64, got: 10 }));
+    assert!(short.iter().all(|&v| v == 7.0));
+    let bad = CameraConfig { fov_deg: 190.0, ..config(8, 8) };
+    assert!(matches!(r.render_depth(&model, &pose, &bad, &mut vec![0.0; 64]), Err(RenderError::InvalidCamera(_))));
+}
+
 /// FNV-1a (64 bit) of a frame's RGB bytes followed by its depth bits
 /// (little-endian): a stable fingerprint for the pinned-hash test.
 fn frame_hash(rgb: &[u8], depth: &[f32]) -> u64 {
