@@ -1,6 +1,7 @@
 //! The colon simulator: anatomy, FTL robot, contacts and the tip camera.
 
 pub mod camera;
+pub mod ball_cast;
 pub mod centerline;
 pub mod colon;
 pub mod env;

@@ -6,7 +6,9 @@
 //! swept along its commanded displacement with rapier's shape cast, stops at the
 //! wall, and the remainder slides along the wall, reduced by Coulomb friction
 //! and with a small restitution bounce. The tip therefore never passes through
-//! the wall.
+//! the wall. The shape cast's triangles come from rapier's BVH; each ball–
+//! triangle time of impact is computed in closed form
+//! ([`crate::sim::ball_cast`]) instead of by parry's GJK.
 
 use std::cell::Cell;
 use std::sync::Arc;
@@ -174,8 +176,13 @@ impl ContactWorld {
     }
 
     fn queries(&self) -> QueryPipeline<'_> {
+        // parry's queries, with the tip's ball–triangle casts in closed form.
+        self.queries_with(&crate::sim::ball_cast::WallDispatcher)
+    }
+
+    fn queries_with<'a>(&'a self, dispatcher: &'a dyn rapier3d::parry::query::QueryDispatcher) -> QueryPipeline<'a> {
         self.broad_phase.as_query_pipeline(
-            self.narrow_phase.query_dispatcher(),
+            dispatcher,
             &self.bodies,
             &self.colliders,
             QueryFilter::default(),
@@ -238,9 +245,14 @@ impl ContactWorld {
         out
     }
 
-    /// [`Self::sweep_sphere`] by rapier's shape casts alone.
+    /// [`Self::sweep_sphere`] by rapier's shape casts alone (ball–triangle
+    /// casts in closed form, [`crate::sim::ball_cast`]).
     pub fn sweep_sphere_exact(&self, start: Vec3, delta: Vec3, radius: f32) -> Sweep {
-        let q = self.queries();
+        self.sweep_sphere_with(&self.queries(), start, delta, radius)
+    }
+
+    /// The move-and-slide loop of [`Self::sweep_sphere`] on query pipeline `q`.
+    fn sweep_sphere_with(&self, q: &QueryPipeline<'_>, start: Vec3, delta: Vec3, radius: f32) -> Sweep {
         let ball = Ball::new(radius);
         let mut pos = start;
         let mut rem = delta;
@@ -436,6 +448,58 @@ mod tests {
             assert_eq!(fast.count_touching(&body, r + 0.25), want);
         }
         assert!(hits > 20 && skipped > 300, "the sample should include hits ({hits}) and skipped sweeps ({skipped})");
+    }
+
+    /// The closed-form ball–triangle casts move the sphere as parry's GJK
+    /// casts do, on C1, sweeps from the lumen into and along the wall (with
+    /// friction and restitution): they hit the wall together (but for rare
+    /// grazes, which end at the same point), the end points
+    /// agree to 0.01 mm on most sweeps (GJK's normals are up to ≈ 0.05 off —
+    /// see `ball_cast`'s tests — and a slide carries that into its end point),
+    /// no sweep travels farther than its motion (plus the restitution
+    /// bounce), and none ends inside the wall.
+    #[test]
+    fn closed_form_casts_sweep_as_parrys_gjk_casts() {
+        use crate::config::ColonModelName;
+        use rand::{Rng, SeedableRng};
+        let m = ColonModel::builtin(ColonModelName::C1);
+        let (mu, e) = (0.3, 0.05);
+        let w = ContactWorld::for_model(&m, mu, e).unwrap();
+        let gjk = w.queries_with(w.narrow_phase.query_dispatcher());
+        let ours = w.queries();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut gaps = Vec::new();
+        let (mut hits, mut grazes) = (0u32, 0u32);
+        let n = 2000;
+        for _ in 0..n {
+            let s = rng.random_range(10.0..m.length() - 10.0);
+            let theta = rng.random_range(0.0..std::f32::consts::TAU);
+            let r = 5.0;
+            // Start between the centerline and touching the wall.
+            let rho = (m.radius.radius(s, theta) - r) * rng.random_range(0.8f32..1.0);
+            let p = m.frame_at(s).point_at(rho, theta);
+            let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0)) * rng.random_range(0.5f32..3.0);
+            let a = w.sweep_sphere_with(&ours, p, d, r);
+            let b = w.sweep_sphere_with(&gjk, p, d, r);
+            if a.hit != b.hit {
+                // A graze, which GJK's tolerance may decide either way: the sweeps still end together.
+                assert!((a.end - b.end).length() < 0.01, "s {s} θ {theta} ρ {rho} Δ {d}: {a:?} vs {b:?}");
+                grazes += 1;
+            } else if a.hit {
+                gaps.push((a.end - b.end).length());
+                hits += 1;
+            }
+            assert!((a.end - p).length() <= d.length() * (1.0 + e) + 1e-4, "s {s}: travelled {} for a motion of {}", (a.end - p).length(), d.length());
+            let start_clear = w.distance_to_wall(p);
+            assert!(w.distance_to_wall(a.end) >= (r - 1e-3).min(start_clear - 1e-3), "s {s}: ended {} from the wall", w.distance_to_wall(a.end));
+        }
+        gaps.sort_by(f32::total_cmp);
+        let k = gaps.len();
+        let (median, p90, p99) = (gaps[k / 2], gaps[k * 9 / 10], gaps[k * 99 / 100]);
+        assert!(grazes <= n as u32 / 50, "{grazes} grazes decided differently");
+        println!("{hits} hits of {n} ({grazes} grazes decided differently); end-point gap to GJK over the hits: median {median} mm, 90th percentile {p90}, 99th {p99}, max {}", gaps[k - 1]);
+        assert!(hits > n as u32 / 10, "{hits} hits");
+        assert!(median < 1e-3 && p90 < 0.01, "median {median}, 90th percentile {p90}");
     }
 
     #[test]
