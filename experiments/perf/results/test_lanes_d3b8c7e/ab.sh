@@ -1,0 +1,10 @@
+#!/bin/bash
+# Test phase only (build warm), back to back: scripts/test.sh before (cargo runs the test binaries in turn) and after (two lanes).
+cd /work/main
+for v in ${VARIANTS:-old new}; do
+  echo "=== $v start $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)"
+  if [ $v = old ]; then s=scripts/test_old.sh; else s=scripts/test.sh; fi
+  /usr/bin/time -f "$v: %e s wall, %U+%S CPU-s" bash $s > /work/notes/testrun/$v.log 2>&1
+  echo "rc=$?"; tail -1 /work/notes/testrun/$v.log
+done
+echo "end $(date -u +%FT%TZ) load $(cut -d' ' -f1-3 /proc/loadavg)"
