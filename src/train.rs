@@ -614,13 +614,28 @@ pub fn evaluate_with(
     keep_records: usize,
     act: &mut ActFn<'_>,
 ) -> Result<EvalRun, TrainError> {
+    evaluate_frames(cfg, episodes, seed, keep_records, true, act)
+}
+
+/// [`evaluate_with`], the task rendering colour only with `render_rgb`
+/// ([`NavTask::set_render_rgb`]; off only where `act` reads no frame and the
+/// navigation reads depth alone — the episodes are the same).
+fn evaluate_frames(
+    cfg: &ExperimentConfig,
+    episodes: usize,
+    seed: u64,
+    keep_records: usize,
+    render_rgb: bool,
+    act: &mut ActFn<'_>,
+) -> Result<EvalRun, TrainError> {
     let model = Arc::new(ColonModel::from_config(&cfg.colon, Path::new(""))?);
     let wall = wall_shape(&model)?;
     let mut metrics = Vec::with_capacity(episodes);
     let mut records = Vec::new();
     let mut stepper = BatchStepper::new(Perception::from_config(&cfg.nav)?);
     for k in 0..episodes {
-        let task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(seed, "eval", k as u64), true)?;
+        let mut task = NavTask::new(cfg, Arc::clone(&model), wall.clone(), derive_seed(seed, "eval", k as u64), true)?;
+        task.set_render_rgb(render_rgb);
         let mut one = [task];
         stepper.perceive(&mut one)?;
         loop {
@@ -659,6 +674,8 @@ pub fn evaluate_controller(
 }
 
 /// [`evaluate`] that also keeps the first `keep_records` episode records.
+/// The policy reads only the observation, so frames are rendered without
+/// colour where the navigation reads depth alone (`NavConfig::reads_rgb`).
 pub fn evaluate_policy(
     cfg: &ExperimentConfig,
     policy: &mut Policy,
@@ -667,7 +684,7 @@ pub fn evaluate_policy(
     keep_records: usize,
 ) -> Result<EvalRun, TrainError> {
     let mut out = ActOut::default();
-    evaluate_with(cfg, episodes, seed, keep_records, &mut |task, _| {
+    evaluate_frames(cfg, episodes, seed, keep_records, cfg.nav.reads_rgb(), &mut |task, _| {
         policy.act_deterministic(&task.observation(), &mut out)?;
         Ok([out.actions[0], out.actions[1], out.actions[2]])
     })

@@ -120,3 +120,26 @@ fn learned_depth_run_differs_from_ground_truth_and_resumes_bitwise() {
     assert!(run.records[0].steps.iter().all(|s| s.d_px.is_finite()));
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `evaluate_policy` renders ground-truth-depth episodes without colour; its
+/// episodes are those of `evaluate_with` with full frames, record for record.
+#[test]
+fn policy_evaluation_without_colour_gives_the_same_episodes() {
+    let mut c = cfg();
+    c.reward.horizon_steps = 60;
+    assert!(!c.nav.reads_rgb());
+    let trainer = SyncTrainer::new(&c).unwrap();
+    let weights = trainer.learner().policy_weights();
+    let mut policy = colonav::ppo::Policy::new(weights.clone()).unwrap();
+    let lean = colonav::train::evaluate_policy(&c, &mut policy, 3, 21, 3).unwrap();
+    let mut policy = colonav::ppo::Policy::new(weights).unwrap();
+    let mut out = colonav::ppo::ActOut::default();
+    let full = colonav::train::evaluate_with(&c, 3, 21, 3, &mut |task, _| {
+        assert!(task.frame().0.iter().any(|&b| b != 0), "full frames carry colour");
+        policy.act_deterministic(&task.observation(), &mut out)?;
+        Ok([out.actions[0], out.actions[1], out.actions[2]])
+    })
+    .unwrap();
+    assert_eq!(lean.records, full.records);
+    assert_eq!(format!("{:?}", lean.metrics), format!("{:?}", full.metrics));
+}
