@@ -113,7 +113,7 @@ pub fn depth_quantile_target(
     match region {
         LevelRegion::Enclosed => {
             let r = quantile_rank(n, k - 1, levels);
-            let lo = select_total(vals, r);
+            let lo = *vals.select_nth_unstable_by(r, f32::total_cmp).1;
             // `d <= hi_v` rejects NaN and +∞ (hi_v is finite).
             let (x, y) = centroid(depth, width, |d| d >= lo && d <= hi_v).expect("pixel at rank r is in the region");
             mk(x, y, TargetSource::DepthLevel)
@@ -142,48 +142,6 @@ pub fn depth_quantile_target(
             unreachable!("band `levels` always contains the maximum depth")
         }
     }
-}
-
-/// The value `vals.select_nth_unstable_by(r, f32::total_cmp)` puts at `r`
-/// (the `r`-th smallest in IEEE total order, bit for bit), by radix
-/// selection on the order-preserving integer keys of the bits: three
-/// histogram passes of 11, 11 and 10 bits, each keeping only the values of
-/// the bucket that holds rank `r` (at the front of `vals`, whose contents are
-/// consumed). About 3× faster than the partition on a 64×64 depth map.
-///
-/// # Panics
-/// If `r >= vals.len()`.
-pub(crate) fn select_total(vals: &mut [f32], mut r: usize) -> f32 {
-    assert!(r < vals.len(), "rank {r} of {} values", vals.len());
-    // `f32::total_cmp`'s order as unsigned integers: negatives reversed below the positives.
-    let key = |x: f32| {
-        let b = x.to_bits();
-        if (b as i32) < 0 { !b } else { b | 0x8000_0000 }
-    };
-    let mut len = vals.len();
-    for (shift, bits) in [(21u32, 11u32), (10, 11), (0, 10)] {
-        let mask = (1u32 << bits) - 1;
-        let mut hist = [0u32; 1 << 11];
-        for &v in &vals[..len] {
-            hist[((key(v) >> shift) & mask) as usize] += 1;
-        }
-        let mut bucket = 0;
-        while r >= hist[bucket] as usize {
-            r -= hist[bucket] as usize;
-            bucket += 1;
-        }
-        let mut kept = 0;
-        for i in 0..len {
-            let v = vals[i];
-            if (key(v) >> shift) & mask == bucket as u32 {
-                vals[kept] = v;
-                kept += 1;
-            }
-        }
-        len = kept;
-    }
-    // Every value left has the same key, so the same bits.
-    vals[0]
 }
 
 /// `(number of finite values, their min, their max)`; `(0, +∞, −∞)` if none.
@@ -257,33 +215,6 @@ mod tests {
 
     fn target(d: &[f32], levels: usize, level: usize, region: LevelRegion) -> NavTarget {
         depth_quantile_target(d, W, H, levels, level, region, &mut NavScratch::new())
-    }
-
-    #[test]
-    fn radix_selection_equals_select_nth_bit_for_bit() {
-        use rand::{Rng, SeedableRng};
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
-        let specials = [0.0f32, -0.0, f32::MIN_POSITIVE, -f32::MIN_POSITIVE, 1e-42, -1e-42, f32::MAX, f32::MIN, 1.0, 1.0 + f32::EPSILON];
-        for case in 0..300 {
-            let n = [1, 2, 7, 64, 1000, 4096][case % 6];
-            let vals: Vec<f32> = (0..n)
-                .map(|i| match case % 4 {
-                    // A depth map: near and far planes repeated, a narrow range between.
-                    0 => [0.5, 120.0, rng.random_range(3.0f32..40.0)][rng.random_range(0..3)],
-                    // Few distinct values (ties).
-                    1 => (rng.random_range(0..5) as f32) * 0.25,
-                    // Specials mixed with any sign and magnitude.
-                    2 => if i % 3 == 0 { specials[rng.random_range(0..specials.len())] } else { f32::from_bits(rng.random::<u32>() & 0xBFFF_FFFF) },
-                    _ => rng.random_range(-1e3f32..1e3),
-                })
-                .collect();
-            for r in [0, n / 3, n / 2, n - 1, rng.random_range(0..n)] {
-                let mut a = vals.clone();
-                let want = *a.select_nth_unstable_by(r, f32::total_cmp).1;
-                let mut b = vals.clone();
-                assert_eq!(select_total(&mut b, r).to_bits(), want.to_bits(), "case {case} n {n} r {r}");
-            }
-        }
     }
 
     #[test]
