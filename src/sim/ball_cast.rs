@@ -195,24 +195,20 @@ fn edge_entry(c: Vec3, v: Vec3, a: Vec3, b: Vec3, radius: f32) -> Option<f32> {
     let m = c - a;
     let vp = v - e * (v.dot(e) / ee);
     let mp = m - e * (m.dot(e) / ee);
-    let qa = vp.dot(vp);
-    if qa <= 0.0 {
-        return None;
-    }
-    let qb = mp.dot(vp);
-    let qc = mp.dot(mp) - radius * radius;
-    let disc = qb * qb - qa * qc;
-    if disc < 0.0 {
-        return None;
-    }
-    let t = (-qb - disc.sqrt()) / qa;
+    let t = first_root(mp, vp, radius)?;
     let u = (m + v * t).dot(e) / ee;
     (0.0..=1.0).contains(&u).then_some(t)
 }
 
 /// Entry of the ray into the sphere of `radius` around `p`.
 fn sphere_entry(c: Vec3, v: Vec3, p: Vec3, radius: f32) -> Option<f32> {
-    let m = c - p;
+    first_root(c - p, v, radius)
+}
+
+/// The smaller root `t` of `|m + t·v| = radius` (where the ray from offset
+/// `m` enters the sphere of `radius` around the origin); `None` if `v = 0`
+/// or the ray misses it.
+fn first_root(m: Vec3, v: Vec3, radius: f32) -> Option<f32> {
     let qa = v.dot(v);
     if qa <= 0.0 {
         return None;

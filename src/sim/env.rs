@@ -164,27 +164,27 @@ impl ColonEnv {
 
     /// Renders the tip camera: RGB8 `[H·W·3]` and z-depth in mm `[H·W]`.
     pub fn render(&mut self, rgb: &mut [u8], depth: &mut [f32]) -> Result<(), RenderError> {
-        let t = Instant::now();
-        let pose = self.camera_pose();
-        let r = THREAD_RENDERER.with_borrow_mut(|renderer| {
-            let before = renderer.stage_times();
-            let r = renderer.render(&self.model, &pose, &self.camera, rgb, depth);
-            self.render_stages.add_since(&renderer.stage_times(), &before);
-            r
-        });
-        self.times.render += t.elapsed();
-        r
+        self.with_renderer(|r, model, pose, cam| r.render(model, pose, cam, rgb, depth))
     }
 
     /// Renders only the tip camera's z-depth in mm `[H·W]`: bitwise the
     /// `depth` of [`ColonEnv::render`], without the colour (see
     /// [`Renderer::render_depth`]).
     pub fn render_depth(&mut self, depth: &mut [f32]) -> Result<(), RenderError> {
+        self.with_renderer(|r, model, pose, cam| r.render_depth(model, pose, cam, depth))
+    }
+
+    /// Runs `draw` with this thread's renderer, the model, the tip camera's
+    /// pose and config, adding its time to the env's and the stages' timers.
+    fn with_renderer(
+        &mut self,
+        draw: impl FnOnce(&mut Renderer, &ColonModel, &CameraPose, &CameraConfig) -> Result<(), RenderError>,
+    ) -> Result<(), RenderError> {
         let t = Instant::now();
         let pose = self.camera_pose();
         let r = THREAD_RENDERER.with_borrow_mut(|renderer| {
             let before = renderer.stage_times();
-            let r = renderer.render_depth(&self.model, &pose, &self.camera, depth);
+            let r = draw(renderer, &self.model, &pose, &self.camera);
             self.render_stages.add_since(&renderer.stage_times(), &before);
             r
         });

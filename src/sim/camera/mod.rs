@@ -209,16 +209,7 @@ impl Renderer {
     /// leave the buffers untouched.
     pub fn render(&mut self, model: &ColonModel, pose: &CameraPose, cam: &CameraConfig, rgb: &mut [u8], depth: &mut [f32]) -> Result<(), RenderError> {
         let view = validate(pose, cam, rgb.len(), depth.len())?;
-        let mut clock = StageClock(Instant::now());
-        let mut times = self.times;
-        let slot = self.chunks_for(&model.mesh);
-        clock.lap(&mut times.prepare);
-        self.cull(slot, &view, model.mesh.per_ring);
-        clock.lap(&mut times.cull);
-        self.transform(slot, &model.mesh, &view);
-        clock.lap(&mut times.transform);
-        self.rasterize(slot, &model.mesh, &view);
-        clock.lap(&mut times.raster);
+        let (mut clock, mut times) = self.z_buffer(model, &view);
         self.shade(model, cam, &view, rgb, depth);
         clock.lap(&mut times.shade);
         times.frames += 1;
@@ -235,22 +226,30 @@ impl Renderer {
     pub fn render_depth(&mut self, model: &ColonModel, pose: &CameraPose, cam: &CameraConfig, depth: &mut [f32]) -> Result<(), RenderError> {
         let rgb_len = 3 * cam.width as usize * cam.height as usize;
         let view = validate(pose, cam, rgb_len, depth.len())?;
-        let mut clock = StageClock(Instant::now());
-        let mut times = self.times;
-        let slot = self.chunks_for(&model.mesh);
-        clock.lap(&mut times.prepare);
-        self.cull(slot, &view, model.mesh.per_ring);
-        clock.lap(&mut times.cull);
-        self.transform(slot, &model.mesh, &view);
-        clock.lap(&mut times.transform);
-        self.rasterize(slot, &model.mesh, &view);
-        clock.lap(&mut times.raster);
+        let (mut clock, mut times) = self.z_buffer(model, &view);
         let g = GBuffer { inv_z: &self.inv_z, ids: &self.ids, weights: &self.weights };
         shade::depth_only(&g, &view, self.simd, depth);
         clock.lap(&mut times.shade);
         times.frames += 1;
         self.times = times;
         Ok(())
+    }
+
+    /// Stages 1–3 of a frame (prepare, cull, transform, rasterize) into the
+    /// z-buffer, each timed; returns the clock and the times so far for the
+    /// caller's stage 4.
+    fn z_buffer(&mut self, model: &ColonModel, view: &View) -> (StageClock, RenderTimes) {
+        let mut clock = StageClock(Instant::now());
+        let mut times = self.times;
+        let slot = self.chunks_for(&model.mesh);
+        clock.lap(&mut times.prepare);
+        self.cull(slot, view, model.mesh.per_ring);
+        clock.lap(&mut times.cull);
+        self.transform(slot, &model.mesh, view);
+        clock.lap(&mut times.transform);
+        self.rasterize(slot, &model.mesh, view);
+        clock.lap(&mut times.raster);
+        (clock, times)
     }
 
     /// The instruction-set level the stages run on (the widest this CPU
