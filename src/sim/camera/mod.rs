@@ -30,7 +30,8 @@
 //!    chunks drawn since the last refresh are refreshed); quads (on the ring
 //!    grid of [`TubeMesh`], tested 2 per SSE2 step into a bit mask) and then
 //!    triangles whose bounding box holds no pixel centre are rejected from
-//!    per-vertex integer pixel spans; the rest (a chunk's *candidates*, in
+//!    per-vertex integer pixel spans, and in chunks whose sphere reaches the
+//!    near plane the triangles entirely behind it (they draw nothing); the rest (a chunk's *candidates*, in
 //!    order) get back-face rejection, edge functions with a watertight tie
 //!    rule (shared edges and vertices are evaluated bit-identically and owned
 //!    by exactly one triangle; four centres per SSE2 step; the one-centre

@@ -115,18 +115,22 @@ pub(super) fn rasterize(geo: &Geometry, visible: &[VisibleChunk], view: &View, z
         let rect = footprint.map_or(whole, |(r, _)| r);
         dirty = Some(dirty.map_or(rect, |d| [d[0].min(rect[0]), d[1].min(rect[1]), d[2].max(rect[2]), d[3].max(rect[3])]));
         let ch = &geo.chunks[v.index as usize];
+        // A sphere reaching the near plane (no footprint) may hold triangles
+        // entirely behind it, which draw nothing: those are not made
+        // candidates. Any other chunk has none (the test is skipped there).
+        let behind = footprint.is_none().then_some(view.near);
         cands.clear();
         let marker = match (ch.lod, geo.grid) {
             (Some(lod), _) if v.step > 1 => {
-                draw_coarse_chunk(geo, &lod, v.step as usize, zb, cands);
+                draw_coarse_chunk(geo, &lod, v.step as usize, behind, zb, cands);
                 Some(coarse_weights(v.step as usize))
             }
             (_, Some(p)) if (ch.tri_end as usize) <= geo.mesh.cap_start => {
-                draw_grid_chunk(geo, ch, p, zb, cands);
+                draw_grid_chunk(geo, ch, p, behind, zb, cands);
                 None
             }
             _ => {
-                draw_triangles(geo, ch.tri_start..ch.tri_end, zb, cands);
+                draw_triangles(geo, ch.tri_start..ch.tri_end, behind, zb, cands);
                 None
             }
         };
@@ -286,13 +290,20 @@ pub(super) struct Geometry<'a> {
     pub(super) level: SimdLevel,
 }
 
-/// Draws a range of triangles, each first tested by its vertices' pixel spans.
+/// Draws a range of triangles, each first tested by its vertices' pixel spans
+/// and, with `behind = Some(near)`, dropped if it lies entirely behind the
+/// near plane ([`entirely_behind`]: it would draw nothing).
 #[inline(always)]
-pub(super) fn draw_triangles(geo: &Geometry, tris: std::ops::Range<u32>, zb: &ZBuffer, cands: &mut Vec<Candidate>) {
+pub(super) fn draw_triangles(geo: &Geometry, tris: std::ops::Range<u32>, behind: Option<f32>, zb: &ZBuffer, cands: &mut Vec<Candidate>) {
     let (w, h) = (zb.width, zb.height);
     let spans = geo.spans;
     for t in tris {
         let tri = geo.mesh.indices[t as usize];
+        if let Some(near) = behind
+            && entirely_behind(tri, geo.verts, near)
+        {
+            continue;
+        }
         if let Some(bounds) = PixelSpan::bounds_u32([spans[tri[0] as usize], spans[tri[1] as usize], spans[tri[2] as usize]], w, h, geo.simd) {
             cands.push(Candidate { tri, id: t, bounds });
         }
@@ -303,7 +314,7 @@ pub(super) fn draw_triangles(geo: &Geometry, tris: std::ops::Range<u32>, zb: &ZB
 /// [`ChunkLod`]), quad by quad with the same sub-pixel rejection as
 /// [`draw_grid_chunk`]. Pixels get the id of the fine triangle the coarse one
 /// was derived from and [`coarse_weights`]`(k)`.
-pub(super) fn draw_coarse_chunk(geo: &Geometry, lod: &ChunkLod, k: usize, zb: &ZBuffer, cands: &mut Vec<Candidate>) {
+pub(super) fn draw_coarse_chunk(geo: &Geometry, lod: &ChunkLod, k: usize, behind: Option<f32>, zb: &ZBuffer, cands: &mut Vec<Candidate>) {
     let (w, h) = (zb.width, zb.height);
     let p = geo.mesh.per_ring;
     let spans = geo.spans;
@@ -313,12 +324,26 @@ pub(super) fn draw_coarse_chunk(geo: &Geometry, lod: &ChunkLod, k: usize, zb: &Z
         for_each_hit_quad(row_a, row_b, w, h, geo.simd, |j| {
             for t in 2 * (i * p + j)..2 * (i * p + j) + 2 {
                 let tri = coarse_triangle(geo.mesh.indices[t], i, k, p);
+                if let Some(near) = behind
+                    && entirely_behind(tri, geo.verts, near)
+                {
+                    continue;
+                }
                 if let Some(bounds) = PixelSpan::bounds_u32([spans[tri[0] as usize], spans[tri[1] as usize], spans[tri[2] as usize]], w, h, geo.simd) {
                     cands.push(Candidate { tri, id: t as u32, bounds });
                 }
             }
         });
     }
+}
+
+/// Whether all three vertices of `tri` lie behind the near plane (`z <
+/// near`): the very test of [`draw_triangle`]'s first exit and of
+/// [`flush_lanes`]' skipped lanes, so dropping such a triangle before it
+/// becomes a candidate leaves the z-buffer unchanged.
+#[inline(always)]
+pub(super) fn entirely_behind(tri: [u32; 3], verts: &[CamVertex], near: f32) -> bool {
+    (verts[tri[0] as usize].p.z < near) & (verts[tri[1] as usize].p.z < near) & (verts[tri[2] as usize].p.z < near)
 }
 
 /// The coarse triangle with ring step `k` derived from a fine wall triangle
@@ -343,14 +368,14 @@ pub(super) fn coarse_weights(k: usize) -> [f32; 2] {
 /// Draws a wall chunk of a ring-grid mesh quad by quad: a quad whose four
 /// vertices' bounding box holds no pixel centre skips both its triangles
 /// (most far-away quads), the others go through [`draw_triangles`].
-pub(super) fn draw_grid_chunk(geo: &Geometry, ch: &Chunk, p: usize, zb: &ZBuffer, cands: &mut Vec<Candidate>) {
+pub(super) fn draw_grid_chunk(geo: &Geometry, ch: &Chunk, p: usize, behind: Option<f32>, zb: &ZBuffer, cands: &mut Vec<Candidate>) {
     let (w, h) = (zb.width, zb.height);
     let gaps = ch.tri_start as usize / (2 * p)..ch.tri_end as usize / (2 * p);
     for i in gaps {
         let (row_a, row_b) = (&geo.spans[i * p..(i + 1) * p], &geo.spans[(i + 1) * p..(i + 2) * p]);
         for_each_hit_quad(row_a, row_b, w, h, geo.simd, |j| {
             let t = (2 * (i * p + j)) as u32;
-            draw_triangles(geo, t..t + 2, zb, cands);
+            draw_triangles(geo, t..t + 2, behind, zb, cands);
         });
     }
 }

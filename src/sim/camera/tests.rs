@@ -810,3 +810,20 @@ fn sse2_triangle_bounds_equal_the_scalar_bounds() {
     }
     assert!(hits > 10_000, "{hits}");
 }
+
+/// Candidates are dropped before the rasterizer only when all three
+/// vertices are behind the near plane (`z < near`), the case
+/// `draw_triangle` draws nothing for: a vertex on the plane, a straddling
+/// triangle or a NaN depth keeps the triangle.
+#[test]
+fn only_triangles_entirely_behind_the_near_plane_are_dropped_early() {
+    let near = 0.5;
+    let at = |z: f32| CamVertex { p: Vec3::new(0.0, 0.0, z), sx: 0.0, sy: 0.0, iz: 1.0 / z };
+    let verts = [at(0.1), at(0.2), at(0.49), at(0.5), at(30.0), at(f32::NAN), at(-3.0)];
+    assert!(entirely_behind([0, 1, 2], &verts, near));
+    assert!(entirely_behind([0, 6, 2], &verts, near), "behind the camera is behind the plane");
+    assert!(!entirely_behind([0, 1, 3], &verts, near), "a vertex on the plane is in front of it");
+    assert!(!entirely_behind([0, 1, 4], &verts, near), "straddling triangles are clipped, not dropped");
+    assert!(!entirely_behind([0, 1, 5], &verts, near), "NaN depth is not behind");
+    assert!(!entirely_behind([3, 4, 4], &verts, near));
+}
