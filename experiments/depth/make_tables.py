@@ -35,8 +35,8 @@ def main():
         with open(pp) as f:
             params = json.load(f)
     out = ["# DepthColNet on synthetic colons: measured tables", "",
-           f"Produced by `experiments/depth/run_all.sh` (training seed 0; data seeds in README.md) on a tree at commit {commit} "
-           "plus this session's uncommitted depth files (the configs named below); "
+           f"Produced by `experiments/depth/run_all.sh` (training seed 0; data seeds in README.md) at commit `{commit}` "
+           "(the JSON files beside this one record the binary's commit); "
            "64×64 views, per-image median scaling, RMSE in mm.", ""]
     for sets, title in [(["c1_test", "c2_test"], "Table A (paper's depth table): Abs.Rel / δ1 on C1 and C2"),
                         (["c0_val", "c1_test", "c2_test"], "Table B (paper's ablation): all metrics")]:
