@@ -1,6 +1,8 @@
 //! What a run logs survives what can happen to it, through the `colonav`
 //! binary: `kill -9` at any moment leaves an MCAP file the reference Python
-//! reader opens (and `colonav log-recover` indexes); a crash and a resume
+//! reader opens (and `colonav log-recover` indexes), with every logged colour
+//! frame lit and current even where the env actors render depth alone
+//! (ground-truth depth); a crash and a resume
 //! give the same `metrics.csv` and TensorBoard curves as an uninterrupted
 //! run; TensorBoard's own `EventAccumulator` reads every metric back at the
 //! right env steps; a full disk (`RLIMIT_FSIZE`) costs the logs but not the
@@ -101,25 +103,33 @@ fn python() -> PathBuf {
 
 /// `read_mcap.py`'s report: topic → count, and the `updates` / `indexed` / `scene` lines.
 fn read_mcap(py: &Path, file: &Path, require_index: bool) -> (BTreeMap<String, u64>, Vec<u64>, bool, Vec<f64>) {
+    let (counts, updates, indexed, scene, _) = read_mcap_rgb(py, file, require_index);
+    (counts, updates, indexed, scene)
+}
+
+/// [`read_mcap`] and the `rgb` line: frames, smallest lit fraction, distinct frames.
+#[allow(clippy::type_complexity)]
+fn read_mcap_rgb(py: &Path, file: &Path, require_index: bool) -> (BTreeMap<String, u64>, Vec<u64>, bool, Vec<f64>, Vec<f64>) {
     let mut args = vec![file.to_str().unwrap()];
     if require_index {
         args.push("--require-index");
     }
     let report = crate::common::run_py(py, "read_mcap.py", &args);
     let mut counts = BTreeMap::new();
-    let (mut updates, mut indexed, mut scene) = (Vec::new(), false, Vec::new());
+    let (mut updates, mut indexed, mut scene, mut rgb) = (Vec::new(), false, Vec::new(), Vec::new());
     for line in report.lines() {
         let w: Vec<&str> = line.split(' ').collect();
         match w[0] {
             "updates" => updates = w[1..].iter().map(|u| u.parse().unwrap()).collect(),
             "indexed" => indexed = w[1] == "yes",
             "scene" => scene = w[1..].iter().map(|u| u.parse().unwrap()).collect(),
+            "rgb" => rgb = w[1..].iter().map(|u| u.parse().unwrap()).collect(),
             topic => {
                 counts.insert(topic.to_string(), w[2].parse().unwrap());
             }
         }
     }
-    (counts, updates, indexed, scene)
+    (counts, updates, indexed, scene, rgb)
 }
 
 type TbScalars = BTreeMap<String, Vec<(u64, f64)>>;
@@ -170,8 +180,15 @@ fn kill_9_leaves_an_mcap_file_the_reference_reader_opens_and_log_recover_indexes
     child.kill().unwrap();
     child.wait().unwrap();
     let py = python();
-    let (counts, updates, indexed, scene) = read_mcap(&py, &mcap, false);
+    let (counts, updates, indexed, scene, rgb) = read_mcap_rgb(&py, &mcap, false);
     assert!(!indexed, "a killed run's log has no summary");
+    // Ground-truth depth: the env actors render depth alone, except env 0's
+    // frame when it is the logger's sample — which must be the current
+    // colour frame (the wall lit), not the stale bytes of an unrendered slot.
+    println!("logged RGB frames: {rgb:?}");
+    assert!(rgb.len() == 3 && rgb[0] >= 2.0, "rgb {rgb:?}");
+    assert!(rgb[1] > 0.5, "a logged RGB frame is mostly black: {rgb:?}");
+    assert!(rgb[2] >= 2.0, "every logged RGB frame is the same: {rgb:?}");
     assert!(updates.len() as u64 >= logged_before, "{} updates in the MCAP, {logged_before} on disk before the kill", updates.len());
     assert_eq!(updates, (1..=updates.len() as u64).collect::<Vec<_>>(), "every update once, in order");
     assert!(counts["/camera/rgb"] > 0 && counts["/robot/tip"] > 0, "{counts:?}");

@@ -4,7 +4,9 @@ Prints one line `<topic> <schema> <count>` per channel, then
 `indexed yes|no` (whether the file has its summary section: an unfinished
 file, left by a crash, is read linearly), `updates <n1> <n2> ...` (the
 update numbers of /metrics/update, in order) and, for /colon/scene,
-`scene <lines> <centerline points> <max |coordinate| in m>`. Checks that
+`scene <lines> <centerline points> <max |coordinate| in m>` and, for
+/camera/rgb, `rgb <frames> <smallest lit fraction> <distinct frames>` (lit:
+a pixel whose brightest channel exceeds 8 of 255). Checks that
 every message decodes as JSON and that images have the size their header
 says. Exit status 1 on any problem; with `--require-index`, also when the
 file has no summary.
@@ -22,6 +24,7 @@ def main(path: str, require_index: bool) -> int:
     schemas = {}
     updates = []
     scene = None
+    rgb_lit, rgb_frames = [], set()
     with open(path, "rb") as f:
         reader = make_reader(f)
         summary = reader.get_summary()
@@ -41,6 +44,10 @@ def main(path: str, require_index: bool) -> int:
                 if len(data) != msg["step"] * msg["height"]:
                     print(f"{channel.topic}: {len(data)} bytes for step {msg['step']} x height {msg['height']}", file=sys.stderr)
                     return 1
+                if channel.topic == "/camera/rgb":
+                    px = [max(data[i:i + 3]) for i in range(0, len(data), 3)]
+                    rgb_lit.append(sum(v > 8 for v in px) / len(px))
+                    rgb_frames.add(data)
             if channel.topic == "/metrics/update":
                 updates.append(msg["it"]["updates"])
             if schema.name == "foxglove.SceneUpdate":
@@ -53,6 +60,8 @@ def main(path: str, require_index: bool) -> int:
     print("updates", *updates)
     if scene is not None:
         print("scene", *scene)
+    if rgb_lit:
+        print("rgb", len(rgb_lit), min(rgb_lit), len(rgb_frames))
     return 0
 
 
