@@ -31,10 +31,10 @@
 //!    grid of [`TubeMesh`], tested 2 per SSE2 step into a bit mask) and then
 //!    triangles whose bounding box holds no pixel centre are rejected from
 //!    per-vertex integer pixel spans, and in chunks whose sphere reaches the
-//!    near plane the triangles entirely behind it (they draw nothing); the rest (a chunk's *candidates*, in
-//!    order) get back-face rejection, edge functions with a watertight tie
-//!    rule (shared edges and vertices are evaluated bit-identically and owned
-//!    by exactly one triangle; four centres per SSE2 step; the one-centre
+//!    near plane the triangles entirely behind it (they draw nothing); the
+//!    rest (a chunk's *candidates*, in order) get back-face rejection, edge
+//!    functions with a watertight tie rule (shared edges and vertices are
+//!    evaluated bit-identically and owned by exactly one triangle; four centres per SSE2 step; the one-centre
 //!    triangles of the far wall 16 at a time), perspective-correct `1/z` and
 //!    barycentrics, and a z-buffer of `(1/z, triangle id, weights)`.
 //! 4. **shade** — once per covered pixel: the barycentrics (recomputed by a
