@@ -50,6 +50,48 @@ pub struct Centerline {
     frames: Vec<Frame>,
     ds: f32,
     length: f32,
+    /// The polyline's segments `i → i+1` as structure-of-arrays (built with
+    /// the frames, never changed), so that the closest-point search's
+    /// per-segment arithmetic runs several segments per instruction.
+    segments: Segments,
+}
+
+/// Segment `i` of the station polyline: its start `a = pos_i`, its vector
+/// `ab = pos_{i+1} − pos_i` and `max(|ab|², 1e-12)`, one array per component.
+#[derive(Debug, Clone, Default)]
+struct Segments {
+    a: [Vec<f32>; 3],
+    ab: [Vec<f32>; 3],
+    len2: Vec<f32>,
+}
+
+impl Segments {
+    fn of(frames: &[Frame]) -> Self {
+        let mut s = Self::default();
+        for w in frames.windows(2) {
+            let (a, b) = (w[0].pos, w[1].pos);
+            let ab = b - a;
+            for (k, (va, vab)) in [(a.x, ab.x), (a.y, ab.y), (a.z, ab.z)].into_iter().enumerate() {
+                s.a[k].push(va);
+                s.ab[k].push(vab);
+            }
+            s.len2.push(ab.length_squared().max(1e-12));
+        }
+        s
+    }
+
+    /// Squared distance from `p` to the closest point of segment `i`, and its
+    /// parameter `t ∈ [0, 1]`: the operations of `Vec3` (`(p − a)·ab / |ab|²`
+    /// clamped, then `|a + ab·t − p|²`, each dot product summed x, y, z in
+    /// order; no FMA) on the stored components, so bitwise the same values.
+    #[inline(always)]
+    fn distance2(&self, i: usize, p: Vec3) -> (f32, f32) {
+        let (ax, ay, az) = (self.a[0][i], self.a[1][i], self.a[2][i]);
+        let (bx, by, bz) = (self.ab[0][i], self.ab[1][i], self.ab[2][i]);
+        let t = (((p.x - ax) * bx + (p.y - ay) * by + (p.z - az) * bz) / self.len2[i]).clamp(0.0, 1.0);
+        let (cx, cy, cz) = (ax + bx * t - p.x, ay + by * t - p.y, az + bz * t - p.z);
+        (cx * cx + cy * cy + cz * cz, t)
+    }
 }
 
 /// The centripetal Catmull–Rom segment between `p1` and `p2` at `t ∈ [0, 1]`
@@ -188,7 +230,8 @@ impl Centerline {
             prev_t = t;
         }
         frames.last_mut().expect("at least one frame").s = length;
-        Self { frames, ds, length }
+        let segments = Segments::of(&frames);
+        Self { frames, ds, length, segments }
     }
 
     /// Arc length `L_c` of the centerline, mm.
@@ -234,17 +277,29 @@ impl Centerline {
         self.project_in(p, lo.min(hi.saturating_sub(1)), hi.max(1))
     }
 
+    /// The closest point over segments `lo..hi`: the first segment of the
+    /// smallest squared distance (NaN distances never win). The distances of
+    /// a block of segments are computed first (a loop without branches, so
+    /// it vectorises), then scanned in order.
     fn project_in(&self, p: Vec3, lo: usize, hi: usize) -> Projection {
+        const BLOCK: usize = 64;
         let mut best = (f32::INFINITY, 0usize, 0.0f32);
-        for i in lo..hi {
-            let a = self.frames[i].pos;
-            let b = self.frames[i + 1].pos;
-            let ab = b - a;
-            let t = ((p - a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
-            let d2 = (a + ab * t - p).length_squared();
-            if d2 < best.0 {
-                best = (d2, i, t);
+        let mut d2 = [0f32; BLOCK];
+        let mut start = lo;
+        while start < hi {
+            let n = (hi - start).min(BLOCK);
+            for (j, d) in d2[..n].iter_mut().enumerate() {
+                *d = self.segments.distance2(start + j, p).0;
             }
+            for (j, &d) in d2[..n].iter().enumerate() {
+                if d < best.0 {
+                    best = (d, start + j, 0.0);
+                }
+            }
+            start += n;
+        }
+        if best.0 < f32::INFINITY {
+            best.2 = self.segments.distance2(best.1, p).1;
         }
         let (_, i, t) = best;
         let s = (self.frames[i].s + t * (self.frames[i + 1].s - self.frames[i].s)).clamp(0.0, self.length);
@@ -330,5 +385,64 @@ mod tests {
         assert!((a.s - 70.0).abs() < 0.1, "{}", a.s);
         assert!((a.s - b.s).abs() < 1e-4);
         assert!((a.theta - 1.0).abs() < 1e-2, "{}", a.theta);
+    }
+
+    /// The search before the structure-of-arrays segments: `Vec3`
+    /// arithmetic over the frames, one segment at a time.
+    fn reference_closest(c: &Centerline, p: Vec3, lo: usize, hi: usize) -> (f32, usize, f32) {
+        let mut best = (f32::INFINITY, 0usize, 0.0f32);
+        for i in lo..hi {
+            let a = c.frames[i].pos;
+            let b = c.frames[i + 1].pos;
+            let ab = b - a;
+            let t = ((p - a).dot(ab) / ab.length_squared().max(1e-12)).clamp(0.0, 1.0);
+            let d2 = (a + ab * t - p).length_squared();
+            if d2 < best.0 {
+                best = (d2, i, t);
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn closest_point_search_is_bitwise_the_vec3_search() {
+        let pts = [Vec3::ZERO, Vec3::new(50.0, 0.0, 50.0), Vec3::new(50.0, 50.0, 100.0), Vec3::new(0.0, 60.0, 160.0), Vec3::new(-30.0, 20.0, 260.0)];
+        let c = Centerline::from_control_points(&pts, 0.5);
+        let n = c.frames.len();
+        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            rng ^= rng << 13;
+            rng ^= rng >> 7;
+            rng ^= rng << 17;
+            (rng >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for k in 0..5_000 {
+            // Points near the curve, far from it, and exactly on stations.
+            let f = c.frame_at(next() * c.length());
+            let p = match k % 3 {
+                0 => f.point_at(40.0 * next(), 6.3 * next()),
+                1 => Vec3::new(400.0 * next() - 200.0, 400.0 * next() - 200.0, 400.0 * next() - 100.0),
+                _ => c.frames[(next() * (n - 1) as f32) as usize].pos,
+            };
+            let (lo, hi) = if k % 2 == 0 { (0, n - 1) } else {
+                let lo = (next() * (n - 2) as f32) as usize;
+                (lo, (lo + 1 + (next() * 300.0) as usize).min(n - 1))
+            };
+            let (d2, i, t) = reference_closest(&c, p, lo, hi);
+            let pr = c.project_in(p, lo, hi);
+            let s = (c.frames[i].s + t * (c.frames[i + 1].s - c.frames[i].s)).clamp(0.0, c.length);
+            assert_eq!(pr.s.to_bits(), s.to_bits(), "point {p:?} segments {lo}..{hi}: best {i} (d² {d2})");
+            assert_eq!((pr.distance.to_bits(), pr.closest.to_array().map(f32::to_bits)), {
+                let fr = c.frame_at(s);
+                ((p - fr.pos).length().to_bits(), fr.pos.to_array().map(f32::to_bits))
+            });
+        }
+        // The block boundary (64 segments) and empty windows.
+        for (lo, hi) in [(0, 64), (0, 65), (63, 129), (10, 10)] {
+            let p = c.frames[hi.max(1) - 1].pos + Vec3::new(0.3, -0.2, 0.1);
+            let (_, i, t) = reference_closest(&c, p, lo, hi);
+            let s = (c.frames[i].s + t * (c.frames[i + 1].s - c.frames[i].s)).clamp(0.0, c.length);
+            assert_eq!(c.project_in(p, lo, hi).s.to_bits(), s.to_bits(), "{lo}..{hi}");
+        }
     }
 }
