@@ -18,3 +18,5 @@ pub mod eval;
 pub mod task;
 pub mod train;
 pub mod baselines;
+#[cfg(test)]
+mod test_rng;

@@ -409,13 +409,7 @@ mod tests {
         let pts = [Vec3::ZERO, Vec3::new(50.0, 0.0, 50.0), Vec3::new(50.0, 50.0, 100.0), Vec3::new(0.0, 60.0, 160.0), Vec3::new(-30.0, 20.0, 260.0)];
         let c = Centerline::from_control_points(&pts, 0.5);
         let n = c.frames.len();
-        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut next = crate::test_rng::unit_floats(0x9e37_79b9_7f4a_7c15u64);
         for k in 0..5_000 {
             // Points near the curve, far from it, and exactly on stations.
             let f = c.frame_at(next() * c.length());

@@ -356,13 +356,7 @@ mod tests {
     #[test]
     fn lane_sampling_equals_sample_bitwise() {
         let t = MucosaTexture::bake(MucosaPreset::Pale, 120.0, 3);
-        let mut rng = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            rng ^= rng << 13;
-            rng ^= rng >> 7;
-            rng ^= rng << 17;
-            (rng >> 40) as f32 / (1u64 << 24) as f32
-        };
+        let mut next = crate::test_rng::unit_floats(0x9e37_79b9_7f4a_7c15u64);
         for _ in 0..200 {
             // Inside, at and beyond both ends of the wall, around the seam.
             let s: [f32; 16] = std::array::from_fn(|_| next() * 140.0 - 10.0);

@@ -101,15 +101,10 @@ fn python() -> PathBuf {
     crate::common::python_tools().unwrap_or_else(|why| panic!("the Python readers are needed: {why}"))
 }
 
-/// `read_mcap.py`'s report: topic → count, and the `updates` / `indexed` / `scene` lines.
-fn read_mcap(py: &Path, file: &Path, require_index: bool) -> (BTreeMap<String, u64>, Vec<u64>, bool, Vec<f64>) {
-    let (counts, updates, indexed, scene, _) = read_mcap_rgb(py, file, require_index);
-    (counts, updates, indexed, scene)
-}
-
-/// [`read_mcap`] and the `rgb` line: frames, smallest lit fraction, distinct frames.
+/// `read_mcap.py`'s report: topic → count, and the `updates` / `indexed` /
+/// `scene` / `rgb` (frames, smallest lit fraction, distinct frames) lines.
 #[allow(clippy::type_complexity)]
-fn read_mcap_rgb(py: &Path, file: &Path, require_index: bool) -> (BTreeMap<String, u64>, Vec<u64>, bool, Vec<f64>, Vec<f64>) {
+fn read_mcap(py: &Path, file: &Path, require_index: bool) -> (BTreeMap<String, u64>, Vec<u64>, bool, Vec<f64>, Vec<f64>) {
     let mut args = vec![file.to_str().unwrap()];
     if require_index {
         args.push("--require-index");
@@ -180,7 +175,7 @@ fn kill_9_leaves_an_mcap_file_the_reference_reader_opens_and_log_recover_indexes
     child.kill().unwrap();
     child.wait().unwrap();
     let py = python();
-    let (counts, updates, indexed, scene, rgb) = read_mcap_rgb(&py, &mcap, false);
+    let (counts, updates, indexed, scene, rgb) = read_mcap(&py, &mcap, false);
     assert!(!indexed, "a killed run's log has no summary");
     // Ground-truth depth: the env actors render depth alone, except env 0's
     // frame when it is the logger's sample — which must be the current
@@ -201,7 +196,7 @@ fn kill_9_leaves_an_mcap_file_the_reference_reader_opens_and_log_recover_indexes
     assert!(o.status.success(), "{}", stderr(&o));
     let total: u64 = counts.values().sum();
     assert!(String::from_utf8_lossy(&o.stdout).contains(&format!("recovered {total} messages")), "{}", String::from_utf8_lossy(&o.stdout));
-    let (counts2, updates2, indexed, _) = read_mcap(&py, &mcap, true);
+    let (counts2, updates2, indexed, _, _) = read_mcap(&py, &mcap, true);
     assert!(indexed);
     assert_eq!((counts2, updates2), (counts, updates));
     let o = colonav(&["log-recover", mcap.to_str().unwrap()]);
@@ -387,7 +382,7 @@ fn a_full_disk_costs_the_logs_but_not_the_run() {
     assert_eq!(csv_rows(&out).len(), 48, "metrics.csv is small and complete");
     inspect_all(&out);
     let py = python();
-    let (counts, updates, indexed, _) = read_mcap(&py, &out.join("run.mcap"), false);
+    let (counts, updates, indexed, _, _) = read_mcap(&py, &out.join("run.mcap"), false);
     // What it holds depends on how much a chunk (≤ 1 s) gathered before the
     // limit: the file must open and hold its updates in order, whatever that was.
     assert!(!indexed, "the log keeps what it held, unfinished: {counts:?}");

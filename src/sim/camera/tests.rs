@@ -489,13 +489,7 @@ fn simd_shading_matches_the_scalar_reference_bitwise() {
 
 #[test]
 fn one_pixel_triangles_match_the_scalar_rows_bitwise() {
-    let mut rng = 0x2545_f491_4f6c_dd1du64;
-    let mut next = || {
-        rng ^= rng << 13;
-        rng ^= rng >> 7;
-        rng ^= rng << 17;
-        (rng >> 40) as f32 / (1u64 << 24) as f32
-    };
+    let mut next = crate::test_rng::unit_floats(0x2545_f491_4f6c_dd1du64);
     let mut hits = 0;
     for _ in 0..20_000 {
         let (cx, cy) = (3.0 + 4.0 * next(), 3.0 + 4.0 * next());
