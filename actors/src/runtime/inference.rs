@@ -1,9 +1,15 @@
 //! The inference actor: gathers requests from every env actor, perceives
 //! frames (depth → navigation target → observation) reading them in place
 //! from the transport, and runs one batched policy forward pass with the
-//! newest weights for up to `runtime.max_batch` envs, waiting at most
-//! `runtime.max_wait_us` for more once it has some. A request is answered
-//! only by weights of at least its `min_version` (on-policy gating).
+//! newest weights for up to `runtime.max_batch` envs. With learned depth it
+//! waits at most `runtime.max_wait_us` for more frames once it has some (the
+//! frames of one DepthColNet batch are split over its threads); with ground
+//! truth a request is answered at once, because merging policy rows saves
+//! microseconds while every wait leaves an env actor idle (the quickstart
+//! main job: 1.62 → 1.8 cores busy, `experiments/perf/results/no_wait_gt/`).
+//! A request is answered only by weights of at least its `min_version`
+//! (on-policy gating); the policy's rows are independent, so how requests
+//! are batched never changes a result.
 //!
 //! It holds no state a restart would lose: weights come from the learner,
 //! action sampling happens in the env actors.
@@ -132,7 +138,8 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
         waiting_actors.sort_unstable();
         waiting_actors.dedup();
         let all_in = waiting_actors.len() >= plan.host_env_actors;
-        let due = ready_rows > 0 && (ready_rows >= max_batch || all_in || oldest.is_some_and(|t| t.elapsed() >= max_wait));
+        // Waiting for more only pays where the frames share a depth pass.
+        let due = ready_rows > 0 && (!perception.batches() || ready_rows >= max_batch || all_in || oldest.is_some_and(|t| t.elapsed() >= max_wait));
         if due {
             let policy = policy.as_mut().expect("ready rows need weights");
             let v = policy.version();
