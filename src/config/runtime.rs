@@ -56,9 +56,8 @@ pub struct RuntimeConfig {
     /// Most env frames the inference actor batches into one forward pass,
     /// in [1, 4096]; 0 = all envs of the run (of this host, when rollout hosts run some).
     pub max_batch: usize,
-    /// Longest the inference actor waits for more frames once it has some, µs,
-    /// ≤ 1 s, with learned depth (the frames of one DepthColNet batch are
-    /// split over its threads); ground-truth requests are answered at once.
+    /// Longest the inference actor waits for more rows once it has some, µs,
+    /// ≤ 1 s, with learned depth; ground-truth requests are answered at once.
     pub max_wait_us: u64,
     /// Threads the inference actor splits a learned-depth batch over, in
     /// [0, 64]; 0 (default) = one per core. A frame's depth does not depend

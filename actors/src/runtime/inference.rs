@@ -1,12 +1,14 @@
 //! The inference actor: gathers requests from every env actor, perceives
 //! frames (depth → navigation target → observation) reading them in place
 //! from the transport, and runs one batched policy forward pass with the
-//! newest weights for up to `runtime.max_batch` envs. With learned depth it
-//! waits at most `runtime.max_wait_us` for more frames once it has some (the
-//! frames of one DepthColNet batch are split over its threads); with ground
-//! truth a request is answered at once, because merging policy rows saves
-//! microseconds while every wait leaves an env actor idle (the quickstart
-//! main job: 1.62 → 1.8 cores busy, `experiments/perf/results/no_wait_gt/`).
+//! newest weights for up to `runtime.max_batch` envs. With ground truth a
+//! request is answered at once: merging policy rows saves microseconds while
+//! every wait leaves an env actor idle (the quickstart main job: 1.56–1.60 →
+//! 1.77–1.84 cores busy, 1.15–1.38× the env steps/s,
+//! `experiments/perf/results/no_wait_gt_f49275b/`). With learned depth it
+//! still waits at most `runtime.max_wait_us` for more rows once it has some
+//! (the depth pass itself runs on whatever frames have arrived; the wait
+//! measured no difference there either way).
 //! A request is answered only by weights of at least its `min_version`
 //! (on-policy gating); the policy's rows are independent, so how requests
 //! are batched never changes a result.
