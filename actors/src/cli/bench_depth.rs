@@ -249,7 +249,7 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                     Some(e) => {
                         let mut pool = DepthPool::new(a.threads)?;
                         let rate = measure(b, a.seconds, a.repeats, &mut || pool.predict(e, &refs, w, h, &mut out));
-                        stages[ci][bi] = Some(pool.workspaces()[0].times);
+                        stages[ci][bi] = Some(pool.first_worker_times());
                         rate
                     }
                 };

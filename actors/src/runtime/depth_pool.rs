@@ -1,14 +1,27 @@
-//! Threads for DepthColNet batches: a batch of frames split into one
-//! contiguous part per thread of a persistent rayon pool, each thread with
-//! its own engine [`Workspace`]. The engine gives every frame the same bits
-//! whatever its part, so the split never changes a result.
+//! Threads for DepthColNet batches: a batch of frames cut into parts of
+//! [`FRAMES_PER_TASK`] frames, taken by whichever worker of a persistent
+//! rayon pool is free (work stealing), each worker with its own engine
+//! [`Workspace`]. A split fixed in advance (one contiguous part per worker)
+//! left a core idle whenever an env actor delayed one worker: the other
+//! finished its part and waited. The engine gives every frame the same bits
+//! whatever its part, and its work per frame does not depend on the batch
+//! size (callgrind: 11.94 M instructions per frame of the fast model at
+//! batch 4, 8, 16 and 32), so the split changes neither a result nor the
+//! work.
 
-use colonav::depth::engine::{DepthEngine, Workspace};
+use std::sync::Mutex;
 
-/// A pool of `threads` workers and their workspaces.
+use colonav::depth::engine::{DepthEngine, StageTimes, Workspace};
+
+/// Frames per task of a batch (see the module docs).
+pub const FRAMES_PER_TASK: usize = 1;
+
+/// A pool of `threads` workers and their workspaces (one per worker,
+/// indexed by the worker's pool index; a lock only a task of that worker
+/// takes, so it is never contended).
 pub struct DepthPool {
     pool: Option<rayon::ThreadPool>,
-    workspaces: Vec<Workspace>,
+    workspaces: Vec<Mutex<Workspace>>,
 }
 
 impl DepthPool {
@@ -20,30 +33,36 @@ impl DepthPool {
         } else {
             None
         };
-        Ok(Self { pool, workspaces: (0..threads).map(|_| Workspace::default()).collect() })
+        Ok(Self { pool, workspaces: (0..threads).map(|_| Mutex::new(Workspace::default())).collect() })
     }
 
-    /// The workspaces (their stage times).
-    pub fn workspaces(&self) -> &[Workspace] {
-        &self.workspaces
+    /// The stage times of the first worker's workspace.
+    pub fn first_worker_times(&self) -> StageTimes {
+        self.workspaces[0].lock().unwrap_or_else(|e| e.into_inner()).times
     }
 
     /// `engine.predict` of `frames` (`w × h` RGB8) into `out` (`[n, h, w]`),
-    /// the frames split evenly over the workers.
+    /// in parts of [`FRAMES_PER_TASK`] frames spread over the workers.
     pub fn predict(&mut self, engine: &DepthEngine, frames: &[&[u8]], w: usize, h: usize, out: &mut [f32]) {
         let n = frames.len();
         if n == 0 {
             return;
         }
-        let parts = self.workspaces.len().min(n);
-        let per = n.div_ceil(parts);
         match &self.pool {
-            Some(pool) if parts > 1 => pool.scope(|s| {
-                for ((o, f), ws) in out.chunks_mut(per * w * h).zip(frames.chunks(per)).zip(self.workspaces.iter_mut()) {
-                    s.spawn(move |_| engine.predict(f, w, h, o, ws));
-                }
-            }),
-            _ => engine.predict(frames, w, h, out, &mut self.workspaces[0]),
+            Some(pool) if n > 1 => {
+                let workspaces = &self.workspaces;
+                pool.scope(|s| {
+                    for (o, f) in out.chunks_mut(FRAMES_PER_TASK * w * h).zip(frames.chunks(FRAMES_PER_TASK)) {
+                        s.spawn(move |_| {
+                            // Tasks of a scope run on the pool's workers.
+                            let i = rayon::current_thread_index().unwrap_or(0).min(workspaces.len() - 1);
+                            let mut ws = workspaces[i].lock().unwrap_or_else(|e| e.into_inner());
+                            engine.predict(f, w, h, o, &mut ws);
+                        });
+                    }
+                });
+            }
+            _ => engine.predict(frames, w, h, out, self.workspaces[0].get_mut().unwrap_or_else(|e| e.into_inner())),
         }
     }
 }
