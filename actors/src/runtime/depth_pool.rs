@@ -1,22 +1,20 @@
-//! Threads for DepthColNet batches: a batch of frames cut into
-//! [`TASKS_PER_WORKER`] parts per worker, taken by whichever worker of a
-//! persistent rayon pool is free (work stealing), each worker with its own
-//! engine [`Workspace`]. A split fixed in advance (one contiguous part per
-//! worker) left a core idle whenever an env actor delayed one worker: the
-//! other finished its part and waited. Parts of more than one frame keep
-//! the weights of a layer in cache across its frames (one-frame tasks cost
-//! isolated batches a quarter of their maps/s). The engine gives every frame
-//! the same bits whatever its part, and its instructions per frame do not
-//! depend on the batch (callgrind: 11.94 M per frame of the fast model at
-//! batch 4, 8, 16 and 32), so the split never changes a result.
+//! Threads for DepthColNet batches: a batch of frames cut into parts of
+//! [`FRAMES_PER_TASK`] frames, taken by whichever worker of a persistent
+//! rayon pool is free (work stealing), each worker with its own engine
+//! [`Workspace`]. A split fixed in advance (one contiguous part per worker)
+//! left a core idle whenever an env actor delayed one worker: the other
+//! finished its part and waited. The engine gives every frame the same bits
+//! whatever its part, and its work per frame does not depend on the batch
+//! size (callgrind: 11.94 M instructions per frame of the fast model at
+//! batch 4, 8, 16 and 32), so the split changes neither a result nor the
+//! work.
 
 use std::sync::Mutex;
 
 use colonav::depth::engine::{DepthEngine, StageTimes, Workspace};
 
-/// Parts of a batch per worker (see the module docs): a batch of `n` frames
-/// on `t` workers runs as tasks of `⌈n / (TASKS_PER_WORKER · t)⌉` frames.
-pub const TASKS_PER_WORKER: usize = 2;
+/// Frames per task of a batch (see the module docs).
+pub const FRAMES_PER_TASK: usize = 1;
 
 /// A pool of `threads` workers and their workspaces (one per worker,
 /// indexed by the worker's pool index; a lock only a task of that worker
@@ -44,7 +42,7 @@ impl DepthPool {
     }
 
     /// `engine.predict` of `frames` (`w × h` RGB8) into `out` (`[n, h, w]`),
-    /// in parts ([`TASKS_PER_WORKER`]) spread over the workers.
+    /// in parts of [`FRAMES_PER_TASK`] frames spread over the workers.
     pub fn predict(&mut self, engine: &DepthEngine, frames: &[&[u8]], w: usize, h: usize, out: &mut [f32]) {
         let n = frames.len();
         if n == 0 {
@@ -53,9 +51,8 @@ impl DepthPool {
         match &self.pool {
             Some(pool) if n > 1 => {
                 let workspaces = &self.workspaces;
-                let per = n.div_ceil(TASKS_PER_WORKER * workspaces.len());
                 pool.scope(|s| {
-                    for (o, f) in out.chunks_mut(per * w * h).zip(frames.chunks(per)) {
+                    for (o, f) in out.chunks_mut(FRAMES_PER_TASK * w * h).zip(frames.chunks(FRAMES_PER_TASK)) {
                         s.spawn(move |_| {
                             // Tasks of a scope run on the pool's workers.
                             let i = rayon::current_thread_index().unwrap_or(0).min(workspaces.len() - 1);
