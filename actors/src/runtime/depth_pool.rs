@@ -66,3 +66,50 @@ impl DepthPool {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::Device;
+    use colonav::depth::engine::{EngineOptions, Precision};
+    use colonav::depth::{DepthAnything, DepthModelConfig};
+
+    /// Frames with a different gradient each, so a mixed-up order shows.
+    fn frames(n: usize, w: usize, h: usize) -> Vec<Vec<u8>> {
+        (0..n)
+            .map(|k| (0..w * h * 3).map(|i| ((i * (k + 3) + 17 * k) % 251) as u8).collect())
+            .collect()
+    }
+
+    /// However a batch is cut into tasks and however many workers take them,
+    /// every frame's depth is the single-threaded engine's, bit for bit, in
+    /// the frames' order (batch sizes below, at and above the task count).
+    #[test]
+    fn every_split_gives_the_single_threaded_depth_bit_for_bit() {
+        let model = DepthAnything::init(&DepthModelConfig::tiny(), 5, &Device::flex()).unwrap();
+        let (w, h) = (20, 16);
+        for precision in [Precision::F32, Precision::Int16] {
+            let engine = DepthEngine::new(&model, EngineOptions { precision, ..EngineOptions::default() }).unwrap();
+            let all = frames(7, w, h);
+            for n in [1, 2, 3, 7] {
+                let refs: Vec<&[u8]> = all[..n].iter().map(|f| f.as_slice()).collect();
+                let mut alone = vec![0.0f32; n * w * h];
+                DepthPool::new(1).unwrap().predict(&engine, &refs, w, h, &mut alone);
+                assert!(alone.iter().all(|v| v.is_finite()));
+                if n > 1 {
+                    // Distinct frames give distinct maps, so a mixed-up order would show.
+                    assert_ne!(alone[..w * h], alone[w * h..2 * w * h]);
+                }
+                for threads in [2, 3] {
+                    let mut pool = DepthPool::new(threads).unwrap();
+                    for _ in 0..2 {
+                        let mut split = vec![f32::NAN; n * w * h];
+                        pool.predict(&engine, &refs, w, h, &mut split);
+                        let same = alone.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
+                        assert!(same, "{precision:?}, {n} frames on {threads} workers differ from one thread");
+                    }
+                }
+            }
+        }
+    }
+}
