@@ -140,7 +140,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
         waiting_actors.sort_unstable();
         waiting_actors.dedup();
         let all_in = waiting_actors.len() >= plan.host_env_actors;
-        // Waiting for more only pays where the frames share a depth pass.
+        // Ground truth: at once (module docs); learned depth: the wait rule.
         let due = ready_rows > 0 && (!perception.batches() || ready_rows >= max_batch || all_in || oldest.is_some_and(|t| t.elapsed() >= max_wait));
         if due {
             let policy = policy.as_mut().expect("ready rows need weights");
