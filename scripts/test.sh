@@ -31,4 +31,25 @@ trap 'kill $venv_pid 2> /dev/null || true' EXIT  # a failed build or Ctrl-C stop
 # 118 s); with four they take 88 s instead of 118. Set RUST_TEST_THREADS to
 # override.
 export RUST_TEST_THREADS="${RUST_TEST_THREADS:-4}"
-cargo test --workspace --locked --profile bench "$@"
+# Arguments: cargo's before `--` (e.g. `-p colonav`), the test binaries' after
+# it (e.g. a test name filter), as with `cargo test`.
+cargo_args=(); test_args=(); after=0
+for arg in "$@"; do
+  if [ "$after" = 0 ] && [ "$arg" = "--" ]; then after=1
+  elif [ "$after" = 0 ]; then cargo_args+=("$arg")
+  else test_args+=("$arg"); fi
+done
+# cargo builds the test binaries and scripts/run_tests.py runs each as soon as
+# it is built, all concurrently (`cargo test` would run them one by one after
+# the last build; the runtime's integration tests mostly wait, so their 80 s
+# now overlap the rest). The compiler runs at a lower priority than the tests,
+# which keeps the tests' timeouts as far from a loaded machine as before.
+# Every binary's output: target/test-logs/<binary>.log, printed whole as it ends.
+logs="$target/test-logs"
+rm -rf "$logs"
+{
+  status=0
+  nice -n 5 cargo test --workspace --locked --profile bench --no-run \
+    --message-format=json-render-diagnostics "${cargo_args[@]}" || status=$?
+  echo "{\"reason\": \"cargo-exit\", \"status\": $status}"
+} | python3 scripts/run_tests.py --logs "$logs" -- "${test_args[@]}"
