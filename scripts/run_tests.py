@@ -21,9 +21,11 @@ The last line carries cargo's exit status; without it the build counts as failed
 import argparse
 import json
 import os
+import queue
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -53,16 +55,25 @@ class Running:
             start_new_session=True,
         )
         self.secs = None
+        # The binary's wall time is taken when it exits, not when the main loop notices.
+        self.ended = None
+        threading.Thread(target=self._wait, daemon=True).start()
+
+    def _wait(self):
+        self.proc.wait()
+        self.ended = time.monotonic()
 
     def poll(self):
         """True once the binary has exited (its log is then closed)."""
-        if self.secs is None and self.proc.poll() is not None:
-            self.secs = time.monotonic() - self.start
+        if self.secs is None and self.ended is not None:
+            self.secs = self.ended - self.start
             self.log.close()
         return self.secs is not None
 
     def stop(self):
         """Kills the binary and every process of its group (the processes its tests spawned)."""
+        if self.ended is not None:
+            return
         try:
             os.killpg(self.proc.pid, signal.SIGKILL)
         except ProcessLookupError:
@@ -125,7 +136,24 @@ def main():
                 reported.add(id(r))
                 report(r)
 
-    for line in sys.stdin:
+    # cargo's messages arrive minutes apart while it compiles: read them in a thread, so that
+    # binaries that end meanwhile are reported when they end.
+    lines = queue.Queue()
+
+    def read_stdin():
+        for line in sys.stdin:
+            lines.put(line)
+        lines.put(None)
+
+    threading.Thread(target=read_stdin, daemon=True).start()
+    while True:
+        try:
+            line = lines.get(timeout=0.2)
+        except queue.Empty:
+            report_finished()
+            continue
+        if line is None:
+            break
         line = line.strip()
         if not line.startswith("{"):
             continue
