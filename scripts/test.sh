@@ -41,10 +41,14 @@ for arg in "$@"; do
 done
 # cargo builds the test binaries and scripts/run_tests.py runs each as soon as
 # it is built, all concurrently (`cargo test` would run them one by one after
-# the last build; the runtime's integration tests mostly wait, so their 80 s
-# now overlap the rest). The compiler runs at a lower priority than the tests,
-# which keeps the tests' timeouts as far from a loaded machine as before.
-# Every binary's output: target/test-logs/<binary>.log, printed whole as it ends.
+# the last build). Where the cores would otherwise idle — the runtime's
+# integration tests mostly wait — the other binaries fill them: with nothing
+# to compile the suite runs in 126-142 s instead of 165-169 s; cold, with the
+# compiler busy, there is little idle CPU to fill
+# (experiments/perf/results/test_concurrency_4dc72c7/, build_time_4f46f05/).
+# The compiler runs at a lower priority, so the tests, whose timeouts assume a
+# share of the cores, come first. Every binary's output:
+# target/test-logs/<binary>.log, printed whole as it ends.
 logs="$target/test-logs"
 rm -rf "$logs"
 {
