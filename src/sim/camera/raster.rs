@@ -191,7 +191,10 @@ unsafe fn flush_avx2(cands: &[Candidate], verts: &[CamVertex], marker: Option<[f
 const CANDIDATE_BLOCK_AVX512: usize = 16;
 const CANDIDATE_BLOCK_AVX2: usize = 8;
 
-/// Draws candidates block by block. Most far-wall triangles lie in front of
+/// Draws candidates block by block. The lane loop also keeps every lane's
+/// [`raster_triangle`] set-up (edges, `1/z` weights, facing), so a triangle in
+/// front of the near plane that is not on the fast path goes straight to the
+/// row loop `raster_triangle` would run, with the same values. Most far-wall triangles lie in front of
 /// the near plane and have a bounding box of at most 2×2 pixel centres: for
 /// those the lane loop runs [`raster_triangle`]'s operations (back-face
 /// test, edge functions, tie rule, `1/z` and weights — the same operations
@@ -218,6 +221,12 @@ fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker:
         let (mut fast, mut skip, mut hit) = ([false; N], [false; N], [0u8; N]);
         let mut pixel = [0u32; N];
         let (mut izs, mut q1s, mut q2s) = ([[0f32; N]; 4], [[0f32; N]; 4], [[0f32; N]; 4]);
+        // Per lane, the set-up `raster_triangle` would compute again for a
+        // triangle in front of the near plane that is not on the fast path.
+        let (mut front_l, mut facing_l) = ([false; N], [false; N]);
+        let (mut e_ox, mut e_oy, mut e_dx, mut e_dy, mut e_sign) = ([[0f32; N]; 3], [[0f32; N]; 3], [[0f32; N]; 3], [[0f32; N]; 3], [[0f32; N]; 3]);
+        let mut e_ties = [[false; N]; 3];
+        let mut wts = [[0f32; N]; 3];
         for l in 0..N {
             // Lanes past the block's end repeat its first candidate (never applied).
             let c = if l < m { block[l] } else { block[0] };
@@ -238,6 +247,12 @@ fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker:
             let (ea, eb, ec) = (Edge::new(b, cc), Edge::new(cc, a), Edge::new(a, b));
             let inv_area = 1.0 / area;
             let (wa, wb, wc) = (a.iz * inv_area, b.iz * inv_area, cc.iz * inv_area);
+            front_l[l] = front;
+            facing_l[l] = facing;
+            for (k, e) in [ea, eb, ec].iter().enumerate() {
+                (e_ox[k][l], e_oy[k][l], e_dx[k][l], e_dy[k][l], e_sign[k][l], e_ties[k][l]) = (e.ox, e.oy, e.dx, e.dy, e.sign, e.owns_ties);
+            }
+            (wts[0][l], wts[1][l], wts[2][l]) = (wa, wb, wc);
             let (px0, px1) = (x0 as usize as f32 + 0.5, (x0 + 1) as usize as f32 + 0.5);
             let (py0, py1) = (y0 as usize as f32 + 0.5, (y0 + 1) as usize as f32 + 0.5);
             let rows = [(ea.row(py0), eb.row(py0), ec.row(py0)), (ea.row(py1), eb.row(py1), ec.row(py1))];
@@ -260,6 +275,23 @@ fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker:
             let c = block[l];
             if skip[l] {
                 // Entirely behind the near plane: `draw_triangle` draws nothing.
+                continue;
+            }
+            if !fast[l] && front_l[l] {
+                // `draw_triangle` → `raster_triangle` with the lane's set-up: a
+                // back face draws nothing, a box of one centre is on the fast path.
+                if facing_l[l] {
+                    let edge = |k: usize| Edge { ox: e_ox[k][l], oy: e_oy[k][l], dx: e_dx[k][l], dy: e_dy[k][l], sign: e_sign[k][l], owns_ties: e_ties[k][l] };
+                    let bounds = c.bounds.map(|b| b as usize);
+                    let mut plot = |px: usize, iz: f32, q: [f32; 2]| zb.plot(px, iz, c.id, marker.unwrap_or(q));
+                    let (e3, w3) = ([edge(0), edge(1), edge(2)], [wts[0][l], wts[1][l], wts[2][l]]);
+                    #[cfg(target_arch = "x86_64")]
+                    if bounds[2] > bounds[0] {
+                        sse2::raster_rows(e3, w3, bounds, w, &mut plot);
+                        continue;
+                    }
+                    raster_rows(e3, w3, bounds, w, &mut plot);
+                }
                 continue;
             }
             if !fast[l] {
