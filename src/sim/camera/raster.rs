@@ -282,15 +282,9 @@ fn flush_lanes<const N: usize>(cands: &[Candidate], verts: &[CamVertex], marker:
                 // back face draws nothing, a box of one centre is on the fast path.
                 if facing_l[l] {
                     let edge = |k: usize| Edge { ox: e_ox[k][l], oy: e_oy[k][l], dx: e_dx[k][l], dy: e_dy[k][l], sign: e_sign[k][l], owns_ties: e_ties[k][l] };
-                    let bounds = c.bounds.map(|b| b as usize);
                     let mut plot = |px: usize, iz: f32, q: [f32; 2]| zb.plot(px, iz, c.id, marker.unwrap_or(q));
-                    let (e3, w3) = ([edge(0), edge(1), edge(2)], [wts[0][l], wts[1][l], wts[2][l]]);
-                    #[cfg(target_arch = "x86_64")]
-                    if bounds[2] > bounds[0] {
-                        sse2::raster_rows(e3, w3, bounds, w, &mut plot);
-                        continue;
-                    }
-                    raster_rows(e3, w3, bounds, w, &mut plot);
+                    let weights = [wts[0][l], wts[1][l], wts[2][l]];
+                    raster_box([edge(0), edge(1), edge(2)], weights, c.bounds.map(|b| b as usize), w, true, &mut plot);
                 }
                 continue;
             }
@@ -613,12 +607,22 @@ pub(super) fn raster_triangle<F: FnMut(usize, f32, [f32; 2])>(v: [ScreenVertex; 
     }
     let inv_area = 1.0 / area;
     let (wa, wb, wc) = (a.iz * inv_area, b.iz * inv_area, c.iz * inv_area);
+    raster_box([ea, eb, ec], [wa, wb, wc], [x0, y0, x1, y1], w, simd, plot);
+}
+
+/// The pixel loop of a set-up triangle (edges, vertex weights, pixel-centre
+/// bounds; see [`raster_rows`]): four centres at a time with `simd` on boxes
+/// wider than one centre, else the scalar reference — the same plots.
+#[inline(always)]
+pub(super) fn raster_box<F: FnMut(usize, f32, [f32; 2])>(e: [Edge; 3], wt: [f32; 3], bounds: [usize; 4], w: usize, simd: bool, plot: &mut F) {
     #[cfg(target_arch = "x86_64")]
-    if simd && x1 > x0 {
-        sse2::raster_rows([ea, eb, ec], [wa, wb, wc], [x0, y0, x1, y1], w, plot);
+    if simd && bounds[2] > bounds[0] {
+        sse2::raster_rows(e, wt, bounds, w, plot);
         return;
     }
-    raster_rows([ea, eb, ec], [wa, wb, wc], [x0, y0, x1, y1], w, plot);
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = simd;
+    raster_rows(e, wt, bounds, w, plot);
 }
 
 /// The pixel loop of [`raster_triangle`] (scalar reference): edge functions
