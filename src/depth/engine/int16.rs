@@ -26,7 +26,8 @@
 //! `= ⌊(2³¹ − 1)/(Q_A·Q_W)⌋` is exact, whatever the order of the sums (each
 //! partial sum is bounded the same way; a `vpmaddwd` pair is `≤ 2·Q_A·Q_W`).
 //! Longer reductions are refused when the weights are packed ([`check_k`]).
-//! Integer sums are exact, so the AVX2 kernel ([`super::avx2_int16`]) and the
+//! Integer sums are exact, so the AVX-512 VNNI kernel
+//! ([`super::avx512_int16`]), the AVX2 kernel ([`super::avx2_int16`]) and the
 //! portable one here give the same bits on every CPU.
 //!
 //! # Layouts
@@ -297,9 +298,10 @@ multiversion! {
     }
 }
 
-/// `C = ε(A·W)` on the integers (see the module docs): the AVX2 kernel
-/// where AVX2 runs and `isa` is not [`Isa::Portable`], else the portable
-/// one (the same bits).
+/// `C = ε(A·W)` on the integers (see the module docs): the AVX-512 VNNI
+/// kernel where it runs and `isa` is [`Isa::Avx512`] or [`Isa::Amx`], else
+/// the AVX2 kernel where AVX2 runs and `isa` is not [`Isa::Portable`], else
+/// the portable one (the same bits from all three).
 ///
 /// # Panics
 /// If `A` is too short for its rows (each segment read as `2·seg_pairs`
@@ -314,7 +316,10 @@ pub fn gemm(isa: Isa, a: QRows, w: &QWeights, segments: usize, mut out: Out, ep:
     assert!(a.rows_per_scale > 0 && a.scale.len() > (a.m - 1) / a.rows_per_scale, "int16 gemm: a scale per group of {} rows", a.rows_per_scale);
     super::gemm::check_out(a.m, w.n, &mut out, ep);
     grow(acc, MR * NR);
-    if isa != Isa::Portable && super::isa::avx2_available() {
+    if matches!(isa, Isa::Avx512 | Isa::Amx) && super::avx512_int16::available() {
+        // SAFETY: AVX-512 VNNI runs here (checked); the buffers were checked above.
+        unsafe { super::avx512_int16::blocked(a, w, out, ep, &mut acc[..MR * NR]) };
+    } else if isa != Isa::Portable && super::isa::avx2_available() {
         // SAFETY: AVX2 runs here (checked); the buffers were checked above.
         unsafe { super::avx2_int16::blocked(a, w, out, ep, &mut acc[..MR * NR]) };
     } else {
@@ -365,9 +370,10 @@ mod tests {
         (0..n).map(|i| (((i as u32).wrapping_mul(2654435761).wrapping_add(seed.wrapping_mul(40503)) >> 8) % 2001) as f32 / 1000.0 - 1.0).collect()
     }
 
-    /// The kernels to compare: portable, and AVX2 where it runs.
+    /// The kernels to compare: portable, AVX2 and AVX-512 (VNNI where it
+    /// runs, else the AVX2 kernel again) where they run.
     fn isas() -> Vec<Isa> {
-        [Isa::Portable, Isa::Avx2].into_iter().filter(|i| i.is_available()).collect()
+        [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|i| i.is_available()).collect()
     }
 
     /// `act(s + b)·scale`, accumulated or not, in f64.
@@ -547,10 +553,12 @@ mod tests {
     }
 
     #[test]
-    fn avx2_and_portable_give_the_same_bits() {
-        if !Isa::Avx2.is_available() {
-            return;
-        }
+    fn the_simd_kernels_and_the_portable_one_give_the_same_bits() {
+        // AVX-512 only where its VNNI kernel runs: else it is the AVX2 kernel.
+        let simd: Vec<Isa> = [Isa::Avx2, Isa::Avx512]
+            .into_iter()
+            .filter(|i| i.is_available() && (*i != Isa::Avx512 || super::super::avx512_int16::available()))
+            .collect();
         for &(m, k, n) in &[(1, 3, 1), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64)] {
             let a = values(m * k, 31);
             let w = values(k * n, 32);
@@ -562,8 +570,11 @@ mod tests {
                 gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &ep, &mut GemmScratch::default());
                 c
             };
-            let (p, v) = (run(Isa::Portable), run(Isa::Avx2));
-            assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "{m}x{k}x{n}: AVX2 and portable int16 differ");
+            let p = run(Isa::Portable);
+            for &isa in &simd {
+                let v = run(isa);
+                assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "{m}x{k}x{n}: {isa:?} and portable int16 differ");
+            }
         }
         let (_, q, s, taps, (b, h, w, c, wp)) = conv_case(false);
         let n = 40;
@@ -575,8 +586,11 @@ mod tests {
             super::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w, hp: h + 2, h }, &Epilogue::default(), &mut Vec::new());
             out
         };
-        let (p, v) = (run(Isa::Portable), run(Isa::Avx2));
-        assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "conv: AVX2 and portable int16 differ");
+        let p = run(Isa::Portable);
+        for &isa in &simd {
+            let v = run(isa);
+            assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "conv: {isa:?} and portable int16 differ");
+        }
     }
 
     #[test]
@@ -600,9 +614,10 @@ mod timing {
     use super::*;
     use std::time::Instant;
 
-    /// Not a test: single-thread GMAC/s of the f32 and int16 AVX2 products on
-    /// the decoder's 3 × 3 convolution shapes (ReLU epilogue), alternated five
-    /// times, fastest of each kept:
+    /// Not a test: single-thread GMAC/s of the f32 and int16 AVX2 products
+    /// (and the AVX-512 VNNI int16 one where it runs) on the decoder's 3 × 3
+    /// convolution shapes (ReLU epilogue), alternated five times, fastest of
+    /// each kept:
     /// `cargo test --profile bench -p colonav --lib int16_kernel_timing -- --ignored --nocapture`.
     #[test]
     #[ignore]
@@ -628,8 +643,17 @@ mod timing {
             let mut sc = vec![0.0f32; 1];
             pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
             let mut acc = Vec::new();
-            let (mut tf, mut ti, mut tp) = (f64::MAX, f64::MAX, f64::MAX);
+            let (mut tf, mut ti, mut tp, mut tv) = (f64::MAX, f64::MAX, f64::MAX, f64::MAX);
+            let vnni = super::super::avx512_int16::available();
             for _ in 0..5 {
+                if vnni {
+                    let t = Instant::now();
+                    for _ in 0..reps {
+                        let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
+                        super::gemm(Isa::Avx512, rows, pq.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+                    }
+                    tv = tv.min(t.elapsed().as_secs_f64());
+                }
                 let t = Instant::now();
                 for _ in 0..reps {
                     gemm(Isa::Avx2, Rows { data: &pf, lda: c, m: h * wp, taps: &taps }, &pw, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut s);
@@ -648,6 +672,9 @@ mod timing {
                 tp = tp.min(t.elapsed().as_secs_f64());
             }
             println!("{h}x{w} c{c}→{n}: f32 {:.1}, int16 {:.1} GMAC/s ({:.2}×; min of 5 alternations, 1 thread); pad + quantize {:.1} % of the int16 product", macs / tf / 1e9, macs / ti / 1e9, tf / ti, 100.0 * tp / ti);
+            if vnni {
+                println!("  int16 AVX-512 VNNI {:.1} GMAC/s ({:.2}× the AVX2 int16 product)", macs / tv / 1e9, ti / tv);
+            }
         }
     }
 }

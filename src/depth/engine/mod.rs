@@ -28,6 +28,7 @@ pub mod amx;
 pub mod avx2;
 pub mod avx2_int16;
 pub mod avx512;
+pub mod avx512_int16;
 pub mod decoder;
 pub mod encoder;
 pub mod gemm;

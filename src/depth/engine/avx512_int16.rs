@@ -1,0 +1,140 @@
+//! The AVX-512 kernel of the integer product ([`super::int16`]): one
+//! `vpdpwssd` (AVX-512 VNNI) multiplies 32 i16 pairs (two `k` steps of 16
+//! columns) and adds the 16 two-term dot products to 16 i32 sums — 32
+//! multiply-adds per instruction against the AVX2 kernel's 16 per
+//! `vpmaddwd` + `vpaddd` pair ([`super::avx2_int16`]).
+//!
+//! Register blocks (32 zmm): up to 12 rows × one whole panel (2 vectors of
+//! 16 columns for a 32-column panel, 1 for the last ≤ 16-column one), each
+//! row's `A` pair broadcast from memory: 24 accumulators, two weight vectors
+//! and a broadcast. `vpdpwssd` does not saturate, and every partial sum is
+//! bounded as in [`super::int16`] (`|acc| ≤ k·Q_A·Q_W < 2³¹`), so the sums are
+//! the AVX2 and portable kernels' exact integers and the result is theirs
+//! bit for bit: `(acc as f32)·s_a·s_w`, then [`super::gemm::store_rows`].
+//!
+//! Invariant (as every kernel, see [`super::gemm`]): `C[i, j]` depends on row
+//! `i` of `A` (and its scale) and column `j` of `W` only.
+
+#[cfg(target_arch = "x86_64")]
+use std::arch::x86_64::*;
+
+use super::gemm::{Epilogue, MR, NR, Out, for_each_block};
+use super::int16::{QRows, QWeights};
+
+/// Whether this CPU runs [`blocked`]: AVX-512 F + BW and VNNI.
+pub fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("avx512bw") && std::is_x86_feature_detected!("avx512vnni")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// See the module docs: the blocks of [`super::gemm::for_each_block!`], all
+/// of a block's rows (≤ [`MR`] = 12) against its whole panel at once.
+///
+/// Invariant: exact i32 sums, dequantized as `(acc as f32)·s_a·s_w`, so the
+/// result is the portable kernel's (`int16::blocked_portable`) bit for bit.
+///
+/// # Safety
+/// [`available`] must be true; the buffers were checked by
+/// [`super::int16::gemm`] (`acc` holds `MR·NR` values).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &mut [f32]) {
+    assert!(acc.len() >= MR * NR);
+    // The macro writes the loops out here: the kernel compiles with this
+    // function's target features.
+    for_each_block!(a.m, w.n, 2 * w.pairs, acc, &mut out, ep, |blk| {
+        let (i0, rows, width) = (blk.i0, blk.rows, blk.panel.width);
+        let panel = w.panel(blk.panel.off, width);
+        let sw = w.scales(blk.panel.j0, width);
+        let mut sa = [0.0f32; MR];
+        for (q, s) in sa.iter_mut().enumerate().take(rows) {
+            *s = a.row_scale(i0 + q);
+        }
+        // Row `i0 + q`'s values start here; `int16::gemm` checked that every
+        // tap's `2·seg_pairs` values of every row lie in `a.data`.
+        let base = i0 * a.lda;
+        let dst = &mut acc[..];
+        macro_rules! dispatch {
+            ($v:literal; $($r:literal)+) => {
+                match rows {
+                    // SAFETY: AVX-512 VNNI runs here (this function's
+                    // contract); the pointers stay inside `a.data`, `panel`,
+                    // `sw` and `acc`.
+                    $($r => unsafe { group::<$r, $v>(&a, base, w.seg_pairs, panel, &sa, sw, dst) },)+
+                    _ => unreachable!("a block has 1..=MR rows"),
+                }
+            };
+        }
+        if width == 32 {
+            dispatch!(2; 12 11 10 9 8 7 6 5 4 3 2 1);
+        } else {
+            dispatch!(1; 12 11 10 9 8 7 6 5 4 3 2 1);
+        }
+    });
+}
+
+/// `R` rows × `16·V` columns (the whole panel, `V` = 1 or 2 vectors):
+/// `acc[q·NR + j] = (Σ_t Σ_p a₂(base + q·lda + taps[t] + 2p)·cols[(t·pairs + p)·16V + 2j..][..2] as f32)·sa[q]·sw[j]`,
+/// `a₂` a pair of i16 and the product `vpdpwssd`'s two-term dot product.
+/// Per pair: the panel's `V` weight vectors are loaded once, then each row's
+/// pair is broadcast into its `V` accumulators.
+///
+/// # Safety
+/// AVX-512 VNNI; every row `base + q·lda` (q < R) holds each tap's
+/// `2·pairs` values; `cols` holds `taps·pairs·32V` values, `sw` `16V`, `acc`
+/// `(R − 1)·NR + 16V`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+#[inline]
+unsafe fn group<const R: usize, const V: usize>(a: &QRows, base: usize, pairs: usize, cols: &[i16], sa: &[f32; MR], sw: &[f32], acc: &mut [f32]) {
+    let stride = 32 * V;
+    debug_assert!(cols.len() >= a.taps.len() * pairs * stride && sw.len() >= 16 * V && acc.len() >= (R - 1) * NR + 16 * V && R <= MR);
+    let mut c = [[_mm512_setzero_si512(); V]; R];
+    let ap = a.data.as_ptr();
+    let mut bp = cols.as_ptr();
+    for &tap in a.taps {
+        // SAFETY: see the function's contract.
+        let at = unsafe { ap.add(base + tap) };
+        for e in 0..pairs {
+            let mut b = [_mm512_setzero_si512(); V];
+            for (v, bv) in b.iter_mut().enumerate() {
+                // SAFETY: 32 i16 of this pair's weight row (contract).
+                *bv = unsafe { _mm512_loadu_si512(bp.add(32 * v).cast()) };
+            }
+            for (q, cq) in c.iter_mut().enumerate() {
+                // SAFETY: two i16 of row q inside `a.data` (contract); unaligned read.
+                let av = _mm512_set1_epi32(unsafe { at.add(q * a.lda + 2 * e).cast::<i32>().read_unaligned() });
+                for (x, bv) in cq.iter_mut().zip(&b) {
+                    *x = _mm512_dpwssd_epi32(*x, av, *bv);
+                }
+            }
+            // SAFETY: the next pair's row (or one past the panel's end, not read).
+            bp = unsafe { bp.add(stride) };
+        }
+    }
+    for (q, row) in c.iter().enumerate() {
+        let s = _mm512_set1_ps(sa[q]);
+        for (v, x) in row.iter().enumerate() {
+            // SAFETY: `sw` holds 16V scales and `acc` row q's 16V values.
+            unsafe {
+                let f = _mm512_mul_ps(_mm512_mul_ps(_mm512_cvtepi32_ps(*x), s), _mm512_loadu_ps(sw.as_ptr().add(16 * v)));
+                _mm512_storeu_ps(acc.as_mut_ptr().add(q * NR + 16 * v), f);
+            }
+        }
+    }
+}
+
+/// Not on x86-64: never called ([`available`] is false).
+///
+/// # Safety
+/// Never safe to call.
+#[cfg(not(target_arch = "x86_64"))]
+pub unsafe fn blocked(_a: QRows, _w: &QWeights, _out: Out, _ep: &Epilogue, _acc: &mut [f32]) {
+    unreachable!("AVX-512 kernels exist only on x86-64")
+}
