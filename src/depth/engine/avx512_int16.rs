@@ -94,25 +94,58 @@ pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: 
 #[inline]
 unsafe fn group<const R: usize, const V: usize>(a: &QRows, base: usize, pairs: usize, cols: &[i16], sa: &[f32; MR], sw: &[f32], acc: &mut [f32]) {
     let stride = 32 * V;
-    debug_assert!(cols.len() >= a.taps.len() * pairs * stride && sw.len() >= 16 * V && acc.len() >= (R - 1) * NR + 16 * V && R <= MR);
+    debug_assert!(cols.len() >= a.taps.len() * pairs * stride && sw.len() >= 16 * V && acc.len() >= (R - 1) * NR + 16 * V && R <= MR && MR == 12);
     let mut c = [[_mm512_setzero_si512(); V]; R];
-    let ap = a.data.as_ptr();
+    // Row q's pair is read at `g[q / 3] + (q % 3)·l` bytes (`l` = the row
+    // stride in bytes): four group pointers and one stride register address
+    // all 12 rows, as `[g]`, `[g + l]`, `[g + l*2]`, with no per-row arithmetic.
+    let l = a.lda * 2;
+    let ap = a.data.as_ptr().cast::<u8>();
     let mut bp = cols.as_ptr();
     for &tap in a.taps {
-        // SAFETY: see the function's contract.
-        let at = unsafe { ap.add(base + tap) };
-        for e in 0..pairs {
+        // SAFETY: see the function's contract; the group pointers stay
+        // inside `a.data` for the groups that have rows (q < R).
+        let at = unsafe { ap.add(2 * (base + tap)) };
+        let mut g = [at; 4];
+        for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
+            *gt = at.wrapping_add(3 * t * l);
+        }
+        for _ in 0..pairs {
             let mut b = [_mm512_setzero_si512(); V];
             for (v, bv) in b.iter_mut().enumerate() {
                 // SAFETY: 32 i16 of this pair's weight row (contract).
                 *bv = unsafe { _mm512_loadu_si512(bp.add(32 * v).cast()) };
             }
-            for (q, cq) in c.iter_mut().enumerate() {
-                // SAFETY: two i16 of row q inside `a.data` (contract); unaligned read.
-                let av = _mm512_set1_epi32(unsafe { at.add(q * a.lda + 2 * e).cast::<i32>().read_unaligned() });
-                for (x, bv) in cq.iter_mut().zip(&b) {
-                    *x = _mm512_dpwssd_epi32(*x, av, *bv);
-                }
+            // Written out row by row (`q` a literal in each copy, so the
+            // `q < R` tests and `q % 3` fold away and the accumulators stay in
+            // registers; as a loop over `q`, LLVM kept 12-row blocks' sums on
+            // the stack).
+            macro_rules! row {
+                ($($q:literal)+) => {$(
+                    if $q < R {
+                        let gq = g[$q / 3];
+                        for v in 0..V {
+                            let bv = b[v];
+                            let x = &mut c[$q][v];
+                            // `x += Σ pairs b·a` as one `vpdpwssd` with row
+                            // q's pair broadcast from memory (the intrinsic
+                            // `_mm512_dpwssd_epi32` is split by LLVM's generic
+                            // x86-64 tuning into `vpmaddwd` + `vpaddd`).
+                            // SAFETY: reads the 4 bytes of row q's pair (contract).
+                            unsafe {
+                                match $q % 3 {
+                                    0 => std::arch::asm!("vpdpwssd {x}, {b}, dword ptr [{g}]{{1to16}}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
+                                    1 => std::arch::asm!("vpdpwssd {x}, {b}, dword ptr [{g} + {l}]{{1to16}}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                    _ => std::arch::asm!("vpdpwssd {x}, {b}, dword ptr [{g} + {l}*2]{{1to16}}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                }
+                            }
+                        }
+                    }
+                )+};
+            }
+            row!(0 1 2 3 4 5 6 7 8 9 10 11);
+            for gt in g.iter_mut() {
+                *gt = gt.wrapping_add(4);
             }
             // SAFETY: the next pair's row (or one past the panel's end, not read).
             bp = unsafe { bp.add(stride) };
