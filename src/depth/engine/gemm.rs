@@ -562,15 +562,36 @@ fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue
 /// per element, so they vectorise in the caller's target features (the AVX2
 /// kernel inlines this), and every element still sees the same operations in
 /// the same order as `act(s + bias[j])·scale[j]` computed one at a time.
+///
+/// A whole panel (`cols` = 32 or 16) gets a copy of the loops with the
+/// width a constant, so they compile to whole vectors with no remainder
+/// loop; the rows' output offsets come from [`Out::offsets`] (no division
+/// per row).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(super) fn store_rows(i0: usize, rows: usize, cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
+    let mut offs = [None; MR];
+    let offs = &mut offs[..rows];
+    out.offsets(i0, offs);
+    // The same function each time, inlined: in the first two arms `cols` is
+    // a literal there, so its loops have constant trip counts.
+    match cols {
+        NR => store_row_block(offs, NR, acc, stride, out, j0, ep),
+        16 => store_row_block(offs, 16, acc, stride, out, j0, ep),
+        _ => store_row_block(offs, cols, acc, stride, out, j0, ep),
+    }
+}
+
+/// [`store_rows`] for the rows at `offs` (`None`: a dropped row), `cols ≤ NR`
+/// columns wide.
+#[inline(always)]
+fn store_row_block(offs: &[Option<usize>], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
     let bias = ep.bias.map(|b| &b[j0..j0 + cols]);
     let scale = ep.scale.map(|s| &s[j0..j0 + cols]);
     let mut row = [0.0f32; NR];
     let x = &mut row[..cols];
-    for r in 0..rows {
-        let Some(o) = out.offset(i0 + r) else { continue };
+    for (r, o) in offs.iter().enumerate() {
+        let Some(o) = *o else { continue };
         x.copy_from_slice(&acc[r * stride..r * stride + cols]);
         if let Some(b) = bias {
             for (v, &b) in x.iter_mut().zip(b) {
