@@ -36,7 +36,8 @@
 //! ([`super::int16`]): dense rows are quantized per row in [`gemm`], the
 //! implicit-GEMM convolutions quantize their padded map per image and call
 //! [`super::int16::gemm`]. Integer sums are exact, so those results are
-//! the same bits on every CPU (AVX2 `vpmaddwd` or portable).
+//! the same bits on every CPU (AVX-512 VNNI `vpdpwssd`, AVX2 `vpmaddwd` or
+//! portable).
 
 use super::Precision;
 use super::amx;

@@ -61,7 +61,8 @@ pub enum Precision {
     Bf16,
     /// Symmetric integer operands — 10-bit weights per output column, 12-bit
     /// activations per row (dense layers) or per image (3 × 3 convolutions) —
-    /// with exact i32 sums (`vpmaddwd` on AVX2), dequantized in the f32
+    /// with exact i32 sums (`vpdpwssd` with AVX-512 VNNI, `vpmaddwd` on
+    /// AVX2), dequantized in the f32
     /// epilogue; all other operations stay f32. See [`int16`].
     Int16,
 }
