@@ -559,7 +559,7 @@ mod tests {
             .into_iter()
             .filter(|i| i.is_available() && (*i != Isa::Avx512 || super::super::avx512_int16::available()))
             .collect();
-        for &(m, k, n) in &[(1, 3, 1), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64)] {
+        for &(m, k, n) in &[(1, 3, 1), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64), (23, 72, 8), (11, 9, 5), (24, 20, 40)] {
             let a = values(m * k, 31);
             let w = values(k * n, 32);
             let (bias, scale, c0) = (values(n, 33), values(n, 34), values(m * n, 35));
@@ -622,7 +622,7 @@ mod timing {
     #[test]
     #[ignore]
     fn int16_kernel_timing() {
-        for &(h, w, c, n) in &[(56usize, 56usize, 16usize, 16usize), (40, 40, 32, 32), (40, 40, 32, 16), (20, 20, 32, 32)] {
+        for &(h, w, c, n) in &[(56usize, 56usize, 16usize, 16usize), (40, 40, 32, 32), (40, 40, 32, 16), (20, 20, 32, 32), (56, 56, 8, 8), (32, 32, 16, 8)] {
             let (hp, wp) = (h + 2, w + 2);
             let x: Vec<f32> = (0..h * w * c).map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0).collect();
             let mut pf = vec![0.0f32; hp * wp * c + 4 * wp * c];
