@@ -564,9 +564,9 @@ fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue
 /// kernel inlines this), and every element still sees the same operations in
 /// the same order as `act(s + bias[j])·scale[j]` computed one at a time.
 ///
-/// A whole panel (`cols` = 32 or 16) gets a copy of the loops with the
-/// width a constant, so they compile to whole vectors with no remainder
-/// loop; the rows' output offsets come from [`Out::offsets`] (no division
+/// A whole panel (`cols` = 32 or 16) and the 8-column layers of the DPT
+/// head get a copy of the loops with the width a constant, so they compile
+/// to whole vectors with no remainder loop; the rows' output offsets come from [`Out::offsets`] (no division
 /// per row).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -574,11 +574,12 @@ pub(super) fn store_rows(i0: usize, rows: usize, cols: usize, acc: &[f32], strid
     let mut offs = [None; MR];
     let offs = &mut offs[..rows];
     out.offsets(i0, offs);
-    // The same function each time, inlined: in the first two arms `cols` is
-    // a literal there, so its loops have constant trip counts.
+    // The same function each time, inlined: in the first three arms `cols`
+    // is a literal there, so its loops have constant trip counts.
     match cols {
         NR => store_row_block(offs, NR, acc, stride, out, j0, ep),
         16 => store_row_block(offs, 16, acc, stride, out, j0, ep),
+        8 => store_row_block(offs, 8, acc, stride, out, j0, ep),
         _ => store_row_block(offs, cols, acc, stride, out, j0, ep),
     }
 }
