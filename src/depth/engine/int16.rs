@@ -239,17 +239,32 @@ impl QRows<'_> {
 multiversion! {
     /// Dense rows `a[i·lda..i·lda + k]` → `out [m][kp]` (`kp = k` rounded up
     /// to even, the pad zero) with one scale per row into `scale [m]`.
+    ///
+    /// Rows go in groups of up to 32, each step over the whole group before
+    /// the next (maxima, then scales, then integers), so the scales' divisions
+    /// vectorise across rows and no row waits for the one before; each row
+    /// still sees the operations of one row at a time.
     pub fn quantize_rows_into(a: &[f32], lda: usize, m: usize, k: usize, out: &mut [i16], scale: &mut [f32]) {
+        const G: usize = 32;
         let kp = k.next_multiple_of(2);
-        for i in 0..m {
-            let row = &a[i * lda..i * lda + k];
-            let (s, inv) = scale_of(max_abs(row), QMAX_A);
-            scale[i] = s;
-            let dst = &mut out[i * kp..(i + 1) * kp];
-            for (o, &v) in dst.iter_mut().zip(row) {
-                *o = quantize(v, inv, QMAX_A);
+        let (mut max, mut inv) = ([0.0f32; G], [0.0f32; G]);
+        for g0 in (0..m).step_by(G) {
+            let g = G.min(m - g0);
+            for (r, mx) in max.iter_mut().enumerate().take(g) {
+                *mx = max_abs(&a[(g0 + r) * lda..(g0 + r) * lda + k]);
             }
-            dst[k..].fill(0);
+            for r in 0..g {
+                (scale[g0 + r], inv[r]) = scale_of(max[r], QMAX_A);
+            }
+            for (r, &iv) in inv.iter().enumerate().take(g) {
+                let i = g0 + r;
+                let row = &a[i * lda..i * lda + k];
+                let dst = &mut out[i * kp..(i + 1) * kp];
+                for (o, &v) in dst.iter_mut().zip(row) {
+                    *o = quantize(v, iv, QMAX_A);
+                }
+                dst[k..].fill(0);
+            }
         }
     }
 }
