@@ -378,23 +378,37 @@ multiversion! {
     /// the taps of [`bilinear_taps`], separably: each output row blends its two
     /// source rows, `v = r₀ + (r₁ − r₀)·fy` (one contiguous pass), then each
     /// pixel its two columns, `v₀ + (v₁ − v₀)·fx`.
+    ///
+    /// Eight channels (the DPT head's resize) get a copy of the loops with
+    /// `c` a constant (whole vectors, no remainder loop); the same operations.
     pub fn bilinear_auto(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: &[Tap], tx: &[Tap], y: &mut [f32]) {
-        let (h1, w1) = (ty.len(), tx.len());
-        let mut rowbuf = vec![0.0f32; w0 * c];
-        for img in 0..b {
-            let src = &x[img * h0 * w0 * c..(img + 1) * h0 * w0 * c];
-            for (oy, t) in ty.iter().enumerate() {
-                let r0 = &src[t.i0 * w0 * c..(t.i0 + 1) * w0 * c];
-                let r1 = &src[t.i1 * w0 * c..(t.i1 + 1) * w0 * c];
-                for ((o, &a), &bb) in rowbuf.iter_mut().zip(r0).zip(r1) {
-                    *o = a + (bb - a) * t.f;
-                }
-                let dst = &mut y[(img * h1 + oy) * w1 * c..(img * h1 + oy + 1) * w1 * c];
-                for (ox, u) in tx.iter().enumerate() {
-                    let (v0, v1) = (&rowbuf[u.i0 * c..(u.i0 + 1) * c], &rowbuf[u.i1 * c..(u.i1 + 1) * c]);
-                    for ((o, &a), &bb) in dst[ox * c..(ox + 1) * c].iter_mut().zip(v0).zip(v1) {
-                        *o = a + (bb - a) * u.f;
-                    }
+        if c == 8 {
+            bilinear_rows(x, b, h0, w0, 8, ty, tx, y);
+        } else {
+            bilinear_rows(x, b, h0, w0, c, ty, tx, y);
+        }
+    }
+}
+
+/// The loops of [`bilinear_auto`], inlined into each of its copies.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn bilinear_rows(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: &[Tap], tx: &[Tap], y: &mut [f32]) {
+    let (h1, w1) = (ty.len(), tx.len());
+    let mut rowbuf = vec![0.0f32; w0 * c];
+    for img in 0..b {
+        let src = &x[img * h0 * w0 * c..(img + 1) * h0 * w0 * c];
+        for (oy, t) in ty.iter().enumerate() {
+            let r0 = &src[t.i0 * w0 * c..(t.i0 + 1) * w0 * c];
+            let r1 = &src[t.i1 * w0 * c..(t.i1 + 1) * w0 * c];
+            for ((o, &a), &bb) in rowbuf.iter_mut().zip(r0).zip(r1) {
+                *o = a + (bb - a) * t.f;
+            }
+            let dst = &mut y[(img * h1 + oy) * w1 * c..(img * h1 + oy + 1) * w1 * c];
+            for (ox, u) in tx.iter().enumerate() {
+                let (v0, v1) = (&rowbuf[u.i0 * c..(u.i0 + 1) * c], &rowbuf[u.i1 * c..(u.i1 + 1) * c]);
+                for ((o, &a), &bb) in dst[ox * c..(ox + 1) * c].iter_mut().zip(v0).zip(v1) {
+                    *o = a + (bb - a) * u.f;
                 }
             }
         }
