@@ -59,14 +59,13 @@ pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: 
         // Row `i0 + q`'s values start here; `int16::gemm` checked that every
         // tap's `2·seg_pairs` values of every row lie in `a.data`.
         let base = i0 * a.lda;
-        let dst = &mut acc[..];
         macro_rules! dispatch {
             ($v:literal; $($r:literal)+) => {
                 match rows {
                     // SAFETY: AVX-512 VNNI runs here (this function's
                     // contract); the pointers stay inside `a.data`, `panel`,
                     // `sw` and `acc`.
-                    $($r => unsafe { group::<$r, $v>(&a, base, w.seg_pairs, panel, &sa, sw, dst) },)+
+                    $($r => unsafe { group::<$r, $v>(&a, base, w.seg_pairs, panel, &sa, sw, acc) },)+
                     _ => unreachable!("a block has 1..=MR rows"),
                 }
             };

@@ -257,16 +257,20 @@ macro_rules! for_each_block {
     ($m:expr, $n:expr, $per_col:expr, $acc:ident, $out:expr, $ep:expr, |$blk:ident| $kernel:block) => {{
         use $crate::depth::engine::gemm::{Block, MR, NR, Panel, panel_width, store_rows};
         let (m, n, per_col): (usize, usize, usize) = ($m, $n, $per_col);
+        let out: &mut $crate::depth::engine::gemm::Out = $out;
         let mut i0 = 0;
         while i0 < m {
             let rows = MR.min(m - i0);
+            // The block's output rows, once for all its panels.
+            let mut offs = [None; MR];
+            out.offsets(i0, &mut offs[..rows]);
             let (mut j0, mut off) = (0, 0);
             while j0 < n {
                 let width = panel_width(n - j0);
                 let cols = width.min(n - j0);
                 let $blk = Block { i0, rows, panel: Panel { j0, width, cols, off } };
                 $kernel
-                store_rows(i0, rows, cols, $acc, NR, $out, j0, $ep);
+                store_rows(&offs[..rows], cols, $acc, NR, out, j0, $ep);
                 off += per_col * width;
                 j0 += width;
             }
@@ -556,7 +560,8 @@ fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue
 }
 
 /// Applies the epilogue to a `rows × cols` block of accumulators
-/// (`acc[r·stride + j]`) of output rows `i0..i0 + rows`, columns `j0..j0 + cols`.
+/// (`acc[r·stride + j]`), row `r` going to output offset `offs[r]` ([`Out::offsets`];
+/// `None`: a dropped row), columns `j0..j0 + cols`.
 ///
 /// Each step of `v = act(s + bias)·scale` runs over a whole row before the
 /// next, with the activation chosen once per row: the loops have no branch
@@ -566,14 +571,10 @@ fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue
 ///
 /// A whole panel (`cols` = 32 or 16) and the 8-column layers of the DPT
 /// head get a copy of the loops with the width a constant, so they compile
-/// to whole vectors with no remainder loop; the rows' output offsets come from [`Out::offsets`] (no division
-/// per row).
+/// to whole vectors with no remainder loop. [`for_each_block!`] computes
+/// `offs` once per row block (no division per row), for all its panels.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-pub(super) fn store_rows(i0: usize, rows: usize, cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
-    let mut offs = [None; MR];
-    let offs = &mut offs[..rows];
-    out.offsets(i0, offs);
+pub(super) fn store_rows(offs: &[Option<usize>], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
     // The same function each time, inlined: in the first three arms `cols`
     // is a literal there, so its loops have constant trip counts.
     match cols {

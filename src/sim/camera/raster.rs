@@ -192,11 +192,11 @@ const CANDIDATE_BLOCK_AVX512: usize = 16;
 const CANDIDATE_BLOCK_AVX2: usize = 8;
 
 /// Draws candidates block by block. The lane loop also keeps every lane's
-/// [`raster_triangle`] set-up (edges, `1/z` weights, facing), so a triangle in
-/// front of the near plane that is not on the fast path goes straight to the
-/// row loop `raster_triangle` would run, with the same values. Most far-wall triangles lie in front of
-/// the near plane and have a bounding box of at most 2×2 pixel centres: for
-/// those the lane loop runs [`raster_triangle`]'s operations (back-face
+/// [`raster_triangle`] set-up (edges, `1/z` weights, facing), so a triangle
+/// in front of the near plane that is not on the fast path goes straight to
+/// the row loop `raster_triangle` would run, with the same values. Most
+/// far-wall triangles lie in front of the near plane and have a bounding box
+/// of at most 2×2 pixel centres: for those the lane loop runs [`raster_triangle`]'s operations (back-face
 /// test, edge functions, tie rule, `1/z` and weights — the same operations
 /// as [`raster_rows`], branch-free) at the box's (up to) four centres, for
 /// all lanes at once, as well as [`draw_triangle`]'s first exit (triangles
