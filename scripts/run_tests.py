@@ -12,6 +12,13 @@ after `--`. Its output goes to `<target>/test-logs/<binary>.log` and is printed 
 it ends, so the outputs of concurrent binaries never interleave. The exit status is 0 only
 if cargo built everything and every binary passed; a summary names each binary's result.
 
+Integration tests (and benches) run the workspace's binaries (`CARGO_BIN_EXE_<name>`, the
+Python tests' `colonav` CLI), but cargo compiles them concurrently with those binaries and may
+report a test before the binary it runs is linked: on a cold build the `colonav` binary is the
+last artifact of all. So a test binary of kind `test` or `bench` is held until every binary
+target of the workspace (`cargo metadata --no-deps`) has been built, or until cargo exits
+(a binary that this invocation does not build is not waited for longer than that).
+
 Usage: { cargo test --no-run --message-format=json-render-diagnostics ...;
          echo "{\"reason\": \"cargo-exit\", \"status\": $?}"; } \\
            | python3 scripts/run_tests.py --logs DIR [-- TEST_ARGS...]
@@ -96,6 +103,21 @@ def package_name(package_id):
     return package_id.split(" ", 1)[0]
 
 
+def workspace_bins():
+    """(package, binary) of every binary target of the workspace, from `cargo metadata`;
+    None if cargo cannot tell (then integration tests wait for cargo to exit)."""
+    try:
+        out = subprocess.run(
+            ["cargo", "metadata", "--no-deps", "--format-version", "1", "--offline"],
+            capture_output=True, check=True, timeout=120,
+        ).stdout
+        meta = json.loads(out)
+    except (OSError, subprocess.SubprocessError, json.JSONDecodeError) as e:
+        print(f"run_tests: cargo metadata failed ({e}); integration tests start when cargo exits", file=sys.stderr, flush=True)
+        return None
+    return {(p["name"], t["name"]) for p in meta["packages"] for t in p["targets"] if "bin" in t["kind"]}
+
+
 def report(run):
     """Prints one finished binary's whole output under a header."""
     status = "ok" if run.proc.returncode == 0 else f"FAILED (exit status {run.proc.returncode})"
@@ -128,6 +150,18 @@ def main():
     signal.signal(signal.SIGTERM, interrupted)
     signal.signal(signal.SIGHUP, interrupted)
     cargo_status = None
+    # Integration tests wait for the workspace's binaries (see the module's doc).
+    bins_needed = workspace_bins()
+    bins_built = set()
+    held = []
+
+    def start(msg):
+        started.append(Running(msg, test_args, a.logs))
+        print(f"started {started[-1].label} at {time.monotonic() - t0:.0f} s", flush=True)
+
+    def start_held():
+        while held:
+            start(held.pop(0))
     t0 = time.monotonic()
 
     def report_finished():
@@ -169,11 +203,23 @@ def main():
         elif reason == "cargo-exit":
             cargo_status = msg.get("status")
         elif reason == "compiler-artifact" and msg.get("profile", {}).get("test") and msg.get("executable"):
-            started.append(Running(msg, test_args, a.logs))
-            print(f"started {started[-1].label} at {time.monotonic() - t0:.0f} s", flush=True)
+            kinds = msg["target"]["kind"]
+            if ("test" in kinds or "bench" in kinds) and (bins_needed is None or not bins_needed <= bins_built):
+                held.append(msg)
+                waiting = "cargo" if bins_needed is None else ", ".join(sorted(n for _, n in bins_needed - bins_built))
+                print(f"built {msg['target']['name']} ({package_name(msg['package_id'])}): waiting for {waiting}", flush=True)
+            else:
+                start(msg)
+        elif reason == "compiler-artifact" and "bin" in msg.get("target", {}).get("kind", []):
+            bins_built.add((package_name(msg["package_id"]), msg["target"]["name"]))
+            if bins_needed is not None and bins_needed <= bins_built:
+                start_held()
         report_finished()
 
     cargo_ok = cargo_status == 0
+    if cargo_ok:
+        # What cargo was asked to build is built: binaries still awaited are not part of it.
+        start_held()
     if not cargo_ok:
         print(f"cargo failed to build the tests (exit status {cargo_status}); stopping the test binaries", flush=True)
         for r in started:

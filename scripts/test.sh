@@ -39,6 +39,10 @@ for arg in "$@"; do
   elif [ "$after" = 0 ]; then cargo_args+=("$arg")
   else test_args+=("$arg"); fi
 done
+# A whole-workspace run builds the `colonav` CLI, so the Python tests must find it
+# (python/tests/python.rs fails instead of letting pytest skip the tests that
+# compare the package's error messages with the CLI's).
+if [ ${#cargo_args[@]} -eq 0 ]; then export COLONAV_REQUIRE_CLI=1; fi
 # cargo builds the test binaries and scripts/run_tests.py runs each as soon as
 # it is built, all concurrently (`cargo test` would run them one by one after
 # the last build). Where the cores would otherwise idle — the runtime's
@@ -46,6 +50,8 @@ done
 # to compile the suite runs in 126-142 s instead of 165-169 s; cold, with the
 # compiler busy, there is little idle CPU to fill
 # (experiments/perf/results/test_concurrency_4dc72c7/, build_time_4f46f05/).
+# Integration tests run the `colonav` binary, which cargo may link after them
+# (cold, it is the last artifact): run_tests.py holds them until it is built.
 # The compiler runs at a lower priority, so the tests, whose timeouts assume a
 # share of the cores, come first. Every binary's output:
 # target/test-logs/<binary>.log, printed whole as it ends.

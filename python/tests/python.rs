@@ -54,6 +54,11 @@ fn python_package_tests() {
     let cli = profile.join("colonav");
     if cli.exists() {
         pytest.env("COLONAV_CLI", &cli);
+    } else if std::env::var_os("COLONAV_REQUIRE_CLI").is_some() {
+        // scripts/test.sh (whole workspace) builds the CLI and scripts/run_tests.py starts
+        // this test only after it: without it pytest would skip the tests that compare the
+        // package's error messages with the CLI's.
+        panic!("the colonav CLI {} is missing, so the Python tests that compare messages with it would be skipped", cli.display());
     }
     let out = pytest.output().expect("run pytest");
     let stdout = String::from_utf8_lossy(&out.stdout);
