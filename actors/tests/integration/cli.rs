@@ -754,3 +754,64 @@ fn install_models_checks_sums_and_never_overwrites_other_weights_silently() {
     assert!(!o.status.success() && stderr(&o).contains("SHA256SUMS"), "{}", stderr(&o));
     assert!(!d.join("runs").exists(), "nothing installed from a damaged models/");
 }
+
+/// `scripts/run_tests.py` (what `scripts/test.sh` pipes cargo's messages
+/// into) holds an integration test until the workspace's binaries are built:
+/// cargo may report an integration test before it links the `colonav` binary
+/// the test runs (on a cold build the binary is its last artifact; CI once
+/// failed with every test's `run colonav: NotFound`). Stand-in executables
+/// record whether the binary's marker existed when they ran; a test-mode
+/// binary (kind `bin`) is not held.
+#[test]
+fn the_test_runner_starts_integration_tests_only_after_the_binaries_are_built() {
+    use std::io::Write;
+    let d = scratch("run_tests_order");
+    let repo = configs_dir().parent().unwrap().to_path_buf();
+    let marker = d.join("colonav-linked");
+    let fake = |name: &str| {
+        let p = d.join(name);
+        let script = format!(
+            "#!/usr/bin/env bash\nif [ -e '{m}' ]; then echo after >> '{log}'; else echo before >> '{log}'; fi\necho 'test result: ok. 1 passed'\n",
+            m = marker.display(),
+            log = d.join(format!("{name}.log")).display()
+        );
+        fs::write(&p, script).unwrap();
+        Command::new("chmod").arg("+x").arg(&p).status().unwrap();
+        p
+    };
+    let (integ, unit) = (fake("integration"), fake("unit"));
+    let pkg = format!("path+file://{}#colonav-actors@0.1.0", repo.join("actors").display());
+    let manifest = repo.join("actors/Cargo.toml");
+    let artifact = |kind: &str, name: &str, test: bool, exe: &Path| {
+        serde_json::json!({"reason": "compiler-artifact", "package_id": pkg, "manifest_path": manifest, "target": {"kind": [kind], "name": name, "src_path": "x.rs"}, "profile": {"test": test}, "executable": exe, "fresh": false}).to_string() + "\n"
+    };
+    let mut runner = Command::new("python3")
+        .arg(repo.join("scripts/run_tests.py"))
+        .args(["--logs".as_ref(), d.join("logs").as_os_str()])
+        .current_dir(&repo)
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("run scripts/run_tests.py");
+    let mut stdin = runner.stdin.take().unwrap();
+    stdin.write_all(artifact("test", "integration", true, &integ).as_bytes()).unwrap();
+    stdin.write_all(artifact("bin", "colonav", true, &unit).as_bytes()).unwrap();
+    stdin.flush().unwrap();
+    // The test-mode binary runs now; the integration test must not.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(60);
+    while !d.join("unit.log").exists() {
+        assert!(std::time::Instant::now() < deadline, "the test-mode binary was not started");
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    fs::write(&marker, b"").unwrap();
+    stdin.write_all(artifact("bin", "colonav", false, &d.join("colonav")).as_bytes()).unwrap();
+    stdin.write_all(b"{\"reason\": \"cargo-exit\", \"status\": 0}\n").unwrap();
+    drop(stdin);
+    let o = runner.wait_with_output().unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{out}\n{}", stderr(&o));
+    assert_eq!(fs::read_to_string(d.join("integration.log")).unwrap(), "after\n", "the integration test ran before the binary was built:\n{out}");
+    assert_eq!(fs::read_to_string(d.join("unit.log")).unwrap(), "before\n");
+    assert!(out.contains("waiting for colonav") && out.contains("2 test binaries"), "{out}");
+}
