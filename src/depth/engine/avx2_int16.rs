@@ -43,9 +43,7 @@ pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: 
         while r0 < rows {
             let r = ROWS.min(rows - r0);
             let mut sa = [0.0f32; ROWS];
-            for (q, s) in sa.iter_mut().enumerate().take(r) {
-                *s = a.row_scale(i0 + r0 + q);
-            }
+            a.row_scales(i0 + r0, &mut sa[..r]);
             // Row `i0 + r0 + q`'s values start here; `int16::gemm` checked
             // that every tap's `2·seg_pairs` values of every row lie in `a.data`.
             let base = (i0 + r0) * a.lda;

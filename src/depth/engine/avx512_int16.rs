@@ -46,15 +46,17 @@ pub fn available() -> bool {
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &mut [f32]) {
     assert!(acc.len() >= MR * NR);
+    // The row block's scales, taken when its first panel comes.
+    let (mut sa, mut sa_block) = ([0.0f32; MR], usize::MAX);
     // The macro writes the loops out here: the kernel compiles with this
     // function's target features.
     for_each_block!(a.m, w.n, 2 * w.pairs, acc, &mut out, ep, |blk| {
         let (i0, rows, width) = (blk.i0, blk.rows, blk.panel.width);
         let panel = w.panel(blk.panel.off, width);
         let sw = w.scales(blk.panel.j0, width);
-        let mut sa = [0.0f32; MR];
-        for (q, s) in sa.iter_mut().enumerate().take(rows) {
-            *s = a.row_scale(i0 + q);
+        if sa_block != i0 {
+            a.row_scales(i0, &mut sa[..rows]);
+            sa_block = i0;
         }
         // Row `i0 + q`'s values start here; `int16::gemm` checked that every
         // tap's `2·seg_pairs` values of every row lie in `a.data`.

@@ -378,6 +378,7 @@ impl Out<'_> {
 
     /// Offsets of rows `i0..i0 + n` into `offs` (`None` for dropped rows),
     /// stepping through the grid without a division per row.
+    #[inline(always)]
     pub(super) fn offsets(&self, i0: usize, offs: &mut [Option<usize>]) {
         match *self {
             Out::Dense { ldc, .. } => {

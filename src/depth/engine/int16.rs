@@ -234,6 +234,21 @@ impl QRows<'_> {
     pub fn row_scale(&self, i: usize) -> f32 {
         self.scale[i / self.rows_per_scale]
     }
+
+    /// `s_a` of rows `i0 .. i0 + out.len()` ([`QRows::row_scale`] of each),
+    /// with one division for all of them (the kernels take a row block's
+    /// scales once, not once per row and panel).
+    #[inline(always)]
+    pub fn row_scales(&self, i0: usize, out: &mut [f32]) {
+        let (mut g, mut r) = (i0 / self.rows_per_scale, i0 % self.rows_per_scale);
+        for s in out {
+            *s = self.scale[g];
+            r += 1;
+            if r == self.rows_per_scale {
+                (g, r) = (g + 1, 0);
+            }
+        }
+    }
 }
 
 multiversion! {
@@ -578,33 +593,45 @@ mod tests {
             let a = values(m * k, 31);
             let w = values(k * n, 32);
             let (bias, scale, c0) = (values(n, 33), values(n, 34), values(m * n, 35));
-            let ep = Epilogue { bias: Some(&bias), act: Act::Gelu, scale: Some(&scale), accumulate: true };
-            let run = |isa: Isa| {
-                let packed = PackedWeights::new(&w, k, n, isa, Precision::Int16);
-                let mut c = c0.clone();
-                gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, &ep, &mut GemmScratch::default());
-                c
-            };
-            let p = run(Isa::Portable);
-            for &isa in &simd {
-                let v = run(isa);
-                assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "{m}x{k}x{n}: {isa:?} and portable int16 differ");
+            // Every epilogue step (the AVX-512 kernel applies them in registers).
+            let eps = [
+                Epilogue::default(),
+                Epilogue::bias_act(&bias, Act::Relu),
+                Epilogue { bias: None, act: Act::Relu, scale: Some(&scale), accumulate: false },
+                Epilogue { bias: Some(&bias), act: Act::Gelu, scale: Some(&scale), accumulate: true },
+            ];
+            for ep in &eps {
+                let run = |isa: Isa| {
+                    let packed = PackedWeights::new(&w, k, n, isa, Precision::Int16);
+                    let mut c = c0.clone();
+                    gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, ep, &mut GemmScratch::default());
+                    c
+                };
+                let p = run(Isa::Portable);
+                for &isa in &simd {
+                    let v = run(isa);
+                    assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "{m}x{k}x{n} {:?}: {isa:?} and portable int16 differ", ep.act);
+                }
             }
         }
         let (_, q, s, taps, (b, h, w, c, wp)) = conv_case(false);
-        let n = 40;
-        let wt = values(9 * c * n, 36);
-        let run = |isa: Isa| {
-            let packed = PackedWeights::segmented(&wt, 3, 3 * c, n, isa, Precision::Int16);
-            let mut out = vec![0.0; b * h * w * n];
-            let rows = QRows { data: &q, lda: c, m: b * (h + 2) * wp, taps: &taps, scale: &s, rows_per_scale: (h + 2) * wp };
-            super::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w, hp: h + 2, h }, &Epilogue::default(), &mut Vec::new());
-            out
-        };
-        let p = run(Isa::Portable);
-        for &isa in &simd {
-            let v = run(isa);
-            assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "conv: {isa:?} and portable int16 differ");
+        for n in [40, 8] {
+            let wt = values(9 * c * n, 36);
+            let (bias, c0) = (values(n, 37), values(b * h * w * n, 38));
+            for ep in [Epilogue::default(), Epilogue { bias: Some(&bias), act: Act::Relu, scale: None, accumulate: true }] {
+                let run = |isa: Isa| {
+                    let packed = PackedWeights::segmented(&wt, 3, 3 * c, n, isa, Precision::Int16);
+                    let mut out = c0.clone();
+                    let rows = QRows { data: &q, lda: c, m: b * (h + 2) * wp, taps: &taps, scale: &s, rows_per_scale: (h + 2) * wp };
+                    super::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w, hp: h + 2, h }, &ep, &mut Vec::new());
+                    out
+                };
+                let p = run(Isa::Portable);
+                for &isa in &simd {
+                    let v = run(isa);
+                    assert!(p.iter().zip(&v).all(|(x, y)| x.to_bits() == y.to_bits()), "conv {n} columns {:?}: {isa:?} and portable int16 differ", ep.act);
+                }
+            }
         }
     }
 
