@@ -583,6 +583,20 @@ mod tests {
     }
 
     #[test]
+    fn a_blocks_row_scales_are_its_rows_scales() {
+        let scale: Vec<f32> = (0..7).map(|g| 1.0 + g as f32).collect();
+        for rps in [1, 5, 12, 13] {
+            let rows = QRows { data: &[], lda: 2, m: 0, taps: &[0], scale: &scale, rows_per_scale: rps };
+            for i0 in 0..(7 * rps).saturating_sub(12) {
+                let mut got = [0.0f32; 12];
+                rows.row_scales(i0, &mut got);
+                let want: Vec<f32> = (i0..i0 + 12).map(|i| rows.row_scale(i)).collect();
+                assert_eq!(got.as_slice(), want.as_slice(), "rows {i0}.. with {rps} rows per scale");
+            }
+        }
+    }
+
+    #[test]
     fn the_simd_kernels_and_the_portable_one_give_the_same_bits() {
         // AVX-512 only where its VNNI kernel runs: else it is the AVX2 kernel.
         let simd: Vec<Isa> = [Isa::Avx2, Isa::Avx512]
@@ -593,7 +607,7 @@ mod tests {
             let a = values(m * k, 31);
             let w = values(k * n, 32);
             let (bias, scale, c0) = (values(n, 33), values(n, 34), values(m * n, 35));
-            // Every epilogue step (the AVX-512 kernel applies them in registers).
+            // Every epilogue step (bias, each activation, column scale, = and +=).
             let eps = [
                 Epilogue::default(),
                 Epilogue::bias_act(&bias, Act::Relu),
