@@ -248,32 +248,18 @@ pub fn predicted_targets(
 ) -> Result<Vec<NavTarget>, NavError> {
     let px = width * height;
     assert_eq!(pred.len(), rgb.len() * px, "one predicted map per frame");
-    if px == 0 {
-        return rgb.iter().map(|r| predicted_target(nav, width, height, r, output, &mut [], scratch)).collect();
-    }
-    rgb.iter().zip(pred.chunks_exact_mut(px)).map(|(r, d)| predicted_target(nav, width, height, r, output, d, scratch)).collect()
-}
-
-/// The perceived target of one frame whose depth the network has predicted
-/// (`pred [height, width]`, the raw output, turned into depth in place for
-/// disparity outputs): [`predicted_targets`]' work for one of its frames,
-/// for callers that finish each frame where it was predicted (the runtime's
-/// depth workers). Depends on this frame alone.
-pub fn predicted_target(
-    nav: &NavConfig,
-    width: usize,
-    height: usize,
-    rgb: &[u8],
-    output: OutputKind,
-    pred: &mut [f32],
-    scratch: &mut NavScratch,
-) -> Result<NavTarget, NavError> {
     if output == OutputKind::Disparity {
         for d in pred.iter_mut() {
             *d = disparity_to_depth(*d);
         }
     }
-    extract_target(nav, TargetInput { width, height, depth: Some(pred), rgb: Some(rgb) }, scratch)
+    rgb.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let d = &pred[i * px..(i + 1) * px];
+            extract_target(nav, TargetInput { width, height, depth: Some(d), rgb: Some(r) }, scratch)
+        })
+        .collect()
 }
 
 #[cfg(test)]

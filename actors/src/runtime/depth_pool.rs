@@ -12,7 +12,6 @@
 use std::sync::Mutex;
 
 use colonav::depth::engine::{DepthEngine, StageTimes, Workspace};
-use colonav::nav::NavScratch;
 
 /// Frames per task of a batch (see the module docs).
 pub const FRAMES_PER_TASK: usize = 1;
@@ -23,8 +22,6 @@ pub const FRAMES_PER_TASK: usize = 1;
 pub struct DepthPool {
     pool: Option<rayon::ThreadPool>,
     workspaces: Vec<Mutex<Workspace>>,
-    /// Each worker's scratch for [`DepthPool::predict_each`]'s per-frame step.
-    scratches: Vec<Mutex<NavScratch>>,
 }
 
 impl DepthPool {
@@ -36,11 +33,7 @@ impl DepthPool {
         } else {
             None
         };
-        Ok(Self {
-            pool,
-            workspaces: (0..threads).map(|_| Mutex::new(Workspace::default())).collect(),
-            scratches: (0..threads).map(|_| Mutex::new(NavScratch::new())).collect(),
-        })
+        Ok(Self { pool, workspaces: (0..threads).map(|_| Mutex::new(Workspace::default())).collect() })
     }
 
     /// The stage times of the first worker's workspace.
@@ -72,54 +65,6 @@ impl DepthPool {
             _ => engine.predict(frames, w, h, out, self.workspaces[0].get_mut().unwrap_or_else(|e| e.into_inner())),
         }
     }
-
-    /// [`DepthPool::predict`], then `finish(i, map)` of every frame `i`
-    /// (its `[h, w]` map in `out`, with the worker's [`NavScratch`]) in the
-    /// task that predicted it, so that per-frame step runs on the workers
-    /// too instead of after the batch on the caller; returns the results in
-    /// the frames' order. Every frame's map and result are those of
-    /// `predict` followed by `finish` on one thread (they depend on that
-    /// frame alone).
-    pub fn predict_each<R: Send>(
-        &mut self,
-        engine: &DepthEngine,
-        frames: &[&[u8]],
-        w: usize,
-        h: usize,
-        out: &mut [f32],
-        finish: impl Fn(usize, &mut [f32], &mut NavScratch) -> R + Sync,
-    ) -> Vec<R> {
-        let (n, px) = (frames.len(), w * h);
-        match &self.pool {
-            Some(pool) if n > 1 && px > 0 => {
-                let (workspaces, scratches, finish) = (&self.workspaces, &self.scratches, &finish);
-                let mut results: Vec<Option<R>> = (0..n).map(|_| None).collect();
-                pool.scope(|s| {
-                    for (k, ((o, f), r)) in out.chunks_mut(FRAMES_PER_TASK * px).zip(frames.chunks(FRAMES_PER_TASK)).zip(results.chunks_mut(FRAMES_PER_TASK)).enumerate() {
-                        s.spawn(move |_| {
-                            // Tasks of a scope run on the pool's workers.
-                            let i = rayon::current_thread_index().unwrap_or(0).min(workspaces.len() - 1);
-                            let mut ws = workspaces[i].lock().unwrap_or_else(|e| e.into_inner());
-                            engine.predict(f, w, h, o, &mut ws);
-                            let mut scratch = scratches[i].lock().unwrap_or_else(|e| e.into_inner());
-                            for (j, (map, slot)) in o.chunks_mut(px).zip(r.iter_mut()).enumerate() {
-                                *slot = Some(finish(k * FRAMES_PER_TASK + j, map, &mut scratch));
-                            }
-                        });
-                    }
-                });
-                results.into_iter().map(|r| r.expect("every frame's task ran")).collect()
-            }
-            _ => {
-                self.predict(engine, frames, w, h, out);
-                let scratch = self.scratches[0].get_mut().unwrap_or_else(|e| e.into_inner());
-                if px == 0 {
-                    return (0..n).map(|i| finish(i, &mut [], scratch)).collect();
-                }
-                out.chunks_mut(px).take(n).enumerate().map(|(i, map)| finish(i, map, scratch)).collect()
-            }
-        }
-    }
 }
 
 #[cfg(test)]
@@ -138,9 +83,7 @@ mod tests {
 
     /// However a batch is cut into tasks and however many workers take them,
     /// every frame's depth is the single-threaded engine's, bit for bit, in
-    /// the frames' order (batch sizes below, at and above the task count);
-    /// with [`DepthPool::predict_each`], each frame's step sees its own
-    /// index and map and the results come back in the frames' order.
+    /// the frames' order (batch sizes below, at and above the task count).
     #[test]
     fn every_split_gives_the_single_threaded_depth_bit_for_bit() {
         let model = DepthAnything::init(&DepthModelConfig::tiny(), 5, &Device::flex()).unwrap();
@@ -165,20 +108,6 @@ mod tests {
                         let same = alone.iter().zip(&split).all(|(a, b)| a.to_bits() == b.to_bits());
                         assert!(same, "{precision:?}, {n} frames on {threads} workers differ from one thread");
                     }
-                }
-                // `predict_each`: the same maps, each frame's step given its own
-                // index and map (in place), its results in the frames' order.
-                let step = |i: usize, map: &mut [f32], _: &mut NavScratch| {
-                    map[0] += 1.0;
-                    (i, map.iter().map(|v| v.to_bits() as u64).sum::<u64>())
-                };
-                let mut want_maps = alone.clone();
-                let want: Vec<(usize, u64)> = want_maps.chunks_mut(w * h).enumerate().map(|(i, m)| step(i, m, &mut NavScratch::new())).collect();
-                for threads in [1, 2, 3] {
-                    let mut maps = vec![f32::NAN; n * w * h];
-                    let got = DepthPool::new(threads).unwrap().predict_each(&engine, &refs, w, h, &mut maps, step);
-                    assert_eq!(got, want, "{precision:?}, {n} frames on {threads} workers: per-frame results");
-                    assert!(want_maps.iter().zip(&maps).all(|(a, b)| a.to_bits() == b.to_bits()), "{precision:?}, {n} frames on {threads} workers: maps");
                 }
             }
         }

@@ -123,7 +123,7 @@ pub fn run(plan: &RunPlan, ep: &dyn Endpoint, on_ready: &mut dyn FnMut()) -> any
         }
         if perception.staged() > 0 {
             let t0 = Instant::now();
-            complete_staged(&mut pending, &mut perception, cfg)?;
+            complete_staged(&mut pending, &mut perception, &mut scratch, cfg)?;
             stats.perceive_s += t0.elapsed().as_secs_f64();
         }
 
@@ -288,8 +288,13 @@ fn perceive_request(
 
 /// Runs the batched depth pass over every staged frame and completes the
 /// requests that staged them: perceived target and observation per slot.
-fn complete_staged(pending: &mut VecDeque<Request>, perception: &mut FramePerception, cfg: &colonav::config::ExperimentConfig) -> anyhow::Result<()> {
-    let targets = perception.flush(&cfg.nav)?;
+fn complete_staged(
+    pending: &mut VecDeque<Request>,
+    perception: &mut FramePerception,
+    scratch: &mut NavScratch,
+    cfg: &colonav::config::ExperimentConfig,
+) -> anyhow::Result<()> {
+    let targets = perception.flush(&cfg.nav, scratch)?;
     for r in pending.iter_mut() {
         if let Some(first) = r.staged_from.take() {
             r.obs.clear();

@@ -106,9 +106,8 @@ impl FramePerception {
     }
 
     /// Predicts every staged frame in one batch split over the workspaces'
-    /// threads and returns their perceived targets in staging order (each
-    /// taken by the worker that predicted its frame, with that worker's scratch).
-    pub fn flush(&mut self, nav: &NavConfig) -> anyhow::Result<Vec<NavTarget>> {
+    /// threads and returns their perceived targets in staging order.
+    pub fn flush(&mut self, nav: &NavConfig, scratch: &mut NavScratch) -> anyhow::Result<Vec<NavTarget>> {
         let n = self.staged_n;
         if n == 0 {
             return Ok(Vec::new());
@@ -118,16 +117,8 @@ impl FramePerception {
         let net = self.inner.net().expect("staging needs a network");
         let frames: Vec<&[u8]> = self.staged.chunks_exact(fb).collect();
         self.pred.resize(n * px, 0.0);
-        // Each frame's target is taken by the depth worker that predicted it
-        // (`perception::predicted_target`, as `predicted_targets` per frame).
-        let output = net.output;
-        let targets = self
-            .pool
-            .as_mut()
-            .expect("a network has a pool")
-            .predict_each(&net.engine, &frames, w, h, &mut self.pred, |i, map, s| perception::predicted_target(nav, w, h, frames[i], output, map, s))
-            .into_iter()
-            .collect::<Result<Vec<_>, _>>()?;
+        self.pool.as_mut().expect("a network has a pool").predict(&net.engine, &frames, w, h, &mut self.pred);
+        let targets = perception::predicted_targets(nav, w, h, &frames, net.output, &mut self.pred, scratch)?;
         self.staged.clear();
         self.staged_n = 0;
         Ok(targets)
