@@ -220,7 +220,7 @@ def main():
     if cargo_ok:
         # What cargo was asked to build is built: binaries still awaited are not part of it.
         start_held()
-    if not cargo_ok:
+    else:
         print(f"cargo failed to build the tests (exit status {cargo_status}); stopping the test binaries", flush=True)
         for r in started:
             if not r.poll():

@@ -380,8 +380,9 @@ fn blocked_portable(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: &m
             }
         }
         let sw = w.scales(blk.panel.j0, width);
-        for (r, row) in block.iter().enumerate().take(rows) {
-            let sa = a.row_scale(i0 + r);
+        let mut sa = [0.0f32; MR];
+        a.row_scales(i0, &mut sa[..rows]);
+        for ((r, row), &sa) in block.iter().enumerate().take(rows).zip(&sa) {
             for ((o, &x), &s) in acc[r * NR..r * NR + width].iter_mut().zip(&row[..width]).zip(sw) {
                 *o = x as f32 * sa * s;
             }
