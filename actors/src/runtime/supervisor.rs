@@ -19,7 +19,7 @@ use colonav::config::{Isolation, OnHostLoss, TransportKind};
 use colonav::ppo::PpoLearner;
 
 use super::RunPlan;
-use super::cluster::gateway::{ClusterLink, Gateway};
+use super::cluster::gateway::{ClusterLink, Gateway, GatewayStatus};
 use super::cluster::join::RunEnd;
 use super::env_actor::{self, EnvActorSpec, EnvSnapshot, FaultMode};
 use super::learner::{self, LearnerOutcome, LearnerProgress};
@@ -355,7 +355,7 @@ pub fn run(plan: RunPlan, start: RunStart, ckpts: CheckpointDir, opts: Superviso
                     control.send_bytes(&[Control::Stop.to_byte()])?;
                     bail!("the rollout-host gateway ended; stopping the run");
                 }
-                for (host, actors) in watch_hosts(gw, &mut last_beat, &mut lost, local, timeout, &mut last_wait_note, &mut |m| note(&mut *notes, m)) {
+                for (host, actors) in watch_hosts(&gw.status, &gw.listen, &mut last_beat, &mut lost, local, timeout, &mut last_wait_note, &mut |m| note(&mut *notes, m)) {
                     if draining {
                         note(&mut *notes, &format!("rollout host {host} lost while draining: env actors {}..{}; stop with a second Ctrl-C (the last checkpoint is kept)", actors.start, actors.end));
                         continue;
@@ -516,7 +516,8 @@ fn note(notes: &mut dyn super::transport::Publisher, line: &str) {
 /// actors), each once; the caller decides what the run does
 /// (`runtime.cluster.on_host_loss`).
 fn watch_hosts(
-    gw: &Gateway,
+    status: &GatewayStatus,
+    listen: &str,
     last_beat: &mut [Instant],
     lost: &mut [Option<(bool, Instant)>],
     local: usize,
@@ -524,12 +525,12 @@ fn watch_hosts(
     last_note: &mut Instant,
     say: &mut dyn FnMut(&str),
 ) -> Vec<(String, std::ops::Range<u32>)> {
-    let unassigned = *gw.status.unassigned.lock().expect("gateway lock");
+    let unassigned = *status.unassigned.lock().expect("gateway lock");
     if unassigned > 0 && last_note.elapsed() >= Duration::from_secs(10) {
-        say(&format!("waiting for rollout hosts on {}: {unassigned} env actor(s) of the run have no host yet", gw.listen));
+        say(&format!("waiting for rollout hosts on {listen}: {unassigned} env actor(s) of the run have no host yet"));
         *last_note = Instant::now();
     }
-    let joined = gw.status.remote_joined.lock().expect("gateway lock").clone();
+    let joined = status.remote_joined.lock().expect("gateway lock").clone();
     let mut newly_lost: Vec<(String, std::ops::Range<u32>)> = Vec::new();
     for k in local..last_beat.len() {
         if !joined[k] {
@@ -547,8 +548,11 @@ fn watch_hosts(
         // inference actor): allow it a minute at least.
         let silent = if last_beat[k] > joined_at { last_beat[k].elapsed() > timeout } else { joined_at.elapsed() > timeout.max(Duration::from_secs(60)) };
         if silent != was_lost {
+            // Not listed yet (the join thread marks an env actor joined just
+            // before it lists its host): decided again at the next tick, so a
+            // change is never recorded without being reported.
+            let Some(h) = status.host_of(k as u32) else { continue };
             lost[k] = Some((silent, joined_at));
-            let Some(h) = gw.status.host_of(k as u32) else { continue };
             if silent {
                 if !newly_lost.iter().any(|(_, a)| a.contains(&(k as u32))) {
                     newly_lost.push((h.host, h.actors));
@@ -636,5 +640,82 @@ fn start_env(
             let child = cmd.spawn().context("cannot start an env actor process")?;
             Ok(EnvHandle::Process(child))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::runtime::cluster::gateway::JoinedHost;
+
+    /// One env actor on the learner's host (0) and one on a rollout host (1),
+    /// heartbeat timeout 250 ms.
+    struct Watch {
+        status: GatewayStatus,
+        last_beat: Vec<Instant>,
+        lost: Vec<Option<(bool, Instant)>>,
+        last_note: Instant,
+        said: Vec<String>,
+    }
+
+    const TIMEOUT: Duration = Duration::from_millis(250);
+
+    impl Watch {
+        fn new() -> Self {
+            Self { status: GatewayStatus::new(2, 1), last_beat: vec![Instant::now(); 2], lost: vec![None; 2], last_note: Instant::now(), said: Vec::new() }
+        }
+
+        fn tick(&mut self) -> Vec<(String, std::ops::Range<u32>)> {
+            let said = &mut self.said;
+            watch_hosts(&self.status, "tcp/127.0.0.1:1", &mut self.last_beat, &mut self.lost, 1, TIMEOUT, &mut self.last_note, &mut |m| said.push(m.to_string()))
+        }
+
+        fn join(&self, listed: bool) {
+            self.status.remote_joined.lock().unwrap()[1] = true;
+            if listed {
+                self.list();
+            }
+        }
+
+        fn list(&self) {
+            self.status.hosts.lock().unwrap().push(JoinedHost { host: "b".into(), nonce: "n".into(), actors: 1..2 });
+        }
+    }
+
+    /// A host falls silent for the timeout: reported lost once; its
+    /// heartbeats again: reported back once.
+    #[test]
+    fn a_silent_host_is_lost_once_and_back_once() {
+        let mut w = Watch::new();
+        w.join(true);
+        assert!(w.tick().is_empty(), "just joined");
+        std::thread::sleep(Duration::from_millis(2));
+        w.last_beat[1] = Instant::now(); // its first heartbeat
+        assert!(w.tick().is_empty());
+        std::thread::sleep(TIMEOUT + Duration::from_millis(10));
+        let lost = w.tick();
+        assert_eq!(lost.len(), 1, "{lost:?}");
+        assert_eq!((lost[0].0.as_str(), lost[0].1.clone()), ("b", 1..2));
+        assert!(w.tick().is_empty(), "reported twice");
+        w.last_beat[1] = Instant::now();
+        assert!(w.tick().is_empty());
+        assert_eq!(w.said, ["rollout host b is back: env actor 1 sends heartbeats again"]);
+    }
+
+    /// An env actor marked joined before its host is listed, silent past the
+    /// timeout, is reported as soon as the host is listed — not never.
+    #[test]
+    fn a_loss_seen_before_the_host_is_listed_is_reported_once_it_is() {
+        let mut w = Watch::new();
+        w.join(false);
+        assert!(w.tick().is_empty(), "just joined");
+        std::thread::sleep(Duration::from_millis(2));
+        w.last_beat[1] = Instant::now();
+        std::thread::sleep(TIMEOUT + Duration::from_millis(10));
+        assert!(w.tick().is_empty(), "no host to name yet");
+        w.list();
+        let lost = w.tick();
+        assert_eq!(lost.len(), 1, "the loss was never reported: {lost:?}");
+        assert!(w.tick().is_empty(), "reported twice");
     }
 }

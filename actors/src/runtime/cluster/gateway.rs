@@ -115,6 +115,24 @@ pub struct GatewayStatus {
 }
 
 impl GatewayStatus {
+    /// A run of `n` env actors whose first `local` run on the learner's
+    /// host: no host joined, env actors `local..n` free.
+    pub fn new(n: usize, local: usize) -> Self {
+        Self {
+            hosts: Mutex::default(),
+            remote_joined: Mutex::new(vec![false; n]),
+            last_weights: Mutex::new(None),
+            out: Arc::default(),
+            inn: Arc::default(),
+            unassigned: Mutex::new(n.saturating_sub(local)),
+            free: Mutex::new((0..n).map(|k| k >= local).collect()),
+            dropping_all: AtomicBool::new(false),
+            refused_reported: Default::default(),
+            end: Mutex::new(None),
+            end_beats: Default::default(),
+        }
+    }
+
     /// The joined host that runs env actor `k`, if any.
     pub fn host_of(&self, k: u32) -> Option<JoinedHost> {
         self.hosts.lock().expect("gateway lock").iter().find(|h| h.actors.contains(&k)).cloned()
@@ -169,19 +187,7 @@ impl Gateway {
         let listen = link.listen.as_str();
         let epoch = link.epoch;
         let run_id = super::run_id(&plan.cfg.name, &plan.run_dir);
-        let status = Arc::new(GatewayStatus {
-            hosts: Mutex::default(),
-            remote_joined: Mutex::new(vec![false; n]),
-            last_weights: Mutex::new(None),
-            out: Arc::default(),
-            inn: Arc::default(),
-            unassigned: Mutex::new(n - local_actors),
-            free: Mutex::new((0..n).map(|k| k >= local_actors).collect()),
-            dropping_all: AtomicBool::new(false),
-            refused_reported: Default::default(),
-            end: Mutex::new(None),
-            end_beats: Default::default(),
-        });
+        let status = Arc::new(GatewayStatus::new(n, local_actors));
         let stop = Arc::new(AtomicBool::new(false));
         let (ready_tx, ready_rx) = mpsc::channel::<&'static str>();
         let mut threads = Vec::new();
@@ -502,12 +508,17 @@ impl Admitter {
                 };
                 let m = self.plan.envs_per_actor as u32;
                 {
+                    // Listed and marked joined under the hosts lock (the order of
+                    // `GatewayStatus::drop_host_of`): whoever sees an env actor
+                    // joined finds its host.
+                    let mut hosts = self.status.hosts.lock().expect("gateway lock");
                     let (mut joined, mut free) = (self.status.remote_joined.lock().expect("gateway lock"), self.status.free.lock().expect("gateway lock"));
                     for k in actors.clone() {
                         joined[k as usize] = true;
                         free[k as usize] = false;
                     }
                     *self.status.unassigned.lock().expect("gateway lock") = free.iter().filter(|f| **f).count();
+                    hosts.push(JoinedHost { host: hello.host.clone(), nonce: hello.nonce.clone(), actors: actors.clone() });
                 }
                 let left = *self.status.unassigned.lock().expect("gateway lock");
                 eprintln!(
@@ -518,11 +529,6 @@ impl Admitter {
                     actors.start * m,
                     actors.end * m,
                 );
-                self.status.hosts.lock().expect("gateway lock").push(JoinedHost {
-                    host: hello.host.clone(),
-                    nonce: hello.nonce.clone(),
-                    actors: actors.clone(),
-                });
                 JoinReply::Welcome(Welcome {
                     run_id: self.me.run_id.clone(),
                     config_toml: self.plan.config_toml.clone(),

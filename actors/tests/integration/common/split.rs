@@ -174,9 +174,21 @@ impl Split {
         std::fs::read_to_string(&self.hosts[i].1).unwrap_or_default()
     }
 
-    /// Waits until the learner's log contains `needle` (120 s at most); the log.
+    /// Waits until the learner's log contains `needle` (120 s at most); the
+    /// log. Past that it fails with the learner's and every host's log.
     pub fn await_learner(&self, needle: &str) -> String {
-        await_line(&self.llog, needle, Duration::from_secs(120))
+        let t0 = Instant::now();
+        loop {
+            let text = self.learner_log();
+            if text.contains(needle) {
+                return text;
+            }
+            if t0.elapsed() > Duration::from_secs(120) {
+                let hosts: String = (0..self.hosts.len()).map(|i| format!("\n--- host {i} ---\n{}", self.host_log(i))).collect();
+                panic!("no `{needle}` in the learner's log within 120 s:\n{text}{hosts}");
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        }
     }
 
     /// Waits until host `i`'s log contains `needle` (120 s at most); the log.
