@@ -696,7 +696,9 @@ const PINNED_FRAME_HASHES: [&str; 12] = [
 /// Probe for instruction counts (`valgrind --tool=callgrind`): renders the 6
 /// bench poses (C0 / C1 at 20 / 50 / 80 % of the centerline, 64×64)
 /// `CAMERA_PROBE_ROUNDS` times (default 20) at `CAMERA_PROBE_LEVEL` (`scalar`,
-/// `sse2`, `avx2`, `avx512`; default the widest), after one warm-up round.
+/// `sse2`, `avx2`, `avx512`; default the widest), after one warm-up round,
+/// each frame full and then depth-only; prints both times and their
+/// difference (the shading stage).
 #[test]
 #[ignore]
 fn camera_probe() {
@@ -728,14 +730,25 @@ fn camera_probe() {
         r.render(&models[m], &pose, &cam, &mut rgb, &mut depth).unwrap();
         hashes.push(format!("{:016x}", frame_hash(&rgb, &depth)));
     }
-    let t0 = std::time::Instant::now();
+    // Full and depth-only frames interleaved pose by pose, so the VM's drift
+    // hits both alike: their difference is the shading stage's time.
+    let (mut full_s, mut depth_s) = (0.0f64, 0.0f64);
     for _ in 0..rounds {
         for &(m, pose) in &poses {
+            let t0 = std::time::Instant::now();
             r.render(&models[m], &pose, &cam, &mut rgb, &mut depth).unwrap();
+            let t1 = std::time::Instant::now();
+            r.render_depth(&models[m], &pose, &cam, &mut depth).unwrap();
+            full_s += (t1 - t0).as_secs_f64();
+            depth_s += t1.elapsed().as_secs_f64();
         }
     }
-    let frames = rounds * poses.len();
-    println!("probe {level:?}: {frames} frames, {:.1} µs/frame (wall), hashes {hashes:?}", t0.elapsed().as_secs_f64() * 1e6 / frames as f64);
+    let frames = (rounds * poses.len()) as f64;
+    let (full, depth_only) = (full_s * 1e6 / frames, depth_s * 1e6 / frames);
+    println!(
+        "probe {level:?}: {frames} frames, {full:.1} µs/frame (wall), depth-only {depth_only:.1} µs/frame, shading {:.1} µs/frame, hashes {hashes:?}",
+        full - depth_only
+    );
 }
 
 /// Every `f32` of interest for the conversion rewrites: special values,
