@@ -203,16 +203,33 @@ impl MucosaTexture {
             at[2][l] = (y1 * w + x0) as u32;
             at[3][l] = (y1 * w + x1) as u32;
         }
+        let mut texels = [[[0u8; 4]; N]; 4];
+        // SAFETY: x0, x1 < w and y0, y1 < h above, and `data` holds w·h texels.
+        unsafe { fetch_texels(&self.data, &at, &mut texels) };
         for l in 0..N {
-            // SAFETY: x0, x1 < w and y0, y1 < h above, and `data` holds w·h texels.
-            let t = |k: usize| unsafe { *self.data.get_unchecked(at[k][l] as usize) };
-            let (t00, t10, t01, t11) = (t(0), t(1), t(2), t(3));
+            let (t00, t10, t01, t11) = (texels[0][l], texels[1][l], texels[2][l], texels[3][l]);
             for c in 0..3 {
                 let (a, b, cc, d) = (t00[c] as f32, t10[c] as f32, t01[c] as f32, t11[c] as f32);
                 let top = a + (b - a) * fx[l];
                 let bottom = cc + (d - cc) * fx[l];
                 out[c][l] = (top + (bottom - top) * fy[l]) * (1.0 / 255.0);
             }
+        }
+    }
+}
+
+/// The texels `data[at[k][l]]` into `out[k][l]`, by one scalar load each:
+/// kept out of line, so it is compiled for the baseline target and not
+/// turned into gathers (see `sim::camera::shade`'s corner fetch).
+///
+/// # Safety
+/// Every `at[k][l] < data.len()`.
+#[inline(never)]
+unsafe fn fetch_texels<const N: usize>(data: &[[u8; 4]], at: &[[u32; N]; 4], out: &mut [[[u8; 4]; N]; 4]) {
+    for k in 0..4 {
+        for l in 0..N {
+            // SAFETY: the caller's.
+            out[k][l] = unsafe { *data.get_unchecked(at[k][l] as usize) };
         }
     }
 }

@@ -250,16 +250,20 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
     let (mut ia, mut ib, mut ic) = ([0u32; N], [0u32; N], [0u32; N]);
     let (mut l0, mut l1, mut l2) = ([0f32; N], [0f32; N], [0f32; N]);
     let mut cap = [false; N];
+    let mut tri_ids = [0u32; N];
     for l in 0..N {
         let c = ids[l] != NO_TRIANGLE;
         covered[l] = c;
         let id = if c { ids[l].min(last_tri) } else { 0 };
-        // SAFETY: `id ≤ last_tri < indices.len()`.
-        let t = unsafe { *mesh.indices.get_unchecked(id as usize) };
-        ia[l] = t[0].min(last_vert);
-        ib[l] = t[1].min(last_vert);
-        ic[l] = t[2].min(last_vert);
+        tri_ids[l] = id;
         cap[l] = id >= cap_start;
+    }
+    // SAFETY: every `tri_ids[l] ≤ last_tri < indices.len()`.
+    unsafe { fetch_triangles(&mesh.indices, &tri_ids, [&mut ia, &mut ib, &mut ic]) };
+    for l in 0..N {
+        ia[l] = ia[l].min(last_vert);
+        ib[l] = ib[l].min(last_vert);
+        ic[l] = ic[l].min(last_vert);
     }
     for l in 0..N {
         // `interpolation_weights(q1·z, q2·z)`; NaN weights (ray-cast lanes) read as 0 here.
@@ -292,19 +296,20 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
     // 3a. Interpolated normal and surface coordinates (`surface_sample`, `surface_coords`).
     let (mut nx, mut ny, mut nz) = ([0f32; N], [0f32; N], [0f32; N]);
     let (mut s, mut u) = ([0f32; N], [0f32; N]);
+    // Per corner k (a, b, c): normal components and surface coordinates of every lane.
+    let mut vn = [[[0f32; N]; 3]; 3];
+    let mut vuv = [[[0f32; N]; 2]; 3];
+    // SAFETY: `ia, ib, ic ≤ last_vert`, within the normals and surface coordinates.
+    unsafe { fetch_corners(mesh, [&ia, &ib, &ic], &mut vn, &mut vuv) };
+    let ([na, nb, nc], [ua, ub, uc]) = (&vn, &vuv);
     for l in 0..N {
-        let (a, b, c) = (ia[l] as usize, ib[l] as usize, ic[l] as usize);
-        // SAFETY: `a, b, c ≤ last_vert`, within the normals and surface coordinates.
-        let (na, nb, nc) = unsafe { (*mesh.normals.get_unchecked(a), *mesh.normals.get_unchecked(b), *mesh.normals.get_unchecked(c)) };
-        nx[l] = na.x * l0[l] + nb.x * l1[l] + nc.x * l2[l];
-        ny[l] = na.y * l0[l] + nb.y * l1[l] + nc.y * l2[l];
-        nz[l] = na.z * l0[l] + nb.z * l1[l] + nc.z * l2[l];
-        // SAFETY: as above.
-        let (ua, ub, uc) = unsafe { (*mesh.surface_uv.get_unchecked(a), *mesh.surface_uv.get_unchecked(b), *mesh.surface_uv.get_unchecked(c)) };
-        let ub1 = unwrap_turn(ub[1], ua[1]);
-        let uc1 = if cap[l] { 0.5 * (ua[1] + ub1) } else { unwrap_turn(uc[1], ua[1]) };
-        s[l] = ua[0] * l0[l] + ub[0] * l1[l] + uc[0] * l2[l];
-        u[l] = ua[1] * l0[l] + ub1 * l1[l] + uc1 * l2[l];
+        nx[l] = na[0][l] * l0[l] + nb[0][l] * l1[l] + nc[0][l] * l2[l];
+        ny[l] = na[1][l] * l0[l] + nb[1][l] * l1[l] + nc[1][l] * l2[l];
+        nz[l] = na[2][l] * l0[l] + nb[2][l] * l1[l] + nc[2][l] * l2[l];
+        let ub1 = unwrap_turn(ub[1][l], ua[1][l]);
+        let uc1 = if cap[l] { 0.5 * (ua[1][l] + ub1) } else { unwrap_turn(uc[1][l], ua[1][l]) };
+        s[l] = ua[0][l] * l0[l] + ub[0][l] * l1[l] + uc[0][l] * l2[l];
+        u[l] = ua[1][l] * l0[l] + ub1 * l1[l] + uc1 * l2[l];
     }
     let mut albedo = [[0f32; N]; 3];
     f.texture.sample_lanes(&s, &u, &mut albedo);
@@ -359,6 +364,45 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
             for c in 0..3 {
                 out[3 * l + c] = if lit[l] { srgb[idx[c][l] as usize & (SRGB_LUT - 1)] } else { 0 };
             }
+        }
+    }
+}
+
+/// The vertex indices of triangles `ids` into `out` (corner k of lane l in
+/// `out[k][l]`), by one scalar load per lane: kept out of line, so it is
+/// compiled for the baseline target and not turned into gathers. With this
+/// and [`fetch_corners`] and the texture's texel fetch, `shade_avx512` went
+/// from 45 gather instructions to 1 and the shading stage took ≈ 11 % less
+/// time on a Zen 5 (`experiments/perf/results/shade_fetch_*`); the frames
+/// are the same bits (the loads are the same values, the arithmetic is unchanged).
+///
+/// # Safety
+/// Every `ids[l] < indices.len()`.
+#[inline(never)]
+unsafe fn fetch_triangles<const N: usize>(indices: &[[u32; 3]], ids: &[u32; N], out: [&mut [u32; N]; 3]) {
+    let [a, b, c] = out;
+    for l in 0..N {
+        // SAFETY: the caller's.
+        let t = unsafe { *indices.get_unchecked(ids[l] as usize) };
+        (a[l], b[l], c[l]) = (t[0], t[1], t[2]);
+    }
+}
+
+/// The normals and surface coordinates of the corners `corners[k][l]`
+/// (structure of arrays: `n[k][component][l]`, `uv[k][coordinate][l]`), by
+/// scalar loads out of line like [`fetch_triangles`].
+///
+/// # Safety
+/// Every index `< mesh.normals.len()` and `< mesh.surface_uv.len()`.
+#[inline(never)]
+unsafe fn fetch_corners<const N: usize>(mesh: &TubeMesh, corners: [&[u32; N]; 3], n: &mut [[[f32; N]; 3]; 3], uv: &mut [[[f32; N]; 2]; 3]) {
+    for l in 0..N {
+        for k in 0..3 {
+            let i = corners[k][l] as usize;
+            // SAFETY: the caller's.
+            let (v, t) = unsafe { (*mesh.normals.get_unchecked(i), *mesh.surface_uv.get_unchecked(i)) };
+            (n[k][0][l], n[k][1][l], n[k][2][l]) = (v.x, v.y, v.z);
+            (uv[k][0][l], uv[k][1][l]) = (t[0], t[1]);
         }
     }
 }
