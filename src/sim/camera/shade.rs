@@ -372,9 +372,10 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
 /// `out[k][l]`), by one scalar load per lane: kept out of line, so it is
 /// compiled for the baseline target and not turned into gathers. With this
 /// and [`fetch_corners`] and the texture's texel fetch, `shade_avx512` went
-/// from 45 gather instructions to 1 and the shading stage took ≈ 11 % less
-/// time on a Zen 5 (`experiments/perf/results/shade_fetch_*`); the frames
-/// are the same bits (the loads are the same values, the arithmetic is unchanged).
+/// from 45 gather instructions to 1 and the shading stage's median time fell
+/// ≈ 4 % on a Zen 5, within one round's noise
+/// (`experiments/perf/results/shade_fetch_04693e1/`); the frames are the
+/// same bits (the loads read the same values, the arithmetic is unchanged).
 ///
 /// # Safety
 /// Every `ids[l] < indices.len()`.
