@@ -670,27 +670,32 @@ mod tests {
             watch_hosts(&self.status, "tcp/127.0.0.1:1", &mut self.last_beat, &mut self.lost, 1, TIMEOUT, &mut self.last_note, &mut |m| said.push(m.to_string()))
         }
 
-        fn join(&self, listed: bool) {
-            self.status.remote_joined.lock().unwrap()[1] = true;
+        /// Host `b` joins with env actor 1 (`listed`: as the join thread
+        /// does it, else marked joined but not listed yet), is seen by a
+        /// tick, and sends its first heartbeat.
+        fn beating(listed: bool) -> Self {
+            let mut w = Self::new();
             if listed {
-                self.list();
+                w.status.assign(host_b());
+            } else {
+                w.status.remote_joined.lock().unwrap()[1] = true;
             }
+            assert!(w.tick().is_empty(), "just joined");
+            std::thread::sleep(Duration::from_millis(2));
+            w.last_beat[1] = Instant::now();
+            w
         }
+    }
 
-        fn list(&self) {
-            self.status.hosts.lock().unwrap().push(JoinedHost { host: "b".into(), nonce: "n".into(), actors: 1..2 });
-        }
+    fn host_b() -> JoinedHost {
+        JoinedHost { host: "b".into(), nonce: "n".into(), actors: 1..2 }
     }
 
     /// A host falls silent for the timeout: reported lost once; its
     /// heartbeats again: reported back once.
     #[test]
     fn a_silent_host_is_lost_once_and_back_once() {
-        let mut w = Watch::new();
-        w.join(true);
-        assert!(w.tick().is_empty(), "just joined");
-        std::thread::sleep(Duration::from_millis(2));
-        w.last_beat[1] = Instant::now(); // its first heartbeat
+        let mut w = Watch::beating(true);
         assert!(w.tick().is_empty());
         std::thread::sleep(TIMEOUT + Duration::from_millis(10));
         let lost = w.tick();
@@ -706,14 +711,10 @@ mod tests {
     /// timeout, is reported as soon as the host is listed — not never.
     #[test]
     fn a_loss_seen_before_the_host_is_listed_is_reported_once_it_is() {
-        let mut w = Watch::new();
-        w.join(false);
-        assert!(w.tick().is_empty(), "just joined");
-        std::thread::sleep(Duration::from_millis(2));
-        w.last_beat[1] = Instant::now();
+        let mut w = Watch::beating(false);
         std::thread::sleep(TIMEOUT + Duration::from_millis(10));
         assert!(w.tick().is_empty(), "no host to name yet");
-        w.list();
+        w.status.hosts.lock().unwrap().push(host_b());
         let lost = w.tick();
         assert_eq!(lost.len(), 1, "the loss was never reported: {lost:?}");
         assert!(w.tick().is_empty(), "reported twice");

@@ -145,13 +145,32 @@ impl GatewayStatus {
         let mut hosts = self.hosts.lock().expect("gateway lock");
         let i = hosts.iter().position(|h| h.actors.contains(&k))?;
         let h = hosts.remove(i);
-        let (mut joined, mut free) = (self.remote_joined.lock().expect("gateway lock"), self.free.lock().expect("gateway lock"));
-        for a in h.actors.clone() {
-            joined[a as usize] = false;
-            free[a as usize] = true;
-        }
-        *self.unassigned.lock().expect("gateway lock") = free.iter().filter(|f| **f).count();
+        self.mark(&h.actors, false);
         Some(h)
+    }
+
+    /// Lists `host` and marks its env actors joined (not free for another
+    /// host); returns how many env actors are still unassigned. Listed and
+    /// marked under the hosts lock, as [`Self::drop_host_of`] undoes it:
+    /// whoever sees an env actor joined finds its host.
+    pub fn assign(&self, host: JoinedHost) -> usize {
+        let mut hosts = self.hosts.lock().expect("gateway lock");
+        let left = self.mark(&host.actors, true);
+        hosts.push(host);
+        left
+    }
+
+    /// Sets env actors `actors` joined (or not) and not free (or free), and
+    /// the unassigned count; returns that count. Called with the hosts lock held.
+    fn mark(&self, actors: &std::ops::Range<u32>, joined_now: bool) -> usize {
+        let (mut joined, mut free) = (self.remote_joined.lock().expect("gateway lock"), self.free.lock().expect("gateway lock"));
+        for a in actors.clone() {
+            joined[a as usize] = joined_now;
+            free[a as usize] = !joined_now;
+        }
+        let left = free.iter().filter(|f| **f).count();
+        *self.unassigned.lock().expect("gateway lock") = left;
+        left
     }
 }
 
@@ -507,20 +526,7 @@ impl Admitter {
                     }
                 };
                 let m = self.plan.envs_per_actor as u32;
-                {
-                    // Listed and marked joined under the hosts lock (the order of
-                    // `GatewayStatus::drop_host_of`): whoever sees an env actor
-                    // joined finds its host.
-                    let mut hosts = self.status.hosts.lock().expect("gateway lock");
-                    let (mut joined, mut free) = (self.status.remote_joined.lock().expect("gateway lock"), self.status.free.lock().expect("gateway lock"));
-                    for k in actors.clone() {
-                        joined[k as usize] = true;
-                        free[k as usize] = false;
-                    }
-                    *self.status.unassigned.lock().expect("gateway lock") = free.iter().filter(|f| **f).count();
-                    hosts.push(JoinedHost { host: hello.host.clone(), nonce: hello.nonce.clone(), actors: actors.clone() });
-                }
-                let left = *self.status.unassigned.lock().expect("gateway lock");
+                let left = self.status.assign(JoinedHost { host: hello.host.clone(), nonce: hello.nonce.clone(), actors: actors.clone() });
                 eprintln!(
                     "rollout host {} joined: env actors {}..{} (envs {}..{}) from rollout {start}; {left} env actor(s) still unassigned",
                     hello.host,
