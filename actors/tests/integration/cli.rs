@@ -691,22 +691,23 @@ fn a_killed_sweep_process_leaves_a_claim_that_goes_stale_and_its_cell_is_finishe
 }
 
 /// The committed navigation weights (models/, SHA-256 in models/SHA256SUMS)
-/// are working depth models in the rollout setting (head 56; the navigation
-/// model in bf16, the fast one in int16): on 16 held-out C0 views (the
-/// first of the validation set's seed, never trained on) the quantile
-/// target lands near the true one and the gate agrees (committed figures on
-/// 200 views: 2.0 % / 1.9 % error, agreement 1.000).
+/// are working depth models in the rollout setting (the navigation model in
+/// bf16 at head 56, the fast one in int16 at head 56, the d9_in42 one in
+/// int16 at head 42): on 16 held-out C0 views (the first of the validation
+/// set's seed, never trained on) the quantile target lands near the true one
+/// and the gate agrees (committed figures on 200 views: 1.7–2.0 % error,
+/// agreement 1.000).
 #[test]
 fn the_committed_navigation_weights_predict_the_target_on_held_out_c0_views() {
     let d = scratch("committed_weights");
     let set = d.join("c0_val16");
     let o = colonav(&["datagen", "--model", "c0", "--count", "16", "--seed", "22", "--out", set.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    for (file, engine) in [("depth_c0_depthcolnet_nav", "bf16"), ("depth_c0_depthcolnet_fast", "int16")] {
+    for (file, engine, head) in [("depth_c0_depthcolnet_nav", "bf16", "56"), ("depth_c0_depthcolnet_fast", "int16", "56"), ("depth_c0_depthcolnet_d9_in42", "int16", "42")] {
         let weights = configs_dir().parent().unwrap().join(format!("models/{file}.safetensors"));
         assert!(weights.exists(), "{} is committed", weights.display());
         let json = d.join(format!("eval-{file}.json"));
-        let o = colonav(&["depth-eval", "--weights", weights.to_str().unwrap(), "--data", set.to_str().unwrap(), "--engine", engine, "--head-size", "56", "--json", json.to_str().unwrap()]);
+        let o = colonav(&["depth-eval", "--weights", weights.to_str().unwrap(), "--data", set.to_str().unwrap(), "--engine", engine, "--head-size", head, "--json", json.to_str().unwrap()]);
         assert!(o.status.success(), "{file}: {}", stderr(&o));
         let v: serde_json::Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
         let r = &v["results"][0];

@@ -3,6 +3,7 @@
 # C0 seeds 22 / 24 default / close wall-facing = the nav_c0_val / nav_c0_val_wide sets,
 # C1 seeds 32 / 34) of the committed navigation model and the trained candidates, in the
 # rollout engine's settings: int16 and bf16, head 56 / 48 / 40.
+# PRECS="int16" / HEADS="56 42" choose other precisions / head sizes.
 #   B=path/to/colonav bash experiments/perf/nav_cheap/accuracy.sh OUT_DIR name=weights ...
 cd "$(dirname "$0")/../../.."
 B=${B:?set B to the colonav binary}
@@ -15,7 +16,7 @@ mkdir -p "$OUT"
 SETS="--data data/depth/nav_c0_val --data data/depth/nav_c0_val_wide --data data/depth/c1_val --data data/depth/c1_val_wide"
 for nw in "$@"; do
   n=${nw%%=*}; w=${nw#*=}
-  for e in int16 bf16; do
+  for e in ${PRECS:-int16 bf16}; do
     for hs in ${HEADS:-56 48 40}; do
       echo "$B depth-eval --weights $w $SETS --engine $e --head-size $hs --json $OUT/${n}_${e}_head${hs}.json" > "$OUT/${n}_${e}_head${hs}.txt"
       $B depth-eval --weights "$w" $SETS --engine $e --head-size $hs --json "$OUT/${n}_${e}_head${hs}.json" >> "$OUT/${n}_${e}_head${hs}.txt"
