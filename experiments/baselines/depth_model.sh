@@ -14,7 +14,11 @@
 #      bf16 / head-56 setting) and the weights' SHA-256;
 #   5. the fast model on the same data (configs/depth_c0_depthcolnet_fast.toml:
 #      the foundation's encoder, a fresh narrow decoder, 32 epochs), its metrics
-#      in its rollout setting (int16, head 56) and SHA-256.
+#      in its rollout setting (int16, head 56) and SHA-256;
+#   6. the d9_in42 model on the same data (configs/depth_c0_depthcolnet_d9_in42.toml:
+#      the foundation's first 9 blocks at input 42, the fast model's decoder fresh,
+#      64 epochs; read by configs/baselines/ours_depthcolnet_d9_in42.toml), its
+#      metrics in its rollout setting (int16, head 42) and SHA-256.
 # Skips what already exists; each training resumes from its checkpoint if
 # interrupted. Every stage's wall time is appended to runs/depth/depth_model.log.
 #   bash experiments/baselines/depth_model.sh [path/to/colonav]
@@ -61,4 +65,9 @@ stage "depth-train depth_c0_depthcolnet_fast" "$BIN" depth-train --config config
 W=runs/depth/depth_c0_depthcolnet_fast/last.safetensors
 "$BIN" depth-eval --weights "$W" --data data/depth/nav_c0_val --data data/depth/nav_c0_val_wide \
   --engine int16 --head-size 56 --json runs/depth/depth_c0_depthcolnet_fast/eval_c0_int16_head56.json
+sha256sum "$W" | tee -a "$LOG"
+stage "depth-train depth_c0_depthcolnet_d9_in42" "$BIN" depth-train --config configs/depth_c0_depthcolnet_d9_in42.toml --quiet
+W=runs/depth/depth_c0_depthcolnet_d9_in42/last.safetensors
+"$BIN" depth-eval --weights "$W" --data data/depth/nav_c0_val --data data/depth/nav_c0_val_wide \
+  --engine int16 --head-size 42 --json runs/depth/depth_c0_depthcolnet_d9_in42/eval_c0_int16_head42.json
 sha256sum "$W" | tee -a "$LOG"

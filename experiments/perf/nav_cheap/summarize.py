@@ -1,12 +1,14 @@
 """Tables of the nav_cheap results: speed (bench-depth --json) and accuracy (depth-eval --json).
-   python3 experiments/perf/nav_cheap/summarize.py RESULTS_DIR > RESULTS_DIR/table.md
-RESULTS_DIR holds bench.json and accuracy/<name>_<precision>_head<H>.json."""
+   python3 experiments/perf/nav_cheap/summarize.py RESULTS_DIR [BENCH_JSON] > RESULTS_DIR/table.md
+RESULTS_DIR holds BENCH_JSON (default bench.json) and accuracy/<name>_<precision>_head<H>.json."""
 import json, pathlib, sys
 
 out = pathlib.Path(sys.argv[1])
-bench = json.loads((out / "bench.json").read_text())
+bench_file = sys.argv[2] if len(sys.argv) > 2 else "bench.json"
+bench = json.loads((out / bench_file).read_text())
 NAMES = {  # bench model → accuracy name
     "models/depth_c0_depthcolnet_nav.safetensors": "nav",
+    "models/depth_c0_depthcolnet_fast.safetensors": "fast",
 }
 def short(m):
     if m in NAMES: return NAMES[m]
@@ -23,7 +25,7 @@ for f in sorted((out / "accuracy").glob("*.json")):
         acc[(name, prec, int(head.removeprefix("head")), pathlib.Path(r["set"]).name)] = (r["metrics"], r["target"])
 models = list(dict.fromkeys(k[0] for k in speed))
 heads = sorted({k[2] for k in speed}, reverse=True)
-print(f"Speed: `bench.md` (one invocation, {len(bench['rows'][0]['rounds'])} rounds; load at the end {bench.get('load_average_end')}); maps/s = median over the rounds [min–max]; × nav = ratio to the navigation model's head-56 row of the same precision in the same invocation.\n")
+print(f"Speed: `{bench_file.removesuffix('.json')}.md` (one invocation, {len(bench['rows'][0]['rounds'])} rounds; load at the end {bench.get('load_average_end')}); maps/s = median over the rounds [min–max]; × nav = ratio to the navigation model's head-56 row of the same precision in the same invocation.\n")
 print("| shape | head | MMAC/frame | int16 maps/s | int16 × nav (head 56) | bf16 maps/s | bf16 × nav (head 56) |")
 print("|---|---|---|---|---|---|---|")
 for m in models:
