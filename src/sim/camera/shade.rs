@@ -168,7 +168,9 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 /// 4. the bytes of covered wall lanes, black elsewhere (the end cap is an
 ///    opening, see `mod.rs`).
 ///
-/// The pixels after the last whole block take [`shade_pixel`].
+/// Before each block, the loads of the next two are started
+/// ([`prefetch_triangles`], [`prefetch_corners`]). The pixels after the last
+/// whole block take [`shade_pixel`].
 #[inline(always)]
 fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     let view = f.view;
@@ -176,10 +178,57 @@ fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     write_depth(&f.g, view, depth);
     let blocks = n / BLOCK;
     for b in 0..blocks {
+        // The loads of the blocks ahead, started early (a software pipeline
+        // of the chain id → triangle → corners; prefetches change no value):
+        // the triangles of the block after next, the corners of the next one.
+        prefetch_triangles(f.mesh, &f.g.ids[..n], (b + 2) * BLOCK);
+        prefetch_corners(f.mesh, &f.g.ids[..n], (b + 1) * BLOCK);
         shade_block(f, b * BLOCK, rgb, depth);
     }
     for px in blocks * BLOCK..n {
         shade_pixel(f, px, rgb, depth);
+    }
+}
+
+/// Hints the cache to fetch the line holding `x` (no effect on any value; a
+/// no-op off x86-64).
+#[inline(always)]
+fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of the x86-64 baseline; a prefetch reads nothing
+    // the program sees and never faults.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((x as *const T).cast())
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
+}
+
+/// Prefetches the vertex indices of the triangles of pixels `p0 .. p0 +
+/// BLOCK` (nothing for a block past the image or a pixel without a triangle).
+#[inline(always)]
+fn prefetch_triangles(mesh: &TubeMesh, ids: &[u32], p0: usize) {
+    let Some(block) = ids.get(p0..p0 + BLOCK) else { return };
+    for &id in block {
+        if let Some(t) = mesh.indices.get(id as usize) {
+            prefetch(t);
+        }
+    }
+}
+
+/// Prefetches the normals and surface coordinates of the corners of the
+/// triangles of pixels `p0 .. p0 + BLOCK` (as [`prefetch_triangles`]).
+#[inline(always)]
+fn prefetch_corners(mesh: &TubeMesh, ids: &[u32], p0: usize) {
+    let Some(block) = ids.get(p0..p0 + BLOCK) else { return };
+    for &id in block {
+        let Some(t) = mesh.indices.get(id as usize) else { continue };
+        for &v in t {
+            if let (Some(n), Some(uv)) = (mesh.normals.get(v as usize), mesh.surface_uv.get(v as usize)) {
+                prefetch(n);
+                prefetch(uv);
+            }
+        }
     }
 }
 
