@@ -217,7 +217,10 @@ fn prefetch_triangles(mesh: &TubeMesh, ids: &[u32], p0: usize) {
 }
 
 /// Prefetches the normals and surface coordinates of the corners of the
-/// triangles of pixels `p0 .. p0 + BLOCK` (as [`prefetch_triangles`]).
+/// triangles of pixels `p0 .. p0 + BLOCK` (as [`prefetch_triangles`]). With
+/// both, the shading stage's median fell 218 → 199 µs per 64 × 64 frame in 8
+/// alternating `camera_probe` rounds on a Zen 5
+/// (`experiments/perf/results/shade_prefetch_bd87692/`).
 #[inline(always)]
 fn prefetch_corners(mesh: &TubeMesh, ids: &[u32], p0: usize) {
     let Some(block) = ids.get(p0..p0 + BLOCK) else { return };
