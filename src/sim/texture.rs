@@ -181,11 +181,46 @@ impl MucosaTexture {
     /// lane `l` goes to `out[c][l]`.
     #[inline(always)]
     pub fn sample_lanes<const N: usize>(&self, s: &[f32; N], u: &[f32; N], out: &mut [[f32; N]; 3]) {
+        let (mut fx, mut fy) = ([0f32; N], [0f32; N]);
+        let mut at = [[0u32; N]; 4];
+        self.lane_texels(s, u, &mut at, &mut fx, &mut fy);
+        let mut texels = [[[0u8; 4]; N]; 4];
+        // SAFETY: `lane_texels` gives indices below w·h, and `data` holds w·h texels.
+        unsafe { fetch_texels(&self.data, &at, &mut texels) };
+        for l in 0..N {
+            let (t00, t10, t01, t11) = (texels[0][l], texels[1][l], texels[2][l], texels[3][l]);
+            for c in 0..3 {
+                let (a, b, cc, d) = (t00[c] as f32, t10[c] as f32, t01[c] as f32, t11[c] as f32);
+                let top = a + (b - a) * fx[l];
+                let bottom = cc + (d - cc) * fx[l];
+                out[c][l] = (top + (bottom - top) * fy[l]) * (1.0 / 255.0);
+            }
+        }
+    }
+
+    /// Hints the cache to fetch the texels [`Self::sample_lanes`] will read
+    /// for these points (the lines of both texel rows; no effect on any value).
+    #[inline(always)]
+    pub fn prefetch_lanes<const N: usize>(&self, s: &[f32; N], u: &[f32; N]) {
+        let (mut fx, mut fy) = ([0f32; N], [0f32; N]);
+        let mut at = [[0u32; N]; 4];
+        self.lane_texels(s, u, &mut at, &mut fx, &mut fy);
+        for row in [&at[0], &at[2]] {
+            for &i in row {
+                if let Some(t) = self.data.get(i as usize) {
+                    prefetch(t);
+                }
+            }
+        }
+    }
+
+    /// The texel indices (`at[k][l]`: (x0, y0), (x1, y0), (x0, y1), (x1, y1))
+    /// and bilinear fractions of lanes `(s[l], u[l])`, all indices below w·h.
+    #[inline(always)]
+    fn lane_texels<const N: usize>(&self, s: &[f32; N], u: &[f32; N], at: &mut [[u32; N]; 4], fx: &mut [f32; N], fy: &mut [f32; N]) {
         let (w, h) = (self.width, self.height);
         debug_assert_eq!(self.data.len(), w * h);
         let y_max = (h - 1) as f32 - 1e-3;
-        let (mut fx, mut fy) = ([0f32; N], [0f32; N]);
-        let mut at = [[0u32; N]; 4];
         for l in 0..N {
             let y = s[l] / self.texel_s;
             let y = if y < 0.0 { 0.0 } else { y };
@@ -203,19 +238,21 @@ impl MucosaTexture {
             at[2][l] = (y1 * w + x0) as u32;
             at[3][l] = (y1 * w + x1) as u32;
         }
-        let mut texels = [[[0u8; 4]; N]; 4];
-        // SAFETY: x0, x1 < w and y0, y1 < h above, and `data` holds w·h texels.
-        unsafe { fetch_texels(&self.data, &at, &mut texels) };
-        for l in 0..N {
-            let (t00, t10, t01, t11) = (texels[0][l], texels[1][l], texels[2][l], texels[3][l]);
-            for c in 0..3 {
-                let (a, b, cc, d) = (t00[c] as f32, t10[c] as f32, t01[c] as f32, t11[c] as f32);
-                let top = a + (b - a) * fx[l];
-                let bottom = cc + (d - cc) * fx[l];
-                out[c][l] = (top + (bottom - top) * fy[l]) * (1.0 / 255.0);
-            }
-        }
     }
+}
+
+/// Hints the cache to fetch the line holding `x` (no effect on any value; a
+/// no-op off x86-64).
+#[inline(always)]
+pub(crate) fn prefetch<T>(x: &T) {
+    #[cfg(target_arch = "x86_64")]
+    // SAFETY: SSE is part of the x86-64 baseline; a prefetch reads nothing
+    // the program sees and never faults.
+    unsafe {
+        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((x as *const T).cast())
+    };
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = x;
 }
 
 /// The texels `data[at[k][l]]` into `out[k][l]`, by one scalar load each:

@@ -10,7 +10,7 @@ use super::transform::CamVertex;
 use super::view::{Intrinsics, View};
 use crate::config::CameraConfig;
 use crate::sim::mesh::TubeMesh;
-use crate::sim::texture::{MucosaTexture, saturating_i32};
+use crate::sim::texture::{MucosaTexture, prefetch, saturating_i32};
 
 /// Distance at which the light gives nominal exposure, mm.
 pub(super) const NOMINAL_DISTANCE_MM: f32 = 20.0;
@@ -168,8 +168,11 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 /// 4. the bytes of covered wall lanes, black elsewhere (the end cap is an
 ///    opening, see `mod.rs`).
 ///
-/// Before each block, the loads of the next two are started
-/// ([`prefetch_triangles`], [`prefetch_corners`]). The pixels after the last
+/// Steps 2–3a of a block ([`block_surface`]) run one block ahead of the
+/// rest ([`shade_block`]), so its texels can be prefetched while the block
+/// before is lit ([`MucosaTexture::prefetch_lanes`]); the corners and
+/// triangles are prefetched two and three blocks ahead
+/// ([`prefetch_corners`], [`prefetch_triangles`]). The pixels after the last
 /// whole block take [`shade_pixel`].
 #[inline(always)]
 fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
@@ -177,31 +180,28 @@ fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     let n = view.intr.width * view.intr.height;
     write_depth(&f.g, view, depth);
     let blocks = n / BLOCK;
+    // A software pipeline of the dependent loads id → triangle → corners →
+    // texels (prefetches change no value): while block b is lit, the
+    // surface of block b + 1 is already interpolated and its texels
+    // prefetched, the corners of block b + 2 and the triangles of b + 3 are
+    // on their way.
+    let mut next = (blocks > 0).then(|| block_surface(f, 0, depth));
     for b in 0..blocks {
-        // The loads of the blocks ahead, started early (a software pipeline
-        // of the chain id → triangle → corners; prefetches change no value):
-        // the triangles of the block after next, the corners of the next one.
-        prefetch_triangles(f.mesh, &f.g.ids[..n], (b + 2) * BLOCK);
-        prefetch_corners(f.mesh, &f.g.ids[..n], (b + 1) * BLOCK);
-        shade_block(f, b * BLOCK, rgb, depth);
+        prefetch_triangles(f.mesh, &f.g.ids[..n], (b + 3) * BLOCK);
+        prefetch_corners(f.mesh, &f.g.ids[..n], (b + 2) * BLOCK);
+        let surface = next.take().expect("block b's surface");
+        if b + 1 < blocks {
+            let ahead = block_surface(f, (b + 1) * BLOCK, depth);
+            if ahead.any_lit {
+                f.texture.prefetch_lanes(&ahead.s, &ahead.u);
+            }
+            next = Some(ahead);
+        }
+        shade_block(f, b * BLOCK, &surface, rgb, depth);
     }
     for px in blocks * BLOCK..n {
         shade_pixel(f, px, rgb, depth);
     }
-}
-
-/// Hints the cache to fetch the line holding `x` (no effect on any value; a
-/// no-op off x86-64).
-#[inline(always)]
-fn prefetch<T>(x: &T) {
-    #[cfg(target_arch = "x86_64")]
-    // SAFETY: SSE is part of the x86-64 baseline; a prefetch reads nothing
-    // the program sees and never faults.
-    unsafe {
-        std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>((x as *const T).cast())
-    };
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = x;
 }
 
 /// Prefetches the vertex indices of the triangles of pixels `p0 .. p0 +
@@ -220,7 +220,9 @@ fn prefetch_triangles(mesh: &TubeMesh, ids: &[u32], p0: usize) {
 /// triangles of pixels `p0 .. p0 + BLOCK` (as [`prefetch_triangles`]). With
 /// both, the shading stage's median fell 218 → 199 µs per 64 × 64 frame in 8
 /// alternating `camera_probe` rounds on a Zen 5
-/// (`experiments/perf/results/shade_prefetch_bd87692/`).
+/// (`experiments/perf/results/shade_prefetch_bd87692/`); with the texels
+/// prefetched too, 190 → 149 µs against no prefetch
+/// (`experiments/perf/results/shade_pipeline/`).
 #[inline(always)]
 fn prefetch_corners(mesh: &TubeMesh, ids: &[u32], p0: usize) {
     let Some(block) = ids.get(p0..p0 + BLOCK) else { return };
@@ -279,16 +281,28 @@ unsafe fn depth_only_avx2(g: &GBuffer, view: &View, depth: &mut [f32]) {
     write_depth(g, view, depth)
 }
 
-/// Shades pixels `p0 .. p0 + BLOCK` (all inside the image) whose depth is
-/// already written; see [`shade_blocks`].
+/// What steps 2–3a of [`shade_blocks`] give the rest for one block: which
+/// lanes are lit and, where any is, their interpolated normals and surface
+/// coordinates.
+#[derive(Clone, Copy)]
+struct BlockSurface {
+    lit: [bool; BLOCK],
+    any_lit: bool,
+    n: [[f32; BLOCK]; 3],
+    s: [f32; BLOCK],
+    u: [f32; BLOCK],
+}
+
+/// Steps 2–3a of [`shade_blocks`] for pixels `p0 .. p0 + BLOCK` (all inside
+/// the image) whose depth is already written.
 #[inline(always)]
-fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
+fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
     const N: usize = BLOCK;
-    let (mesh, view, sh) = (f.mesh, f.view, f.sh);
+    let mesh = f.mesh;
     let lanes = |v: &[f32]| -> [f32; N] { v[p0..p0 + N].try_into().expect("block inside the image") };
     let ids: [u32; N] = f.g.ids[p0..p0 + N].try_into().expect("block inside the image");
     let q: [[f32; 2]; N] = f.g.weights[p0..p0 + N].try_into().expect("block inside the image");
-    let (z, dx, dy, len, vig) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy), lanes(&f.pixels.len), lanes(&f.pixels.vignette));
+    let (z, dx, dy) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy));
     // Indices are clamped into range (a no-op on valid meshes) so the
     // gathers below are in bounds whatever the mesh holds.
     let (last_tri, last_vert) = (mesh.indices.len() - 1, mesh.vertices.len().min(mesh.normals.len()).min(mesh.surface_uv.len()) - 1);
@@ -331,9 +345,8 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
     }
     let any_lit = lit.iter().any(|&x| x);
     if !any_lit {
-        // Only background and end-cap pixels: all black (step 4's result).
-        rgb[3 * p0..3 * (p0 + N)].fill(0);
-        return;
+        // Only background and end-cap pixels (all black: step 4's result).
+        return BlockSurface { lit, any_lit, n: [[0.0; N]; 3], s: [0.0; N], u: [0.0; N] };
     }
     for l in 0..N {
         if covered[l] && q[l][0].is_nan() {
@@ -363,6 +376,23 @@ fn shade_block(f: &ShadeInputs, p0: usize, rgb: &mut [u8], depth: &[f32]) {
         s[l] = ua[0][l] * l0[l] + ub[0][l] * l1[l] + uc[0][l] * l2[l];
         u[l] = ua[1][l] * l0[l] + ub1 * l1[l] + uc1 * l2[l];
     }
+    BlockSurface { lit, any_lit, n: [nx, ny, nz], s, u }
+}
+
+/// Steps 3a (the albedo) to 4 of [`shade_blocks`] for pixels `p0 .. p0 +
+/// BLOCK` from their [`block_surface`].
+#[inline(always)]
+fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8], depth: &[f32]) {
+    const N: usize = BLOCK;
+    let (view, sh) = (f.view, f.sh);
+    let BlockSurface { lit, any_lit, n: [nx, ny, nz], s, u } = *surface;
+    if !any_lit {
+        // Only background and end-cap pixels: all black (step 4's result).
+        rgb[3 * p0..3 * (p0 + N)].fill(0);
+        return;
+    }
+    let lanes = |v: &[f32]| -> [f32; N] { v[p0..p0 + N].try_into().expect("block inside the image") };
+    let (z, dx, dy, len, vig) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy), lanes(&f.pixels.len), lanes(&f.pixels.vignette));
     let mut albedo = [[0f32; N]; 3];
     f.texture.sample_lanes(&s, &u, &mut albedo);
 
