@@ -222,7 +222,7 @@ fn prefetch_triangles(mesh: &TubeMesh, ids: &[u32], p0: usize) {
 /// alternating `camera_probe` rounds on a Zen 5
 /// (`experiments/perf/results/shade_prefetch_bd87692/`); with the texels
 /// prefetched too, 190 → 149 µs against no prefetch
-/// (`experiments/perf/results/shade_pipeline/`).
+/// (`experiments/perf/results/shade_pipeline_174c4e8/`).
 #[inline(always)]
 fn prefetch_corners(mesh: &TubeMesh, ids: &[u32], p0: usize) {
     let Some(block) = ids.get(p0..p0 + BLOCK) else { return };
