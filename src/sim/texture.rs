@@ -176,19 +176,26 @@ impl MucosaTexture {
 impl MucosaTexture {
     /// [`Self::sample`] of `N` points `(s[l], u[l])` at once: the same
     /// operations per lane in the same order (bitwise equal results), written
-    /// as branch-free loops over the lanes so that they vectorize (the texel
-    /// fetches become gathers where the target has them). Channel `c` of
-    /// lane `l` goes to `out[c][l]`.
+    /// as branch-free loops over the lanes so that they vectorize. Channel `c`
+    /// of lane `l` goes to `out[c][l]`. The same as [`Self::lane_texels`]
+    /// then [`Self::blend_lanes`] (what a caller that prefetches in between
+    /// uses).
     #[inline(always)]
     pub fn sample_lanes<const N: usize>(&self, s: &[f32; N], u: &[f32; N], out: &mut [[f32; N]; 3]) {
-        let (mut fx, mut fy) = ([0f32; N], [0f32; N]);
-        let mut at = [[0u32; N]; 4];
-        self.lane_texels(s, u, &mut at, &mut fx, &mut fy);
-        let mut texels = [[[0u8; 4]; N]; 4];
-        // SAFETY: `lane_texels` gives indices below w·h, and `data` holds w·h texels.
-        unsafe { fetch_texels(&self.data, &at, &mut texels) };
+        self.blend_lanes(&self.lane_texels(s, u), out);
+    }
+
+    /// The bilinear albedo of the points `texels` locates (`texels` from
+    /// this texture's [`Self::lane_texels`]; panics for another size).
+    #[inline(always)]
+    pub fn blend_lanes<const N: usize>(&self, texels: &LaneTexels<N>, out: &mut [[f32; N]; 3]) {
+        assert_eq!(texels.len, self.data.len(), "texel indices of another texture");
+        let LaneTexels { at, fx, fy, .. } = texels;
+        let mut t = [[[0u8; 4]; N]; 4];
+        // SAFETY: `lane_texels` gives indices below `len`, which is `data.len()`.
+        unsafe { fetch_texels(&self.data, at, &mut t) };
         for l in 0..N {
-            let (t00, t10, t01, t11) = (texels[0][l], texels[1][l], texels[2][l], texels[3][l]);
+            let (t00, t10, t01, t11) = (t[0][l], t[1][l], t[2][l], t[3][l]);
             for c in 0..3 {
                 let (a, b, cc, d) = (t00[c] as f32, t10[c] as f32, t01[c] as f32, t11[c] as f32);
                 let top = a + (b - a) * fx[l];
@@ -198,14 +205,11 @@ impl MucosaTexture {
         }
     }
 
-    /// Hints the cache to fetch the texels [`Self::sample_lanes`] will read
-    /// for these points (the lines of both texel rows; no effect on any value).
+    /// Hints the cache to fetch the texels [`Self::blend_lanes`] will read
+    /// for `texels` (the lines of both texel rows; no effect on any value).
     #[inline(always)]
-    pub fn prefetch_lanes<const N: usize>(&self, s: &[f32; N], u: &[f32; N]) {
-        let (mut fx, mut fy) = ([0f32; N], [0f32; N]);
-        let mut at = [[0u32; N]; 4];
-        self.lane_texels(s, u, &mut at, &mut fx, &mut fy);
-        for row in [&at[0], &at[2]] {
+    pub fn prefetch_lanes<const N: usize>(&self, texels: &LaneTexels<N>) {
+        for row in [&texels.at[0], &texels.at[2]] {
             for &i in row {
                 if let Some(t) = self.data.get(i as usize) {
                     prefetch(t);
@@ -214,30 +218,52 @@ impl MucosaTexture {
         }
     }
 
-    /// The texel indices (`at[k][l]`: (x0, y0), (x1, y0), (x0, y1), (x1, y1))
-    /// and bilinear fractions of lanes `(s[l], u[l])`, all indices below w·h.
+    /// The texel indices and bilinear fractions of lanes `(s[l], u[l])`
+    /// (the first half of [`Self::sample_lanes`]).
     #[inline(always)]
-    fn lane_texels<const N: usize>(&self, s: &[f32; N], u: &[f32; N], at: &mut [[u32; N]; 4], fx: &mut [f32; N], fy: &mut [f32; N]) {
+    pub fn lane_texels<const N: usize>(&self, s: &[f32; N], u: &[f32; N]) -> LaneTexels<N> {
         let (w, h) = (self.width, self.height);
         debug_assert_eq!(self.data.len(), w * h);
         let y_max = (h - 1) as f32 - 1e-3;
+        let mut t = LaneTexels { at: [[0u32; N]; 4], fx: [0f32; N], fy: [0f32; N], len: self.data.len() };
         for l in 0..N {
             let y = s[l] / self.texel_s;
             let y = if y < 0.0 { 0.0 } else { y };
             let y = if y > y_max { y_max } else { y };
             let x = (u[l] - floor_lanes(u[l])) * w as f32;
             let (x0, y0) = (floor_lanes(x), floor_lanes(y));
-            (fx[l], fy[l]) = (x - x0, y - y0);
+            (t.fx[l], t.fy[l]) = (x - x0, y - y0);
             let x0 = index_lanes(x0, w);
             let x0 = if x0 == w { 0 } else { x0 };
             let y0 = index_lanes(y0, h - 1);
             let x1 = if x0 + 1 == w { 0 } else { x0 + 1 };
             let y1 = (y0 + 1).min(h - 1);
-            at[0][l] = (y0 * w + x0) as u32;
-            at[1][l] = (y0 * w + x1) as u32;
-            at[2][l] = (y1 * w + x0) as u32;
-            at[3][l] = (y1 * w + x1) as u32;
+            t.at[0][l] = (y0 * w + x0) as u32;
+            t.at[1][l] = (y0 * w + x1) as u32;
+            t.at[2][l] = (y1 * w + x0) as u32;
+            t.at[3][l] = (y1 * w + x1) as u32;
         }
+        t
+    }
+}
+
+/// Where `N` bilinear lookups of one texture fall: per lane the texel indices
+/// `at[k][l]` of (x0, y0), (x1, y0), (x0, y1), (x1, y1) and the fractions.
+/// Invariant (only [`MucosaTexture::lane_texels`] makes one): every index is
+/// below `len`, the texel count of the texture that made it.
+#[derive(Debug, Clone, Copy)]
+pub struct LaneTexels<const N: usize> {
+    at: [[u32; N]; 4],
+    fx: [f32; N],
+    fy: [f32; N],
+    len: usize,
+}
+
+impl<const N: usize> Default for LaneTexels<N> {
+    /// No lookup: every index 0 of an empty texture (so
+    /// [`MucosaTexture::blend_lanes`] refuses it).
+    fn default() -> Self {
+        Self { at: [[0; N]; 4], fx: [0.0; N], fy: [0.0; N], len: 0 }
     }
 }
 

@@ -10,7 +10,7 @@ use super::transform::CamVertex;
 use super::view::{Intrinsics, View};
 use crate::config::CameraConfig;
 use crate::sim::mesh::TubeMesh;
-use crate::sim::texture::{MucosaTexture, prefetch, saturating_i32};
+use crate::sim::texture::{LaneTexels, MucosaTexture, prefetch, saturating_i32};
 
 /// Distance at which the light gives nominal exposure, mm.
 pub(super) const NOMINAL_DISTANCE_MM: f32 = 20.0;
@@ -164,7 +164,7 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 ///    weights; lanes of clipped or coarse triangles (rare) take the scalar
 ///    ray cast of [`surface_sample`];
 /// 3. interpolated normal and surface coordinates (gathers), the albedo
-///    ([`MucosaTexture::sample_lanes`]), the lighting and tone mapping;
+///    ([`MucosaTexture::lane_texels`], [`MucosaTexture::blend_lanes`]), the lighting and tone mapping;
 /// 4. the bytes of covered wall lanes, black elsewhere (the end cap is an
 ///    opening, see `mod.rs`).
 ///
@@ -193,7 +193,7 @@ fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
         if b + 1 < blocks {
             let ahead = block_surface(f, (b + 1) * BLOCK, depth);
             if ahead.any_lit {
-                f.texture.prefetch_lanes(&ahead.s, &ahead.u);
+                f.texture.prefetch_lanes(&ahead.texels);
             }
             next = Some(ahead);
         }
@@ -282,15 +282,14 @@ unsafe fn depth_only_avx2(g: &GBuffer, view: &View, depth: &mut [f32]) {
 }
 
 /// What steps 2–3a of [`shade_blocks`] give the rest for one block: which
-/// lanes are lit and, where any is, their interpolated normals and surface
-/// coordinates.
+/// lanes are lit and, where any is, their interpolated normals and where
+/// their surface coordinates fall in the texture.
 #[derive(Clone, Copy)]
 struct BlockSurface {
     lit: [bool; BLOCK],
     any_lit: bool,
     n: [[f32; BLOCK]; 3],
-    s: [f32; BLOCK],
-    u: [f32; BLOCK],
+    texels: LaneTexels<BLOCK>,
 }
 
 /// Steps 2–3a of [`shade_blocks`] for pixels `p0 .. p0 + BLOCK` (all inside
@@ -346,7 +345,7 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
     let any_lit = lit.iter().any(|&x| x);
     if !any_lit {
         // Only background and end-cap pixels (all black: step 4's result).
-        return BlockSurface { lit, any_lit, n: [[0.0; N]; 3], s: [0.0; N], u: [0.0; N] };
+        return BlockSurface { lit, any_lit, n: [[0.0; N]; 3], texels: LaneTexels::default() };
     }
     for l in 0..N {
         if covered[l] && q[l][0].is_nan() {
@@ -376,7 +375,7 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
         s[l] = ua[0][l] * l0[l] + ub[0][l] * l1[l] + uc[0][l] * l2[l];
         u[l] = ua[1][l] * l0[l] + ub1 * l1[l] + uc1 * l2[l];
     }
-    BlockSurface { lit, any_lit, n: [nx, ny, nz], s, u }
+    BlockSurface { lit, any_lit, n: [nx, ny, nz], texels: f.texture.lane_texels(&s, &u) }
 }
 
 /// Steps 3a (the albedo) to 4 of [`shade_blocks`] for pixels `p0 .. p0 +
@@ -385,7 +384,7 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
 fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8], depth: &[f32]) {
     const N: usize = BLOCK;
     let (view, sh) = (f.view, f.sh);
-    let BlockSurface { lit, any_lit, n: [nx, ny, nz], s, u } = *surface;
+    let BlockSurface { lit, any_lit, n: [nx, ny, nz], texels } = *surface;
     if !any_lit {
         // Only background and end-cap pixels: all black (step 4's result).
         rgb[3 * p0..3 * (p0 + N)].fill(0);
@@ -394,7 +393,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8
     let lanes = |v: &[f32]| -> [f32; N] { v[p0..p0 + N].try_into().expect("block inside the image") };
     let (z, dx, dy, len, vig) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy), lanes(&f.pixels.len), lanes(&f.pixels.vignette));
     let mut albedo = [[0f32; N]; 3];
-    f.texture.sample_lanes(&s, &u, &mut albedo);
+    f.texture.blend_lanes(&texels, &mut albedo);
 
     // 3b. Lighting (`surface_radiance`), vignetting and tone mapping (`Shading::encode`).
     let w = &view.to_world;
