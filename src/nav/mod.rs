@@ -107,10 +107,11 @@ pub struct NavConfig {
     pub depth_weights: Option<std::path::PathBuf>,
     /// Operand precision of DepthColNet's matrix products for `depth_source =
     /// "model"`: `f32` (default; the reference's numbers to ≈ 1e-5), `bf16`
-    /// (bf16 operands, f32 accumulation — AMX tiles where the CPU has them) or
+    /// (bf16 operands, f32 accumulation — AMX tiles where the CPU has them),
     /// `int16` (12-bit activations × 10-bit weights, exact i32 sums — `vpmaddwd`
-    /// on AVX2; see [`crate::depth::engine`]). Omitted from the resolved
-    /// config while `f32`.
+    /// on AVX2) or `int8` (8-bit activations and weights, exact i32 sums —
+    /// `vpdpbusd` with AVX-512 VNNI, a portable kernel elsewhere); see
+    /// [`crate::depth::engine`]. Omitted from the resolved config while `f32`.
     #[serde(skip_serializing_if = "is_f32")]
     pub depth_precision: Precision,
     /// Side (pixels) of the square map DepthColNet's DPT head runs at, ≥ 8;

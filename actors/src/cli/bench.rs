@@ -195,7 +195,8 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
                 "f32" => colonav::depth::engine::Precision::F32,
                 "bf16" => colonav::depth::engine::Precision::Bf16,
                 "int16" => colonav::depth::engine::Precision::Int16,
-                other => anyhow::bail!("--depth-precision: {other:?} is not f32, bf16 or int16"),
+                "int8" => colonav::depth::engine::Precision::Int8,
+                other => anyhow::bail!("--depth-precision: {other:?} is not f32, bf16, int16 or int8"),
             };
             cfg.nav.depth_head_size = a.depth_head_size;
             cfg.validate().map_err(|(f, msg)| anyhow::anyhow!("--depth-* ({}): field `{f}`: {msg}", w.display()))?;

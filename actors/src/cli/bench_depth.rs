@@ -1,6 +1,6 @@
 //! `colonav bench-depth`: DepthColNet inference throughput on this machine —
 //! the burn reference against the engine (`colonav::depth::engine`, f32 and
-//! bf16, int16), for the architectures the navigation and the PyTorch side-by-side
+//! bf16, int16, int8), for the architectures the navigation and the PyTorch side-by-side
 //! use, on 64×64 RGB frames, with a batch split over `--threads` threads.
 //!
 //! Timing: after one warm-up call, repeated `predict` calls of the whole
@@ -41,7 +41,7 @@ pub struct BenchDepthArgs {
     /// (random weights).
     #[arg(long, default_value = "cpu_base,cpu,design_192x12_112")]
     models: String,
-    /// Implementations (comma-separated): burn, f32, bf16, int16.
+    /// Implementations (comma-separated): burn, f32, bf16, int16, int8.
     #[arg(long, default_value = "burn,f32,bf16")]
     impls: String,
     /// Measuring window per repeat, s.
@@ -201,15 +201,16 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
             }
             let engine = match imp {
                 "burn" => None,
-                "f32" | "bf16" | "int16" => {
+                "f32" | "bf16" | "int16" | "int8" => {
                     let precision = match imp {
                         "f32" => Precision::F32,
                         "int16" => Precision::Int16,
+                        "int8" => Precision::Int8,
                         _ => Precision::Bf16,
                     };
                     Some(DepthEngine::new(&m.model, EngineOptions { precision, isa, head_size })?)
                 }
-                other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16, int16)"),
+                other => anyhow::bail!("--impls: unknown implementation {other:?} (burn, f32, bf16, int16, int8)"),
             };
             let head = engine.as_ref().map_or(m.model.cfg.input_size, |e| e.head_size());
             cases.push(Case {

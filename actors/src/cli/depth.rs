@@ -78,10 +78,10 @@ pub struct EvalArgs {
     #[arg(long)]
     json: Option<PathBuf>,
     /// Which forward pass: the burn reference, or the inference engine the
-    /// rollout loop runs (`f32`, `bf16` or `int16`, as `nav.depth_precision`).
+    /// rollout loop runs (`f32`, `bf16`, `int16` or `int8`, as `nav.depth_precision`).
     #[arg(long, default_value = "reference")]
     engine: EvalEngine,
-    /// The engine's head size (as `nav.depth_head_size`; needs `--engine f32|bf16|int16`).
+    /// The engine's head size (as `nav.depth_head_size`; needs `--engine f32|bf16|int16|int8`).
     #[arg(long)]
     head_size: Option<usize>,
 }
@@ -97,6 +97,8 @@ pub enum EvalEngine {
     Bf16,
     /// The engine, int16 operands (quantized, exact i32 sums).
     Int16,
+    /// The engine, int8 operands (quantized, exact i32 sums).
+    Int8,
 }
 
 /// RGB8 of a PNG file: alpha dropped, grey replicated, 16-bit reduced to 8.
@@ -247,13 +249,14 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
     let nav = NavConfig::default();
     let engine = match a.engine {
         EvalEngine::Reference => {
-            anyhow::ensure!(a.head_size.is_none(), "--head-size: needs --engine f32, bf16 or int16");
+            anyhow::ensure!(a.head_size.is_none(), "--head-size: needs --engine f32, bf16, int16 or int8");
             None
         }
         e => {
             let precision = match e {
                 EvalEngine::F32 => Precision::F32,
                 EvalEngine::Int16 => Precision::Int16,
+                EvalEngine::Int8 => Precision::Int8,
                 _ => Precision::Bf16,
             };
             Some(DepthEngine::new(&model.model, EngineOptions { precision, isa: None, head_size: a.head_size })?)

@@ -64,7 +64,7 @@ enum Command {
     /// pipeline with 1 and 2 env actors (threads, processes, crossbeam).
     Bench(bench::BenchArgs),
     /// DepthColNet inference throughput: the burn reference against the
-    /// engine (f32, bf16, int16) on 64×64 frames, batch split over threads.
+    /// engine (f32, bf16, int16, int8) on 64×64 frames, batch split over threads.
     BenchDepth(bench_depth::BenchDepthArgs),
     /// One env actor process of a running `colonav train` (started by its supervisor).
     #[command(hide = true)]

@@ -37,10 +37,12 @@
 //! implicit-GEMM convolutions quantize their padded map per image and call
 //! [`super::int16::gemm`]. Integer sums are exact, so those results are
 //! the same bits on every CPU (AVX-512 VNNI `vpdpwssd`, AVX2 `vpmaddwd` or
-//! portable).
+//! portable). [`Precision::Int8`] does the same with 8-bit panels
+//! ([`super::int8`]: offset-byte activations, AVX-512 VNNI `vpdpbusd` or portable).
 
 use super::Precision;
 use super::amx;
+use super::int8::{self, QWeights8};
 use super::int16::{self, QWeights};
 use super::isa::Isa;
 use super::math;
@@ -74,6 +76,9 @@ pub struct PackedWeights {
     /// Integer panels and column scales ([`Precision::Int16`]; `panels` is
     /// then empty).
     pub int16: Option<QWeights>,
+    /// 8-bit panels, column scales and offsets ([`Precision::Int8`]; `panels`
+    /// is then empty).
+    pub int8: Option<QWeights8>,
 }
 
 impl PackedWeights {
@@ -100,7 +105,11 @@ impl PackedWeights {
         assert!(k > 0 && n > 0, "weights: empty {k}×{n}");
         if precision == Precision::Int16 {
             let q = QWeights::pack(w, segments, seg_len, n);
-            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int16: Some(q) };
+            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int16: Some(q), int8: None };
+        }
+        if precision == Precision::Int8 {
+            let q = QWeights8::pack(w, segments, seg_len, n);
+            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int16: None, int8: Some(q) };
         }
         let bf16 = precision == Precision::Bf16;
         let round = |v: f32| if bf16 { math::bf16_round(v) } else { v };
@@ -113,7 +122,7 @@ impl PackedWeights {
             }
         }
         let tiles = if isa == Isa::Amx && bf16 { amx::pack_tiles(w, segments, seg_len, n) } else { Vec::new() };
-        Self { k, n, segments, seg_len, panels: packed, tiles, bf16, int16: None }
+        Self { k, n, segments, seg_len, panels: packed, tiles, bf16, int16: None, int8: None }
     }
 
     /// Packs PyTorch-layout weights `w [n, k]` (`out × in`, e.g. `nn.Linear`
@@ -121,7 +130,8 @@ impl PackedWeights {
     ///
     /// # Errors
     /// For [`Precision::Int16`], a reduction longer than [`int16::K_MAX`]
-    /// (its i32 sums could overflow).
+    /// (its i32 sums could overflow); for [`Precision::Int8`], longer than
+    /// [`int8::K_MAX`].
     ///
     /// # Panics
     /// If `w.len() ≠ n·segments·seg_len` or that is 0.
@@ -130,6 +140,9 @@ impl PackedWeights {
         assert_eq!(w.len(), k * n, "weights: expected {n}×{k} values");
         if precision == Precision::Int16 {
             int16::check_k(k).map_err(|message| DepthError::Input { message })?;
+        }
+        if precision == Precision::Int8 {
+            int8::check_k(k).map_err(|message| DepthError::Input { message })?;
         }
         let mut t = vec![0.0; k * n];
         for o in 0..n {
@@ -424,8 +437,10 @@ pub struct GemmScratch {
     a_bf16: Vec<u16>,
     /// `A` quantized, `[m][k rounded up to even]` ([`Precision::Int16`], dense rows).
     a_i16: Vec<i16>,
-    /// The row scales of `a_i16`.
+    /// The row scales of `a_i16` or `a_u8`.
     a_scale: Vec<f32>,
+    /// `A` as offset bytes, `[m][k rounded up to 4]` ([`Precision::Int8`], dense rows).
+    a_u8: Vec<u8>,
 }
 
 impl GemmScratch {
@@ -436,12 +451,12 @@ impl GemmScratch {
 }
 
 /// `C = ε(A·W)` with the kernels of `isa` (see the module docs);
-/// [`Precision::Int16`] weights quantize `A` per row first.
+/// [`Precision::Int16`] and [`Precision::Int8`] weights quantize `A` per row first.
 ///
 /// # Panics
 /// If a buffer is too short, the taps do not match the weights' segments,
-/// `isa` does not run here, or the weights are [`Precision::Int16`] and the
-/// rows segmented (those come quantized per image: [`int16::gemm`]).
+/// `isa` does not run here, or the weights are integer and the rows
+/// segmented (those come quantized per image: [`int16::gemm`], [`int8::gemm`]).
 pub fn gemm(isa: Isa, a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue, s: &mut GemmScratch) {
     check(&a, w, &mut out, ep);
     if a.m == 0 {
@@ -450,6 +465,11 @@ pub fn gemm(isa: Isa, a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilog
     if let Some(q) = &w.int16 {
         let rows = int16::quantize_rows(isa, &a, w.k, &mut s.a_i16, &mut s.a_scale);
         int16::gemm(isa, rows, q, w.segments, out, ep, &mut s.acc);
+        return;
+    }
+    if let Some(q) = &w.int8 {
+        let rows = int8::quantize_rows(isa, &a, w.k, &mut s.a_u8, &mut s.a_scale);
+        int8::gemm(isa, rows, q, w.segments, out, ep, &mut s.acc);
         return;
     }
     match isa {
@@ -666,10 +686,10 @@ mod tests {
             .collect()
     }
 
-    /// Every kernel and precision, [`Precision::Int16`] included.
+    /// Every kernel and precision, [`Precision::Int16`] and [`Precision::Int8`] included.
     fn all_isas() -> Vec<(Isa, Precision)> {
-        let int16 = [(Isa::Portable, Precision::Int16), (Isa::Avx2, Precision::Int16), (Isa::Avx512, Precision::Int16)];
-        isas().into_iter().chain(int16.into_iter().filter(|(i, _)| i.is_available())).collect()
+        let int = [(Isa::Portable, Precision::Int16), (Isa::Avx2, Precision::Int16), (Isa::Avx512, Precision::Int16), (Isa::Portable, Precision::Int8), (Isa::Avx512, Precision::Int8)];
+        isas().into_iter().chain(int.into_iter().filter(|(i, _)| i.is_available())).collect()
     }
 
     fn tolerance(p: Precision, k: usize) -> f64 {

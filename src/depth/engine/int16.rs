@@ -73,7 +73,7 @@ pub fn check_k(k: usize) -> Result<(), String> {
 /// `(s, 1/s)` for the symmetric scale `s = max/q` of values with `max|v| = max`;
 /// `(0, 0)` when `max` is 0 or not finite.
 #[inline(always)]
-fn scale_of(max: f32, q: i32) -> (f32, f32) {
+pub(super) fn scale_of(max: f32, q: i32) -> (f32, f32) {
     if max > 0.0 && max.is_finite() { (max / q as f32, q as f32 / max) } else { (0.0, 0.0) }
 }
 
@@ -83,7 +83,7 @@ fn scale_of(max: f32, q: i32) -> (f32, f32) {
 /// low mantissa bits, rounded to nearest even by the f32 addition itself),
 /// so there is no float → int conversion and the loops over it vectorise.
 #[inline(always)]
-fn quantize(v: f32, inv: f32, q: i32) -> i16 {
+pub(super) fn quantize(v: f32, inv: f32, q: i32) -> i16 {
     const MAGIC: f32 = 12_582_912.0; // 1.5·2²³
     let x = v * inv;
     let x = if x.is_nan() { 0.0 } else { x.clamp(-q as f32, q as f32) };
@@ -113,13 +113,13 @@ fn lane_max(v: &[f32], f: impl Fn(f32) -> f32) -> f32 {
 
 /// `max |v|` over `v` (NaN ignored).
 #[inline(always)]
-fn max_abs(v: &[f32]) -> f32 {
+pub(super) fn max_abs(v: &[f32]) -> f32 {
     lane_max(v, f32::abs)
 }
 
 /// `max(max v, 0)` over `v` (NaN ignored): the largest value after a ReLU.
 #[inline(always)]
-fn max_relu(v: &[f32]) -> f32 {
+pub(super) fn max_relu(v: &[f32]) -> f32 {
     lane_max(v, |x| x)
 }
 
@@ -209,13 +209,14 @@ impl QWeights {
     }
 }
 
-/// Quantized `A` rows: [`Rows`] in i16 and the row scales, row `i`'s being
+/// Quantized `A` rows: [`Rows`] in integers `T` (i16 here, u8 for
+/// [`super::int8`]) and the row scales, row `i`'s being
 /// `scale[i / rows_per_scale]` (1 for dense rows, an image's rows for a
 /// convolution).
 #[derive(Debug, Clone, Copy)]
-pub struct QRows<'a> {
+pub struct QRows<'a, T = i16> {
     /// The integers.
-    pub data: &'a [i16],
+    pub data: &'a [T],
     /// Row stride.
     pub lda: usize,
     /// Rows.
@@ -228,7 +229,7 @@ pub struct QRows<'a> {
     pub rows_per_scale: usize,
 }
 
-impl QRows<'_> {
+impl<T> QRows<'_, T> {
     /// `s_a` of row `i`.
     #[inline(always)]
     pub fn row_scale(&self, i: usize) -> f32 {
@@ -587,7 +588,7 @@ mod tests {
     fn a_blocks_row_scales_are_its_rows_scales() {
         let scale: Vec<f32> = (0..7).map(|g| 1.0 + g as f32).collect();
         for rps in [1, 5, 12, 13] {
-            let rows = QRows { data: &[], lda: 2, m: 0, taps: &[0], scale: &scale, rows_per_scale: rps };
+            let rows: QRows = QRows { data: &[], lda: 2, m: 0, taps: &[0], scale: &scale, rows_per_scale: rps };
             for i0 in 0..(7 * rps).saturating_sub(12) {
                 let mut got = [0.0f32; 12];
                 rows.row_scales(i0, &mut got);

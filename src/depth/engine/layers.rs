@@ -6,6 +6,7 @@
 
 use super::Precision;
 use super::gemm::{Act, Epilogue, GemmScratch, Out, PackedWeights, Rows, gemm, gemm_bf16};
+use super::int8;
 use super::int16::{self, QRows};
 use super::isa::Isa;
 use super::ops::{self, ConvGeom, gather_conv_rows};
@@ -90,7 +91,9 @@ pub struct ConvScratch {
     padded_bf16: Vec<u16>,
     /// The zero-padded input map quantized per image ([`Precision::Int16`]).
     padded_i16: Vec<i16>,
-    /// The per-image scales of `padded_i16`.
+    /// The zero-padded input map as offset bytes, quantized per image ([`Precision::Int8`]).
+    padded_u8: Vec<u8>,
+    /// The per-image scales of `padded_i16` or `padded_u8`.
     scales: Vec<f32>,
     /// The product's buffers.
     pub gemm: GemmScratch,
@@ -194,9 +197,10 @@ impl Conv {
     /// row `ky` as the `k·in` values from pixel `i + ky·wp` of the padded map.
     /// (On AMX a segment is read rounded up to 32 values; the weights past
     /// `k·in` are zero, so the extra values, from the next pixel, add nothing.
-    /// [`Precision::Int16`] reads it rounded up to even the same way, and
-    /// quantizes the padded map per image, so stacked images keep their own
-    /// scales: row `i` of the stack uses image `i / (hp·wp)`'s.)
+    /// [`Precision::Int16`] reads it rounded up to even and [`Precision::Int8`]
+    /// to a multiple of 4 the same way; both quantize the padded map per
+    /// image, so stacked images keep their own scales: row `i` of the stack
+    /// uses image `i / (hp·wp)`'s.)
     #[allow(clippy::too_many_arguments)]
     fn implicit(&self, isa: Isa, x: &[f32], b: usize, h: usize, w: usize, relu: bool, ep: &Epilogue, y: &mut [f32], s: &mut ConvScratch) {
         let (p, k) = (self.pad, self.k);
@@ -222,6 +226,20 @@ impl Conv {
                 let out = Out::Padded { c: &mut y[first * h * w * self.cout..], ldc: self.cout, wp, w, hp: grid_h, h };
                 let rows = QRows { data: &s.padded_i16[first * per_image * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: per_image };
                 int16::gemm(isa, rows, q, self.w.segments, out, ep, s.gemm.acc());
+            }
+            return;
+        }
+        if let Some(q) = &self.w.int8 {
+            let buf = ops::grow(&mut s.padded_u8, len);
+            let scales = ops::grow(&mut s.scales, b);
+            int8::pad_map(isa, x, b, h, w, c, p, relu, buf, scales);
+            buf[b * hp * wp * c..].fill(int8::ZERO);
+            let per_image = hp * wp;
+            let calls: Vec<(usize, usize, usize)> = if stacked { vec![(0, b * per_image, hp)] } else { (0..b).map(|img| (img, h * wp, h)).collect() };
+            for (first, m, grid_h) in calls {
+                let out = Out::Padded { c: &mut y[first * h * w * self.cout..], ldc: self.cout, wp, w, hp: grid_h, h };
+                let rows = QRows { data: &s.padded_u8[first * per_image * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: per_image };
+                int8::gemm(isa, rows, q, self.w.segments, out, ep, s.gemm.acc());
             }
             return;
         }

@@ -9,8 +9,9 @@
 //! [`Precision::F32`] to ≈ 1e-5 relative, [`Precision::Bf16`] (bf16 operands,
 //! f32 accumulation; AMX tiles where the CPU has them) to ≈ 1e-2, and
 //! [`Precision::Int16`] (quantized 12-bit activations × 10-bit weights,
-//! exact i32 sums, [`int16`]) to ≈ 1e-2 as well (tested in `tests` below,
-//! pixel-wise and on the navigation target).
+//! exact i32 sums, [`int16`]) to ≈ 1e-2 as well, and [`Precision::Int8`]
+//! (8-bit activations and weights, [`int8`]) to ≈ 2e-2 (tested in `tests`
+//! below, pixel-wise and on the navigation target).
 //!
 //! # Pipeline of [`DepthEngine::predict`]
 //!
@@ -29,11 +30,13 @@ pub mod avx2;
 pub mod avx2_int16;
 pub mod avx512;
 pub mod avx512_int16;
+pub mod avx512_int8;
 pub mod decoder;
 pub mod encoder;
 pub mod gemm;
 pub mod input;
 pub mod int16;
+pub mod int8;
 pub mod isa;
 pub mod layers;
 pub mod math;
@@ -65,6 +68,11 @@ pub enum Precision {
     /// AVX2), dequantized in the f32
     /// epilogue; all other operations stay f32. See [`int16`].
     Int16,
+    /// As [`Precision::Int16`] with 8-bit integers (`[−127, 127]`, the same
+    /// scales per column, row and image), exact i32 sums on `vpdpbusd` with
+    /// AVX-512 VNNI (twice `vpdpwssd`'s multiply-adds per instruction); other
+    /// CPUs run a portable kernel with the same bits. See [`int8`].
+    Int8,
 }
 
 /// How an engine is built.

@@ -285,15 +285,22 @@ multiversion! {
 /// # Panics
 /// If `dst` is not `(h + 2p)·(w + 2p)·c` values long.
 #[inline(always)]
-pub(super) fn pad_image<T: Copy + Default>(dst: &mut [T], h: usize, w: usize, c: usize, p: usize, mut fill: impl FnMut(usize, &mut [T])) {
+pub(super) fn pad_image<T: Copy + Default>(dst: &mut [T], h: usize, w: usize, c: usize, p: usize, fill: impl FnMut(usize, &mut [T])) {
+    pad_image_with(dst, T::default(), h, w, c, p, fill);
+}
+
+/// [`pad_image`] with the border set to `zero` (the integer that stands for
+/// 0, e.g. 128 for the offset bytes of `int8::pad_map`); the same invariant.
+#[inline(always)]
+pub(super) fn pad_image_with<T: Copy>(dst: &mut [T], zero: T, h: usize, w: usize, c: usize, p: usize, mut fill: impl FnMut(usize, &mut [T])) {
     let wp = w + 2 * p;
     assert_eq!(dst.len(), (h + 2 * p) * wp * c, "pad_image: one padded image");
-    dst[..p * wp * c].fill(T::default());
-    dst[(p + h) * wp * c..].fill(T::default());
+    dst[..p * wp * c].fill(zero);
+    dst[(p + h) * wp * c..].fill(zero);
     for y in 0..h {
         let row = &mut dst[(y + p) * wp * c..(y + p + 1) * wp * c];
-        row[..p * c].fill(T::default());
-        row[(p + w) * c..].fill(T::default());
+        row[..p * c].fill(zero);
+        row[(p + w) * c..].fill(zero);
         fill(y, &mut row[p * c..(p + w) * c]);
     }
 }

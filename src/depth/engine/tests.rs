@@ -60,7 +60,22 @@ fn isas() -> Vec<(Isa, Precision)> {
     if Isa::Avx2.is_available() {
         v.push((Isa::Avx2, Precision::Int16));
     }
+    v.push((Isa::Portable, Precision::Int8));
+    if Isa::Avx512.is_available() {
+        v.push((Isa::Avx512, Precision::Int8));
+    }
     v
+}
+
+/// The stated tolerances `(pixel error of the range, target distance in px)`
+/// of an engine against the burn reference: f32 to rounding; bf16 and int16
+/// to a few 2⁻⁸ / 2⁻¹¹ steps; int8 (2⁻⁷ steps on both operands) twice that.
+fn tolerance(precision: Precision) -> (f32, f32) {
+    match precision {
+        Precision::F32 => (5e-5, 0.02),
+        Precision::Int8 => (6e-2, 2.0),
+        _ => (3e-2, 1.0),
+    }
 }
 
 /// Max |a − b| over the value range of `b`.
@@ -87,7 +102,7 @@ fn tiny_model_matches_the_reference_on_resized_frames() {
         let e = engine(&m, isa, precision);
         let mut got = vec![f32::NAN; 3 * w * h];
         e.predict(&refs, w, h, &mut got, &mut Workspace::default());
-        let tol = if precision == Precision::F32 { 5e-5 } else { 3e-2 };
+        let tol = tolerance(precision).0;
         let err = rel_err(&got, &want);
         assert!(err <= tol, "{isa:?}/{precision:?}: error {err} of the range");
     }
@@ -108,7 +123,7 @@ fn navigation_model_matches_the_reference_pixelwise_and_on_the_target_at_batch_1
         let mut ws = Workspace::default();
         let mut batch = vec![0.0; 32 * w * h];
         e.predict(&refs, w, h, &mut batch, &mut ws);
-        let (px_tol, target_tol) = if precision == Precision::F32 { (5e-5, 0.02) } else { (3e-2, 1.0) };
+        let (px_tol, target_tol) = tolerance(precision);
         for i in 0..32 {
             let (got, exp) = (&batch[i * w * h..(i + 1) * w * h], &want[i * w * h..(i + 1) * w * h]);
             let err = rel_err(got, exp);
