@@ -117,8 +117,22 @@ unsafe fn group<const R: usize, const V: usize>(a: &QRows<u8>, base: usize, quad
             macro_rules! row {
                 ($($q:literal)+) => {$(
                     if $q < R {
-                        // SAFETY: the 4 bytes of row q's quad (contract).
-                        let av = _mm512_set1_epi32(unsafe { g[$q / 3].add(($q % 3) * l).cast::<i32>().read_unaligned() });
+                        let gq = g[$q / 3];
+                        let av: __m512i;
+                        // Row q's quad broadcast with `[g]`, `[g + l]`, `[g + l*2]`
+                        // addressing (as the int16 kernel's operands): written as
+                        // `g[q / 3].add((q % 3)·l)`, LLVM chained the rows'
+                        // addresses through one register (an `add` per row, in
+                        // series), which held 16-column panels to half the
+                        // 32-column ones' multiply-adds per second.
+                        // SAFETY: reads the 4 bytes of row q's quad (contract).
+                        unsafe {
+                            match $q % 3 {
+                                0 => std::arch::asm!("vpbroadcastd {a}, dword ptr [{g}]", a = out(zmm_reg) av, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
+                                1 => std::arch::asm!("vpbroadcastd {a}, dword ptr [{g} + {l}]", a = out(zmm_reg) av, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                _ => std::arch::asm!("vpbroadcastd {a}, dword ptr [{g} + {l}*2]", a = out(zmm_reg) av, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                            }
+                        }
                         for v in 0..V {
                             let x = &mut c[$q][v];
                             // `x += Σ quads u·w`: `vpdpbusd` (unsigned first operand).

@@ -468,6 +468,67 @@ mod tests {
         }
     }
 
+    /// Not a test: single-thread GMAC/s of the AVX-512 VNNI int16 and int8
+    /// products on the decoder's 3 × 3 convolution shapes and two dense
+    /// encoder shapes (ReLU epilogue), alternated five times, fastest kept:
+    /// `cargo test --profile bench -p colonav --lib int8_kernel_timing -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn int8_kernel_timing() {
+        use super::super::int16;
+        use std::time::Instant;
+        if !super::super::avx512_int8::available() {
+            return;
+        }
+        for &(h, w, c, n) in &[(56usize, 56usize, 16usize, 16usize), (32, 32, 16, 16), (16, 16, 32, 32), (56, 56, 8, 8), (32, 32, 16, 8), (1, 272, 64, 192), (1, 272, 256, 64)] {
+            let dense = h == 1;
+            let (hp, wp) = if dense { (1, w) } else { (h + 2, w + 2) };
+            let x: Vec<f32> = (0..h * w * c).map(|i| ((i * 7919) % 2001) as f32 / 1000.0 - 1.0).collect();
+            let (segments, seg_len) = if dense { (1, c) } else { (3, 3 * c) };
+            let taps: Vec<usize> = if dense { vec![0] } else { (0..3).map(|ky| ky * wp * c).collect() };
+            let wt: Vec<f32> = (0..segments * seg_len * n).map(|i| ((i * 104729) % 2001) as f32 / 1000.0 - 1.0).collect();
+            let bias = vec![0.1f32; n];
+            let ep = Epilogue::bias_act(&bias, Act::Relu);
+            let mut y = vec![0.0f32; h * w * n];
+            let reps = 200;
+            let rows_n = if dense { w } else { h * wp };
+            let macs = (rows_n * segments * seg_len * n * reps) as f64;
+            let p16 = PackedWeights::segmented(&wt, segments, seg_len, n, Isa::Avx512, Precision::Int16);
+            let p8 = PackedWeights::segmented(&wt, segments, seg_len, n, Isa::Avx512, Precision::Int8);
+            let len = hp * wp * c + 4 * wp * c + 64;
+            let (mut q16, mut q8) = (vec![0i16; len], vec![ZERO; len]);
+            let (mut s16, mut s8) = (vec![0.0f32; rows_n], vec![0.0f32; rows_n]);
+            if dense {
+                int16::quantize_rows_into(Isa::Avx512, &x, c, w, c, &mut q16[..w * c], &mut s16[..w]);
+                quantize_rows_into(Isa::Avx512, &x, c, w, c, &mut q8[..w * c], &mut s8[..w]);
+            } else {
+                int16::pad_map(Isa::Avx512, &x, 1, h, w, c, 1, false, &mut q16[..hp * wp * c], &mut s16[..1]);
+                pad_map(Isa::Avx512, &x, 1, h, w, c, 1, false, &mut q8[..hp * wp * c], &mut s8[..1]);
+            }
+            let rps = if dense { 1 } else { hp * wp };
+            let mut acc = Vec::new();
+            let (mut t16, mut t8) = (f64::MAX, f64::MAX);
+            for _ in 0..5 {
+                let t = Instant::now();
+                for _ in 0..reps {
+                    let rows = QRows { data: &q16, lda: c, m: rows_n, taps: &taps, scale: &s16, rows_per_scale: rps };
+                    let o = if dense { Out::Dense { c: &mut y, ldc: n } } else { Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h } };
+                    int16::gemm(Isa::Avx512, rows, p16.int16.as_ref().unwrap(), segments, o, &ep, &mut acc);
+                }
+                t16 = t16.min(t.elapsed().as_secs_f64());
+                let t = Instant::now();
+                for _ in 0..reps {
+                    let rows = QRows { data: &q8, lda: c, m: rows_n, taps: &taps, scale: &s8, rows_per_scale: rps };
+                    let o = if dense { Out::Dense { c: &mut y, ldc: n } } else { Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h } };
+                    super::gemm(Isa::Avx512, rows, p8.int8.as_ref().unwrap(), segments, o, &ep, &mut acc);
+                }
+                t8 = t8.min(t.elapsed().as_secs_f64());
+            }
+            let shape = if dense { format!("dense {w}x{c}→{n}") } else { format!("{h}x{w} {c}→{n} 3x3") };
+            println!("{shape}: int16 VNNI {:.1} GMAC/s, int8 VNNI {:.1} GMAC/s ({:.2}×)", macs / t16 / 1e9, macs / t8 / 1e9, t16 / t8);
+        }
+    }
+
     #[test]
     fn a_padded_map_stores_zero_as_the_offset_byte_and_each_image_has_its_own_scale() {
         let (b, h, w, c, p) = (2, 3, 4, 5, 1);
