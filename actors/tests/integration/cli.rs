@@ -692,8 +692,8 @@ fn a_killed_sweep_process_leaves_a_claim_that_goes_stale_and_its_cell_is_finishe
 
 /// The committed navigation weights (models/, SHA-256 in models/SHA256SUMS)
 /// are working depth models in the rollout setting (the navigation model in
-/// bf16 at head 56, the fast one in int16 at head 56, the d9_in42 one in
-/// int16 at head 42): on 16 held-out C0 views (the first of the validation
+/// bf16 at head 56, the fast one in int16 and int8 at head 56, the d9_in42
+/// one in int16 at head 42): on 16 held-out C0 views (the first of the validation
 /// set's seed, never trained on) the quantile target lands near the true one
 /// and the gate agrees (committed figures on 200 views: 1.7–2.0 % error,
 /// agreement 1.000).
@@ -703,16 +703,16 @@ fn the_committed_navigation_weights_predict_the_target_on_held_out_c0_views() {
     let set = d.join("c0_val16");
     let o = colonav(&["datagen", "--model", "c0", "--count", "16", "--seed", "22", "--out", set.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
-    for (file, engine, head) in [("depth_c0_depthcolnet_nav", "bf16", "56"), ("depth_c0_depthcolnet_fast", "int16", "56"), ("depth_c0_depthcolnet_d9_in42", "int16", "42")] {
+    for (file, engine, head) in [("depth_c0_depthcolnet_nav", "bf16", "56"), ("depth_c0_depthcolnet_fast", "int16", "56"), ("depth_c0_depthcolnet_fast", "int8", "56"), ("depth_c0_depthcolnet_d9_in42", "int16", "42")] {
         let weights = configs_dir().parent().unwrap().join(format!("models/{file}.safetensors"));
         assert!(weights.exists(), "{} is committed", weights.display());
-        let json = d.join(format!("eval-{file}.json"));
+        let json = d.join(format!("eval-{file}-{engine}.json"));
         let o = colonav(&["depth-eval", "--weights", weights.to_str().unwrap(), "--data", set.to_str().unwrap(), "--engine", engine, "--head-size", head, "--json", json.to_str().unwrap()]);
-        assert!(o.status.success(), "{file}: {}", stderr(&o));
+        assert!(o.status.success(), "{file} {engine}: {}", stderr(&o));
         let v: serde_json::Value = serde_json::from_str(&fs::read_to_string(&json).unwrap()).unwrap();
         let r = &v["results"][0];
         let (abs_rel, err, gate) = (r["metrics"]["abs_rel"].as_f64().unwrap(), r["target"]["mean_error"].as_f64().unwrap(), r["target"]["gate_agreement"].as_f64().unwrap());
-        assert!(abs_rel < 0.12 && err < 0.04 && gate >= 0.9, "{file}: Abs.Rel {abs_rel}, target error {err}, gate agreement {gate}");
+        assert!(abs_rel < 0.12 && err < 0.04 && gate >= 0.9, "{file} {engine}: Abs.Rel {abs_rel}, target error {err}, gate agreement {gate}");
     }
 }
 

@@ -233,7 +233,7 @@ fn the_inference_actor_can_take_depth_from_a_network() {
     let weights = d.join("tiny-depth.safetensors");
     fs::write(&weights, colonav::depth::weights::encode_model(&model, Default::default(), Default::default())).unwrap();
     let cfg = d.join("net.toml");
-    for precision in ["f32", "bf16", "int16"] {
+    for precision in ["f32", "bf16", "int16", "int8"] {
         fs::write(
             &cfg,
             format!("{TINY}[nav]\ndepth_source = \"model\"\ndepth_weights = \"{}\"\ndepth_precision = \"{precision}\"\n", weights.display()),
@@ -265,6 +265,11 @@ fn the_inference_actor_can_take_depth_from_a_network() {
     let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", d.join("r2").to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(1));
     assert!(stderr(&o).contains("nav.depth_weights"), "{}", stderr(&o));
+    // A precision the engine does not have: the field and the choices named.
+    fs::write(&cfg, format!("{TINY}[nav]\ndepth_source = \"model\"\ndepth_weights = \"{}\"\ndepth_precision = \"int4\"\n", weights.display())).unwrap();
+    let o = colonav(&["train", cfg.to_str().unwrap(), "--quiet", "--out", d.join("r3").to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("nav.depth_precision") && stderr(&o).contains("int8"), "{}", stderr(&o));
 }
 
 #[test]
