@@ -279,7 +279,9 @@ multiversion! {
                 for (o, &v) in dst.iter_mut().zip(row) {
                     *o = quantize(v, iv, QMAX_A);
                 }
-                dst[k..].fill(0);
+                if kp > k {
+                    dst[k] = 0;
+                }
             }
         }
     }

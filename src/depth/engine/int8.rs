@@ -189,7 +189,11 @@ multiversion! {
                 for (o, &v) in dst.iter_mut().zip(row) {
                     *o = offset_byte(v, iv);
                 }
-                dst[k..].fill(ZERO);
+                // Tested first: `fill` alone was a `memset` call per row, and
+                // most rows here have no pad.
+                if kp > k {
+                    dst[k..].fill(ZERO);
+                }
             }
         }
     }
