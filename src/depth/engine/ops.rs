@@ -386,13 +386,16 @@ multiversion! {
     /// source rows, `v = r₀ + (r₁ − r₀)·fy` (one contiguous pass), then each
     /// pixel its two columns, `v₀ + (v₁ − v₀)·fx`.
     ///
-    /// Eight channels (the DPT head's resize) get a copy of the loops with
-    /// `c` a constant (whole vectors, no remainder loop); the same operations.
+    /// Eight channels (the DPT head's resize), one (the depth map back to the
+    /// frame size) and three (the RGB frame to the input size) get a copy of
+    /// the loops with `c` a constant (whole vectors, no per-pixel channel
+    /// loop); the same operations.
     pub fn bilinear_auto(x: &[f32], b: usize, h0: usize, w0: usize, c: usize, ty: &[Tap], tx: &[Tap], y: &mut [f32]) {
-        if c == 8 {
-            bilinear_rows(x, b, h0, w0, 8, ty, tx, y);
-        } else {
-            bilinear_rows(x, b, h0, w0, c, ty, tx, y);
+        match c {
+            8 => bilinear_rows(x, b, h0, w0, 8, ty, tx, y),
+            1 => bilinear_rows(x, b, h0, w0, 1, ty, tx, y),
+            3 => bilinear_rows(x, b, h0, w0, 3, ty, tx, y),
+            _ => bilinear_rows(x, b, h0, w0, c, ty, tx, y),
         }
     }
 }
