@@ -1,6 +1,7 @@
 """Two variants of a sweep compared on one per-seed metric of its results.csv: the
-Mann-Whitney U statistic and its exact two-sided p-value (every split of the pooled
-seeds into two groups of the same sizes, ties counted as half), with each variant's
+Mann-Whitney U statistic and its exact two-sided p-value (over every split of the pooled
+seeds into two groups of the same sizes: counted by U's null recurrence when no two values
+tie, else by enumerating the splits with ties counted as half), with each variant's
 seeds, median and range. One results.csv row per (variant, seed); rows of other
 evaluation models are ignored unless --eval-model picks one. Markdown on stdout.
 
@@ -33,6 +34,42 @@ def u_statistic(a, b):
     return sum(1.0 if x > y else 0.5 if x == y else 0.0 for x in a for y in b)
 
 
+def exact_tail(pooled, n1, u, mean_u):
+    """(splits at least as extreme as `u`, all splits) of the pooled values into
+    groups of n1 and the rest. Without ties U's null distribution is counted
+    exactly by the recurrence f(m, n, u) = f(m − 1, n, u − n) + f(m, n − 1, u)
+    (the largest value in the first group or not); with ties every split is
+    enumerated (feasible for the sizes of a sweep's seeds up to 8 + 8)."""
+    n2 = len(pooled) - n1
+    if len(set(pooled)) == len(pooled):
+        f = {}
+
+        def count(m, n):
+            if (m, n) not in f:
+                if m == 0 or n == 0:
+                    f[(m, n)] = {0: 1}
+                else:
+                    d = dict(count(m, n - 1))
+                    for k, c in count(m - 1, n).items():
+                        d[k + n] = d.get(k + n, 0) + c
+                    f[(m, n)] = d
+            return f[(m, n)]
+
+        dist = count(n1, n2)
+        total = sum(dist.values())
+        extreme = sum(c for k, c in dist.items() if abs(k - mean_u) >= abs(u - mean_u) - 1e-9)
+        return extreme, total
+    extreme = total = 0
+    for idx in itertools.combinations(range(len(pooled)), n1):
+        chosen = set(idx)
+        ga = [pooled[i] for i in idx]
+        gb = [pooled[i] for i in range(len(pooled)) if i not in chosen]
+        total += 1
+        if abs(u_statistic(ga, gb) - mean_u) >= abs(u - mean_u) - 1e-9:
+            extreme += 1
+    return extreme, total
+
+
 def main():
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("csv", help="results.csv (the default file of variants given without a path)")
@@ -47,15 +84,7 @@ def main():
     u = u_statistic(a, b)
     mean_u = len(a) * len(b) / 2
     pooled = a + b
-    extreme = 0
-    total = 0
-    for idx in itertools.combinations(range(len(pooled)), len(a)):
-        chosen = set(idx)
-        ga = [pooled[i] for i in idx]
-        gb = [pooled[i] for i in range(len(pooled)) if i not in chosen]
-        total += 1
-        if abs(u_statistic(ga, gb) - mean_u) >= abs(u - mean_u) - 1e-9:
-            extreme += 1
+    extreme, total = exact_tail(pooled, len(a), u, mean_u)
     print(f"Metric `{args.metric}`{' on ' + args.eval_model if args.eval_model else ''}: {na} against {nb}.\n")
     print("| variant | seeds | values by seed | median | min – max |")
     print("|---|---|---|---|---|")
