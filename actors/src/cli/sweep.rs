@@ -436,8 +436,12 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         .collect();
     let pending: Vec<&Run> = runs.iter().filter(|r| !is_done(r)).collect();
     let shard = a.shard.map(|s| format!(", shard {}/{}", s.index, s.count)).unwrap_or_default();
-    println!("sweep {}: {} runs, {} done, {} to do ({:?} engine, {} job(s){shard}) → {}", sweep.name, runs.len(), runs.len() - pending.len(), pending.len(), sweep.engine, a.jobs, out.display());
+    let header = format!("sweep {}: {} runs, {} done, {} to do ({:?} engine, {} job(s){shard}) → {}", sweep.name, runs.len(), runs.len() - pending.len(), pending.len(), sweep.engine, a.jobs, out.display());
     if a.list {
+        // The listing is written in one go, and a reader that stops early
+        // (`| head`) ends it quietly (a print macro would panic on the closed pipe).
+        use std::fmt::Write as _;
+        let mut text = format!("{header}\n");
         for r in &runs {
             let state = if is_done(r) {
                 "done".to_owned()
@@ -446,28 +450,30 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
             } else {
                 "to do".to_owned()
             };
-            println!("  {:<24} seed {:<6} {state}", r.variant.name, r.seed);
+            let _ = writeln!(text, "  {:<24} seed {:<6} {state}", r.variant.name, r.seed);
         }
         // The evaluation colons: length, tightest bend, range of the mean radius.
-        let describe = |name: &str, m: &ColonModel| {
+        let describe = |text: &mut String, name: &str, m: &ColonModel| {
             let l = m.length();
             let (lo, hi) = (0..=200).map(|i| m.local_radius(l * i as f32 / 200.0)).fold((f32::INFINITY, 0.0f32), |(a, b), r| (a.min(r), b.max(r)));
-            println!("  {name:<14} L_c {l:>5.0} mm  tightest bend {:>5.0} mm  mean radius {lo:.1}-{hi:.1} mm  {:?}", m.centerline.min_curvature_radius(), m.texture.preset());
+            let _ = writeln!(text, "  {name:<14} L_c {l:>5.0} mm  tightest bend {:>5.0} mm  mean radius {lo:.1}-{hi:.1} mm  {:?}", m.centerline.min_curvature_radius(), m.texture.preset());
         };
-        println!("training colon c0, then the evaluation colons ({} episodes each from seed {}):", sweep.eval.episodes, sweep.eval.seed);
-        describe("c0", &ColonModel::builtin(colonav::config::ColonModelName::C0));
+        let _ = writeln!(text, "training colon c0, then the evaluation colons ({} episodes each from seed {}):", sweep.eval.episodes, sweep.eval.seed);
+        describe(&mut text, "c0", &ColonModel::builtin(colonav::config::ColonModelName::C0));
         for (name, spec) in eval_models(&sweep, &a.file) {
             let colon = colon_config(&spec, &MeshOptions::default(), None)?;
-            describe(&name, &ColonModel::from_config(&colon, Path::new(""))?);
+            describe(&mut text, &name, &ColonModel::from_config(&colon, Path::new(""))?);
         }
         if sweep.eval.suite > 0 {
-            println!("evaluation suite (seed {}, {} episodes per colon):", sweep.eval.suite_seed, sweep.eval.episodes_per_suite_colon());
+            let _ = writeln!(text, "evaluation suite (seed {}, {} episodes per colon):", sweep.eval.suite_seed, sweep.eval.episodes_per_suite_colon());
             for spec in suite(sweep.eval.suite_seed, sweep.eval.suite) {
-                describe(&spec.name, &ColonModel::procedural(&spec)?);
+                describe(&mut text, &spec.name, &ColonModel::procedural(&spec)?);
             }
         }
+        write_or_closed(&text)?;
         return Ok(());
     }
+    println!("{header}");
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let models = eval_models(&sweep, &a.file);
     write_centerlines(&out, &models, &sweep.eval)?;
@@ -853,6 +859,17 @@ fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, 
 #[path = "../../../tests/integration/mutate/mod.rs"]
 mod mutate;
 
+
+/// Writes `text` to stdout; a reader that has gone (`EPIPE`, e.g. `| head`)
+/// is not an error.
+fn write_or_closed(text: &str) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing the listing to stdout"),
+        _ => Ok(()),
+    }
+}
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -587,6 +587,27 @@ fn tiny_sweep(dir: &Path, name: &str, steps: u32) -> PathBuf {
     file
 }
 
+/// `colonav sweep --list` lists every cell and the evaluation colons, and a
+/// reader that goes away before reading it (`| head`) ends it quietly:
+/// exit 0, no panic on the closed pipe.
+#[test]
+fn sweep_list_shows_every_cell_and_a_closed_pipe_is_not_a_panic() {
+    let d = scratch("sweep_list");
+    let file = tiny_sweep(&d, "listed", 64);
+    let o = colonav(&["sweep", file.to_str().unwrap(), "--list"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.starts_with("sweep listed: 8 runs, 0 done, 8 to do"), "{text}");
+    assert_eq!(text.lines().filter(|l| l.contains(" to do")).count(), 9, "{text}");
+    assert!(text.contains("training colon c0") && text.contains("  c1 "), "{text}");
+    // The read end closed before the listing is written.
+    let mut child = colonav_cmd(&["sweep", file.to_str().unwrap(), "--list"]).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert!(o.status.success() && !stderr(&o).contains("panicked"), "{:?}: {}", o.status, stderr(&o));
+    assert!(!d.join("listed").exists(), "--list trains nothing");
+}
+
 /// `colonav sweep` processes started together on one sweep file; waits for all.
 fn sweeps_together(file: &Path, extra: &[&[&str]]) {
     let children: Vec<_> = extra
