@@ -859,7 +859,6 @@ fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, 
 #[path = "../../../tests/integration/mutate/mod.rs"]
 mod mutate;
 
-
 /// Writes `text` to stdout; a reader that has gone (`EPIPE`, e.g. `| head`)
 /// is not an error.
 fn write_or_closed(text: &str) -> anyhow::Result<()> {
@@ -870,6 +869,7 @@ fn write_or_closed(text: &str) -> anyhow::Result<()> {
         _ => Ok(()),
     }
 }
+
 #[cfg(test)]
 mod tests {
     use super::*;

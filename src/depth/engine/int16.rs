@@ -43,7 +43,7 @@
 
 use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
 use super::isa::Isa;
-use super::ops::{grow, multiversion, pad_image};
+use super::ops::{grow, multiversion, pad_image_with};
 
 /// Bits of an activation integer (sign included): `Q_A = 2¹¹ − 1`.
 pub const A_BITS: u32 = 12;
@@ -252,38 +252,84 @@ impl<T> QRows<'_, T> {
     }
 }
 
-multiversion! {
-    /// Dense rows `a[i·lda..i·lda + k]` → `out [m][kp]` (`kp = k` rounded up
-    /// to even, the pad zero) with one scale per row into `scale [m]`.
-    ///
-    /// Rows go in groups of up to 32, each step over the whole group before
-    /// the next (maxima, then scales, then integers), so the scales' divisions
-    /// vectorise across rows and no row waits for the one before; each row
-    /// still sees the operations of one row at a time.
-    pub fn quantize_rows_into(a: &[f32], lda: usize, m: usize, k: usize, out: &mut [i16], scale: &mut [f32]) {
-        const G: usize = 32;
-        let kp = k.next_multiple_of(2);
-        let (mut max, mut inv) = ([0.0f32; G], [0.0f32; G]);
-        for g0 in (0..m).step_by(G) {
-            let g = G.min(m - g0);
-            for (r, mx) in max.iter_mut().enumerate().take(g) {
-                *mx = max_abs(&a[(g0 + r) * lda..(g0 + r) * lda + k]);
+/// The one row quantizer of both integer precisions: dense rows
+/// `a[i·lda..i·lda + k]` → `out [m][kp]` (`kp ≥ k`, the pad `zero`) with one
+/// scale per row (`max|a|` of the row over `q`) into `scale [m]`; `store(v,
+/// inv)` turns a value and its row's inverse scale into the stored integer.
+///
+/// Rows go in groups of up to 32, each step over the whole group before
+/// the next (maxima, then scales, then integers), so the scales' divisions
+/// vectorise across rows and no row waits for the one before; each row
+/// still sees the operations of one row at a time. `#[inline(always)]` (as
+/// `store`, an `#[inline(always)]` closure), so it compiles inside each
+/// multiversioned caller with its target features.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn quantize_rows_with<T: Copy>(a: &[f32], lda: usize, m: usize, k: usize, kp: usize, q: i32, zero: T, store: impl Fn(f32, f32) -> T, out: &mut [T], scale: &mut [f32]) {
+    const G: usize = 32;
+    let (mut max, mut inv) = ([0.0f32; G], [0.0f32; G]);
+    for g0 in (0..m).step_by(G) {
+        let g = G.min(m - g0);
+        for (r, mx) in max.iter_mut().enumerate().take(g) {
+            *mx = max_abs(&a[(g0 + r) * lda..(g0 + r) * lda + k]);
+        }
+        for r in 0..g {
+            (scale[g0 + r], inv[r]) = scale_of(max[r], q);
+        }
+        for (r, &iv) in inv.iter().enumerate().take(g) {
+            let i = g0 + r;
+            let row = &a[i * lda..i * lda + k];
+            let dst = &mut out[i * kp..(i + 1) * kp];
+            for (o, &v) in dst.iter_mut().zip(row) {
+                *o = store(v, iv);
             }
-            for r in 0..g {
-                (scale[g0 + r], inv[r]) = scale_of(max[r], QMAX_A);
-            }
-            for (r, &iv) in inv.iter().enumerate().take(g) {
-                let i = g0 + r;
-                let row = &a[i * lda..i * lda + k];
-                let dst = &mut out[i * kp..(i + 1) * kp];
-                for (o, &v) in dst.iter_mut().zip(row) {
-                    *o = quantize(v, iv, QMAX_A);
-                }
-                if kp > k {
-                    dst[k] = 0;
-                }
+            // Tested first: `fill` alone was a `memset` call per row, and
+            // most rows have no pad.
+            if kp > k {
+                dst[k..].fill(zero);
             }
         }
+    }
+}
+
+/// The one per-image quantizer of both integer precisions: pads `x [b, h,
+/// w, c]` by `p` on every side into `out [b, h+2p, w+2p, c]` (border `zero`;
+/// `max(x, 0)` first when `relu`), one scale per image (`max` over the
+/// image's values, over `q`) into `scale [b]`, each value stored by
+/// `store(v, inv)`. `#[inline(always)]`, as [`quantize_rows_with`].
+///
+/// Invariant: an image's scale and integers depend on that image alone
+/// (the batch does not matter), and every value of `out`'s `b` images is
+/// written once (`pad_image_with`: border, quantized interior).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(super) fn pad_map_with<T: Copy>(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, q: i32, zero: T, store: impl Fn(f32, f32) -> T, out: &mut [T], scale: &mut [f32]) {
+    let size = (h + 2 * p) * (w + 2 * p) * c;
+    for img in 0..b {
+        let src = &x[img * h * w * c..(img + 1) * h * w * c];
+        let (s, inv) = scale_of(if relu { max_relu(src) } else { max_abs(src) }, q);
+        scale[img] = s;
+        pad_image_with(&mut out[img * size..(img + 1) * size], zero, h, w, c, p, #[inline(always)] |y, dst| {
+            let from = &src[y * w * c..(y + 1) * w * c];
+            if relu {
+                for (o, &v) in dst.iter_mut().zip(from) {
+                    *o = store(v.max(0.0), inv);
+                }
+            } else {
+                for (o, &v) in dst.iter_mut().zip(from) {
+                    *o = store(v, inv);
+                }
+            }
+        });
+    }
+}
+
+multiversion! {
+    /// Dense rows `a[i·lda..i·lda + k]` → `out [m][kp]` (`kp = k` rounded up
+    /// to even, the pad zero) with one scale per row into `scale [m]`
+    /// ([`quantize_rows_with`]).
+    pub fn quantize_rows_into(a: &[f32], lda: usize, m: usize, k: usize, out: &mut [i16], scale: &mut [f32]) {
+        quantize_rows_with(a, lda, m, k, k.next_multiple_of(2), QMAX_A, 0, #[inline(always)] |v, inv| quantize(v, inv, QMAX_A), out, scale);
     }
 }
 
@@ -304,30 +350,10 @@ pub fn quantize_rows<'a>(isa: Isa, a: &Rows<f32>, k: usize, out: &'a mut Vec<i16
 multiversion! {
     /// Zero-pads `x [b, h, w, c]` by `p` on every side into the integers
     /// `out [b, h+2p, w+2p, c]` (`max(x, 0)` first when `relu`), one scale per
-    /// image (`max` over the image's values) into `scale [b]`.
-    ///
-    /// Invariant: an image's scale and integers depend on that image alone
-    /// (the batch does not matter), and every value of `out`'s `b` images is
-    /// written once ([`pad_image`]: zero border, quantized interior).
+    /// image into `scale [b]` ([`pad_map_with`]: an image's integers depend
+    /// on that image alone).
     pub fn pad_map(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [i16], scale: &mut [f32]) {
-        let size = (h + 2 * p) * (w + 2 * p) * c;
-        for img in 0..b {
-            let src = &x[img * h * w * c..(img + 1) * h * w * c];
-            let (s, inv) = scale_of(if relu { max_relu(src) } else { max_abs(src) }, QMAX_A);
-            scale[img] = s;
-            pad_image(&mut out[img * size..(img + 1) * size], h, w, c, p, #[inline(always)] |y, dst| {
-                let from = &src[y * w * c..(y + 1) * w * c];
-                if relu {
-                    for (o, &v) in dst.iter_mut().zip(from) {
-                        *o = quantize(v.max(0.0), inv, QMAX_A);
-                    }
-                } else {
-                    for (o, &v) in dst.iter_mut().zip(from) {
-                        *o = quantize(v, inv, QMAX_A);
-                    }
-                }
-            });
-        }
+        pad_map_with(x, b, h, w, c, p, relu, QMAX_A, 0, #[inline(always)] |v, inv| quantize(v, inv, QMAX_A), out, scale);
     }
 }
 

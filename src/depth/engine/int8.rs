@@ -41,9 +41,9 @@
 //!   hold them.
 
 use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
-use super::int16::{QRows, max_abs, max_relu, quantize, scale_of};
+use super::int16::{QRows, pad_map_with, quantize, quantize_rows_with, scale_of};
 use super::isa::Isa;
-use super::ops::{grow, multiversion, pad_image_with};
+use super::ops::{grow, multiversion};
 
 /// Largest integer of either operand: `Q_A = Q_W = 2⁷ − 1`.
 pub const QMAX: i32 = 127;
@@ -166,36 +166,10 @@ impl QWeights8 {
 multiversion! {
     /// Dense rows `a[i·lda..i·lda + k]` → offset bytes `out [m][kp]` (`kp = k`
     /// rounded up to a multiple of 4, the pad [`ZERO`]) with one scale per
-    /// row into `scale [m]` (`max|a|` of the row over 127).
-    ///
-    /// Rows go in groups of up to 32 (maxima, then scales, then bytes), as
-    /// `int16::quantize_rows_into`; each row sees the operations of one row.
+    /// row into `scale [m]` (`max|a|` of the row over 127;
+    /// `int16::quantize_rows_with`).
     pub fn quantize_rows_into(a: &[f32], lda: usize, m: usize, k: usize, out: &mut [u8], scale: &mut [f32]) {
-        const G: usize = 32;
-        let kp = k.next_multiple_of(4);
-        let (mut max, mut inv) = ([0.0f32; G], [0.0f32; G]);
-        for g0 in (0..m).step_by(G) {
-            let g = G.min(m - g0);
-            for (r, mx) in max.iter_mut().enumerate().take(g) {
-                *mx = max_abs(&a[(g0 + r) * lda..(g0 + r) * lda + k]);
-            }
-            for r in 0..g {
-                (scale[g0 + r], inv[r]) = scale_of(max[r], QMAX);
-            }
-            for (r, &iv) in inv.iter().enumerate().take(g) {
-                let i = g0 + r;
-                let row = &a[i * lda..i * lda + k];
-                let dst = &mut out[i * kp..(i + 1) * kp];
-                for (o, &v) in dst.iter_mut().zip(row) {
-                    *o = offset_byte(v, iv);
-                }
-                // Tested first: `fill` alone was a `memset` call per row, and
-                // most rows here have no pad.
-                if kp > k {
-                    dst[k..].fill(ZERO);
-                }
-            }
-        }
+        quantize_rows_with(a, lda, m, k, k.next_multiple_of(4), QMAX, ZERO, #[inline(always)] |v, inv| offset_byte(v, inv), out, scale);
     }
 }
 
@@ -216,29 +190,10 @@ pub fn quantize_rows<'a>(isa: Isa, a: &Rows<f32>, k: usize, out: &'a mut Vec<u8>
 multiversion! {
     /// Pads `x [b, h, w, c]` by `p` on every side into the offset bytes
     /// `out [b, h+2p, w+2p, c]` (border [`ZERO`]; `max(x, 0)` first when
-    /// `relu`), one scale per image (`max` over the image's values) into `scale [b]`.
-    ///
-    /// Invariant: an image's scale and bytes depend on that image alone, and
-    /// every value of `out`'s `b` images is written once (`pad_image_with`).
+    /// `relu`), one scale per image into `scale [b]`
+    /// (`int16::pad_map_with`: an image's bytes depend on that image alone).
     pub fn pad_map(x: &[f32], b: usize, h: usize, w: usize, c: usize, p: usize, relu: bool, out: &mut [u8], scale: &mut [f32]) {
-        let size = (h + 2 * p) * (w + 2 * p) * c;
-        for img in 0..b {
-            let src = &x[img * h * w * c..(img + 1) * h * w * c];
-            let (s, inv) = scale_of(if relu { max_relu(src) } else { max_abs(src) }, QMAX);
-            scale[img] = s;
-            pad_image_with(&mut out[img * size..(img + 1) * size], ZERO, h, w, c, p, #[inline(always)] |y, dst| {
-                let from = &src[y * w * c..(y + 1) * w * c];
-                if relu {
-                    for (o, &v) in dst.iter_mut().zip(from) {
-                        *o = offset_byte(v.max(0.0), inv);
-                    }
-                } else {
-                    for (o, &v) in dst.iter_mut().zip(from) {
-                        *o = offset_byte(v, inv);
-                    }
-                }
-            });
-        }
+        pad_map_with(x, b, h, w, c, p, relu, QMAX, ZERO, #[inline(always)] |v, inv| offset_byte(v, inv), out, scale);
     }
 }
 
@@ -305,6 +260,7 @@ fn blocked_portable(a: QRows<u8>, w: &QWeights8, mut out: Out, ep: &Epilogue, ac
 mod tests {
     use super::super::Precision;
     use super::super::gemm::{Act, GemmScratch, PackedWeights, gemm};
+    use super::super::int16::max_abs;
     use super::*;
 
     fn values(n: usize, seed: u32) -> Vec<f32> {

@@ -99,6 +99,14 @@ pub struct ConvScratch {
     pub gemm: GemmScratch,
 }
 
+/// The products of an integer implicit-GEMM convolution over `b` padded
+/// `hp × wp` images of `h` rows: `(first image, rows, output grid height)`
+/// — the whole stack at once, or image by image (every image quantized with
+/// its own scale either way, see [`Conv::implicit`]).
+fn quantized_calls(stacked: bool, b: usize, h: usize, hp: usize, wp: usize) -> Vec<(usize, usize, usize)> {
+    if stacked { vec![(0, b * hp * wp, hp)] } else { (0..b).map(|img| (img, h * wp, h)).collect() }
+}
+
 /// Floats of one im2col chunk (≈ 256 KiB: stays in L2 with its product).
 const CHUNK_FLOATS: usize = 64 * 1024;
 
@@ -219,12 +227,9 @@ impl Conv {
             let scales = ops::grow(&mut s.scales, b);
             int16::pad_map(isa, x, b, h, w, c, p, relu, buf, scales);
             buf[b * hp * wp * c..].fill(0);
-            let per_image = hp * wp;
-            // (first image, rows, output grid height) of each product.
-            let calls: Vec<(usize, usize, usize)> = if stacked { vec![(0, b * per_image, hp)] } else { (0..b).map(|img| (img, h * wp, h)).collect() };
-            for (first, m, grid_h) in calls {
+            for (first, m, grid_h) in quantized_calls(stacked, b, h, hp, wp) {
                 let out = Out::Padded { c: &mut y[first * h * w * self.cout..], ldc: self.cout, wp, w, hp: grid_h, h };
-                let rows = QRows { data: &s.padded_i16[first * per_image * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: per_image };
+                let rows = QRows { data: &s.padded_i16[first * hp * wp * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: hp * wp };
                 int16::gemm(isa, rows, q, self.w.segments, out, ep, s.gemm.acc());
             }
             return;
@@ -234,11 +239,9 @@ impl Conv {
             let scales = ops::grow(&mut s.scales, b);
             int8::pad_map(isa, x, b, h, w, c, p, relu, buf, scales);
             buf[b * hp * wp * c..].fill(int8::ZERO);
-            let per_image = hp * wp;
-            let calls: Vec<(usize, usize, usize)> = if stacked { vec![(0, b * per_image, hp)] } else { (0..b).map(|img| (img, h * wp, h)).collect() };
-            for (first, m, grid_h) in calls {
+            for (first, m, grid_h) in quantized_calls(stacked, b, h, hp, wp) {
                 let out = Out::Padded { c: &mut y[first * h * w * self.cout..], ldc: self.cout, wp, w, hp: grid_h, h };
-                let rows = QRows { data: &s.padded_u8[first * per_image * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: per_image };
+                let rows = QRows { data: &s.padded_u8[first * hp * wp * c..len], lda: c, m, taps: &taps, scale: &s.scales[first..b], rows_per_scale: hp * wp };
                 int8::gemm(isa, rows, q, self.w.segments, out, ep, s.gemm.acc());
             }
             return;
