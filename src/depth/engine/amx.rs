@@ -18,7 +18,7 @@
 //! keep their values from one `asm!` block to the next. The tile
 //! configuration is loaded on every call.
 
-use super::gemm::{Epilogue, Out, PackedWeights, Rows};
+use super::gemm::{DROPPED, Epilogue, Out, PackedWeights, Rows};
 use super::math::to_bf16_bits;
 
 /// bf16 values per tile row (64 bytes).
@@ -75,7 +75,7 @@ pub fn gemm(a: Rows<u16>, w: &PackedWeights, mut out: Out, ep: &Epilogue, acc: &
     while i0 < a.m {
         let rows = (a.m - i0).min(2 * TM);
         let two_rows = rows > TM;
-        let mut row_offs = [None; 2 * TM];
+        let mut row_offs = [DROPPED; 2 * TM];
         out.offsets(i0, &mut row_offs[..rows]);
         let mut b = 0;
         while b < nb {
@@ -90,9 +90,9 @@ pub fn gemm(a: Rows<u16>, w: &PackedWeights, mut out: Out, ep: &Epilogue, acc: &
             let cols = ((if two_cols { 2 } else { 1 }) * TM).min(n - b * TM);
             for (d, o) in dst.iter_mut().zip(&row_offs) {
                 *d = match *o {
+                    DROPPED => std::ptr::null_mut(),
                     // SAFETY: the callers checked that every row's `n` columns fit.
-                    Some(o) => unsafe { base.add(o + b * TM) },
-                    None => std::ptr::null_mut(),
+                    o => unsafe { base.add(o + b * TM) },
                 };
             }
             let e = super::avx512::EpPtrs {

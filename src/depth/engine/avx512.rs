@@ -6,7 +6,7 @@
 #[cfg(target_arch = "x86_64")]
 use std::arch::x86_64::*;
 
-use super::gemm::{Act, Epilogue, MR, NR, Out, PackedWeights, Rows};
+use super::gemm::{Act, DROPPED, Epilogue, MR, NR, Out, PackedWeights, Rows};
 
 /// See the module docs.
 ///
@@ -29,7 +29,7 @@ pub unsafe fn blocked(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilog
     while i0 < a.m {
         let rows = MR.min(a.m - i0);
         let a0 = a.data[i0 * a.lda..].as_ptr();
-        let mut offs = [None; MR];
+        let mut offs = [DROPPED; MR];
         out.offsets(i0, &mut offs[..rows]);
         let mut j0 = 0;
         let mut off = 0;
@@ -37,10 +37,10 @@ pub unsafe fn blocked(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilog
             let width = if n - j0 > 16 { NR } else { 16 };
             let cols = width.min(n - j0);
             for (d, o) in dst.iter_mut().zip(&offs) {
-                *d = match o {
+                *d = match *o {
+                    DROPPED => std::ptr::null_mut(),
                     // SAFETY: `gemm` checked that every row's `n` columns fit.
-                    Some(o) => unsafe { base.add(o + j0) },
-                    None => std::ptr::null_mut(),
+                    o => unsafe { base.add(o + j0) },
                 };
             }
             let e = EpPtrs {

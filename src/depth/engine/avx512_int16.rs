@@ -19,7 +19,7 @@
 use std::arch::x86_64::*;
 
 use super::gemm::{Epilogue, MR, NR, Out, for_each_block};
-use super::int16::{QRows, QWeights};
+use super::int16::{NARROW, QRows, QWeights};
 
 /// Whether this CPU runs [`blocked`]: AVX-512 F + BW and VNNI.
 pub fn available() -> bool {
@@ -48,6 +48,7 @@ pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: 
     assert!(acc.len() >= MR * NR);
     // The row block's scales, taken when its first panel comes.
     let (mut sa, mut sa_block) = ([0.0f32; MR], usize::MAX);
+    let narrow = w.narrow();
     // The macro writes the loops out here: the kernel compiles with this
     // function's target features.
     for_each_block!(a.m, w.n, 2 * w.pairs, acc, &mut out, ep, |blk| {
@@ -72,10 +73,25 @@ pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: 
                 }
             };
         }
-        if width == 32 {
-            dispatch!(2; 12 11 10 9 8 7 6 5 4 3 2 1);
-        } else {
-            dispatch!(1; 12 11 10 9 8 7 6 5 4 3 2 1);
+        match (width, narrow) {
+            (32, _) => dispatch!(2; 12 11 10 9 8 7 6 5 4 3 2 1),
+            // A last panel of ≤ 8 columns (the only one with a narrow copy).
+            (_, Some(nw)) if blk.panel.cols <= NARROW => {
+                debug_assert_eq!(w.seg_pairs % 2, 0, "narrow panels need whole quads per segment");
+                macro_rules! narrow {
+                    ($($r:literal)+) => {
+                        match rows {
+                            // SAFETY: as above; `nw` holds `pairs/2` quads of
+                            // 32 i16, and every quad's 8 bytes of a row lie
+                            // inside its segment (`seg_pairs` is even).
+                            $($r => unsafe { group_narrow::<$r>(&a, base, w.seg_pairs / 2, nw, &sa, sw, acc) },)+
+                            _ => unreachable!("a block has 1..=MR rows"),
+                        }
+                    };
+                }
+                narrow!(12 11 10 9 8 7 6 5 4 3 2 1)
+            }
+            _ => dispatch!(1; 12 11 10 9 8 7 6 5 4 3 2 1),
         }
     });
 }
@@ -161,6 +177,77 @@ unsafe fn group<const R: usize, const V: usize>(a: &QRows, base: usize, pairs: u
                 _mm512_storeu_ps(acc.as_mut_ptr().add(q * NR + 16 * v), f);
             }
         }
+    }
+}
+
+/// `R` rows × a narrow panel (≤ [`NARROW`] columns, [`QWeights::narrow`]):
+/// the sums of [`group`] with two pairs per `vpdpwssd`. Per quad `Q` the
+/// row's 8 bytes (pairs `2Q`, `2Q + 1`) are broadcast as a qword, so lane
+/// `2j + e` multiplies pair `2Q + e` by column `j`'s; at the end lanes `2j`
+/// and `2j + 1` are added. The i32 sums are exact and bounded as in
+/// [`super::int16`], so column `j`'s is [`group`]'s (and the portable
+/// kernel's) integer, and its `(acc as f32)·sa·sw` the same bits — with half
+/// the multiply instructions and broadcasts of the 16-column panel, half of
+/// whose lanes would multiply zero columns.
+///
+/// # Safety
+/// AVX-512 VNNI; every row `base + q·lda` (q < R) holds each tap's
+/// `4·quads` values; `cols` holds `taps·quads·32` values, `sw` 8, `acc`
+/// `(R − 1)·NR + 8`.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
+#[inline]
+unsafe fn group_narrow<const R: usize>(a: &QRows, base: usize, quads: usize, cols: &[i16], sa: &[f32; MR], sw: &[f32], acc: &mut [f32]) {
+    debug_assert!(cols.len() >= a.taps.len() * quads * 32 && sw.len() >= NARROW && acc.len() >= (R - 1) * NR + NARROW && R <= MR && MR == 12);
+    let mut c = [_mm512_setzero_si512(); R];
+    // Row addressing as in `group`: row q at `g[q / 3] + (q % 3)·l`.
+    let l = a.lda * 2;
+    let ap = a.data.as_ptr().cast::<u8>();
+    let mut bp = cols.as_ptr();
+    for &tap in a.taps {
+        // SAFETY: see the function's contract.
+        let at = unsafe { ap.add(2 * (base + tap)) };
+        let mut g = [at; 4];
+        for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
+            *gt = at.wrapping_add(3 * t * l);
+        }
+        for _ in 0..quads {
+            // SAFETY: 32 i16 of this quad (contract).
+            let bv = unsafe { _mm512_loadu_si512(bp.cast()) };
+            macro_rules! row {
+                ($($q:literal)+) => {$(
+                    if $q < R {
+                        let gq = g[$q / 3];
+                        let x = &mut c[$q];
+                        // The row's two pairs broadcast as a qword, then one
+                        // `vpdpwssd` (as asm: see `group`).
+                        // SAFETY: reads the 8 bytes of row q's quad (contract).
+                        unsafe {
+                            match $q % 3 {
+                                0 => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g}]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
+                                1 => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                _ => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}*2]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                            }
+                        }
+                    }
+                )+};
+            }
+            row!(0 1 2 3 4 5 6 7 8 9 10 11);
+            for gt in g.iter_mut() {
+                *gt = gt.wrapping_add(8);
+            }
+            // SAFETY: the next quad (or one past the panel's end, not read).
+            bp = unsafe { bp.add(32) };
+        }
+    }
+    // SAFETY: `sw` holds 8 scales (contract).
+    let swv = unsafe { _mm256_loadu_ps(sw.as_ptr()) };
+    for (q, x) in c.iter().enumerate() {
+        // Lane 2j + 1 onto lane 2j, then the low i32 of every i64: the 8 sums.
+        let sums = _mm512_cvtepi64_epi32(_mm512_add_epi32(*x, _mm512_srli_epi64::<32>(*x)));
+        let f = _mm256_mul_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sums), _mm256_set1_ps(sa[q])), swv);
+        // SAFETY: `acc` holds row q's 8 values (contract).
+        unsafe { _mm256_storeu_ps(acc.as_mut_ptr().add(q * NR), f) };
     }
 }
 

@@ -275,7 +275,7 @@ macro_rules! for_each_block {
         while i0 < m {
             let rows = MR.min(m - i0);
             // The block's output rows, once for all its panels.
-            let mut offs = [None; MR];
+            let mut offs = [$crate::depth::engine::gemm::DROPPED; MR];
             out.offsets(i0, &mut offs[..rows]);
             let (mut j0, mut off) = (0, 0);
             while j0 < n {
@@ -375,6 +375,11 @@ pub enum Out<'a> {
     },
 }
 
+/// The offset [`Out::offsets`] gives a row whose output is dropped (it lies
+/// in the padding of [`Out::Padded`]); no kept row's offset is this large
+/// (it would leave no room for the row's values).
+pub(super) const DROPPED: usize = usize::MAX;
+
 impl Out<'_> {
     /// Offset of row `i` in the buffer, `None` for a dropped row.
     #[inline]
@@ -389,21 +394,24 @@ impl Out<'_> {
         }
     }
 
-    /// Offsets of rows `i0..i0 + n` into `offs` (`None` for dropped rows),
-    /// stepping through the grid without a division per row.
+    /// Offsets of rows `i0..i0 + n` into `offs` ([`DROPPED`] for dropped
+    /// rows, else [`Self::offset`]'s), stepping through the grid without a
+    /// division per row. Plain integers, not `Option`s: LLVM wrote the
+    /// 16-byte options of a dense block with two `vpscatterdq` per block
+    /// (≈ 2 % of the int16 kernel's samples on a Zen 5).
     #[inline(always)]
-    pub(super) fn offsets(&self, i0: usize, offs: &mut [Option<usize>]) {
+    pub(super) fn offsets(&self, i0: usize, offs: &mut [usize]) {
         match *self {
             Out::Dense { ldc, .. } => {
                 for (r, o) in offs.iter_mut().enumerate() {
-                    *o = Some((i0 + r) * ldc);
+                    *o = (i0 + r) * ldc;
                 }
             }
             Out::Padded { ldc, wp, w, hp, h, .. } => {
                 let (yy, mut x) = (i0 / wp, i0 % wp);
                 let (mut img, mut y) = (yy / hp, yy % hp);
                 for o in offs.iter_mut() {
-                    *o = (x < w && y < h).then(|| ((img * h + y) * w + x) * ldc);
+                    *o = if x < w && y < h { ((img * h + y) * w + x) * ldc } else { DROPPED };
                     x += 1;
                     if x == wp {
                         x = 0;
@@ -595,7 +603,7 @@ fn blocked_portable(a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilogue
 /// to whole vectors with no remainder loop. [`for_each_block!`] computes
 /// `offs` once per row block (no division per row), for all its panels.
 #[inline(always)]
-pub(super) fn store_rows(offs: &[Option<usize>], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
+pub(super) fn store_rows(offs: &[usize], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
     // The same function each time, inlined: in the first three arms `cols`
     // is a literal there, so its loops have constant trip counts.
     match cols {
@@ -609,13 +617,15 @@ pub(super) fn store_rows(offs: &[Option<usize>], cols: usize, acc: &[f32], strid
 /// [`store_rows`] for the rows at `offs` (`None`: a dropped row), `cols ≤ NR`
 /// columns wide.
 #[inline(always)]
-fn store_row_block(offs: &[Option<usize>], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
+fn store_row_block(offs: &[usize], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {
     let bias = ep.bias.map(|b| &b[j0..j0 + cols]);
     let scale = ep.scale.map(|s| &s[j0..j0 + cols]);
     let mut row = [0.0f32; NR];
     let x = &mut row[..cols];
-    for (r, o) in offs.iter().enumerate() {
-        let Some(o) = *o else { continue };
+    for (r, &o) in offs.iter().enumerate() {
+        if o == DROPPED {
+            continue;
+        }
         x.copy_from_slice(&acc[r * stride..r * stride + cols]);
         if let Some(b) = bias {
             for (v, &b) in x.iter_mut().zip(b) {

@@ -136,7 +136,16 @@ pub struct QWeights {
     panels: Vec<i16>,
     /// `s_w[j]` for every panel column (0 past `n`).
     scale: Vec<f32>,
+    /// The last panel again, as *quads* of pairs, when it has at most
+    /// [`NARROW`] columns and the segments an even number of pairs (else
+    /// empty): `[pairs/2][8][2][2]`, so lane `2j + e` of quad `Q`'s 16 i32
+    /// lanes holds pair `2Q + e` of column `j` ([`Self::narrow`]).
+    narrow: Vec<i16>,
 }
+
+/// Columns of a narrow panel ([`QWeights::narrow`]): half a 16-lane vector,
+/// so two pairs of each column fill one.
+pub const NARROW: usize = 8;
 
 impl QWeights {
     /// Packs row-major `w [segments·seg_len, n]`.
@@ -177,7 +186,36 @@ impl QWeights {
                 }
             }
         }
-        Self { n, seg_pairs, pairs, panels: packed, scale }
+        // The narrow copy of a last panel of ≤ 8 columns (its 16-column
+        // panel read pair by pair leaves half of every vector zero).
+        let narrow = match panels(n, 2 * pairs).last() {
+            Some(last) if last.cols <= NARROW && seg_pairs % 2 == 0 => {
+            let panel = &packed[last.off..last.off + pairs * 2 * last.width];
+            let mut narrow = vec![0i16; pairs * 2 * NARROW];
+            for p in 0..pairs {
+                for j in 0..last.cols {
+                    for v in 0..2 {
+                        narrow[((p / 2) * NARROW + j) * 4 + (p % 2) * 2 + v] = panel[(p * last.width + j) * 2 + v];
+                    }
+                }
+            }
+            narrow
+            }
+            _ => Vec::new(),
+        };
+        Self { n, seg_pairs, pairs, panels: packed, scale, narrow }
+    }
+
+    /// The last panel as quads of pairs (see the field), or `None`: when
+    /// `Some`, quad `Q` (pairs `2Q`, `2Q + 1`, never split by a segment) is
+    /// the 32 i16 at `32·Q`, lane `2j + e` (i32 lanes) holding pair `2Q + e`
+    /// of column `j < 8` and the lanes past the last column zero.
+    ///
+    /// Invariant: the same integers as the last panel, rearranged, so a
+    /// kernel summing a row's lanes `2j` and `2j + 1` gets its column `j`'s
+    /// exact sum.
+    pub(super) fn narrow(&self) -> Option<&[i16]> {
+        (!self.narrow.is_empty()).then_some(&self.narrow[..])
     }
 
     /// The panel of `width` columns starting at i16 offset `off`.
@@ -242,6 +280,16 @@ impl<T> QRows<'_, T> {
     #[inline(always)]
     pub fn row_scales(&self, i0: usize, out: &mut [f32]) {
         let (mut g, mut r) = (i0 / self.rows_per_scale, i0 % self.rows_per_scale);
+        // The two common cases as a copy and a fill: dense rows (a scale
+        // each) and a block inside one image.
+        if self.rows_per_scale == 1 {
+            out.copy_from_slice(&self.scale[i0..i0 + out.len()]);
+            return;
+        }
+        if r + out.len() <= self.rows_per_scale {
+            out.fill(self.scale[g]);
+            return;
+        }
         for s in out {
             *s = self.scale[g];
             r += 1;
@@ -617,11 +665,15 @@ mod tests {
         let scale: Vec<f32> = (0..7).map(|g| 1.0 + g as f32).collect();
         for rps in [1, 5, 12, 13] {
             let rows: QRows = QRows { data: &[], lda: 2, m: 0, taps: &[0], scale: &scale, rows_per_scale: rps };
-            for i0 in 0..(7 * rps).saturating_sub(12) {
-                let mut got = [0.0f32; 12];
-                rows.row_scales(i0, &mut got);
-                let want: Vec<f32> = (i0..i0 + 12).map(|i| rows.row_scale(i)).collect();
-                assert_eq!(got.as_slice(), want.as_slice(), "rows {i0}.. with {rps} rows per scale");
+            // Every block length up to MR, at every start that fits (one
+            // scale per row, blocks inside one group and across groups).
+            for len in (1..=12).filter(|&len| len <= 7 * rps) {
+                for i0 in 0..=7 * rps - len {
+                    let mut got = vec![0.0f32; len];
+                    rows.row_scales(i0, &mut got);
+                    let want: Vec<f32> = (i0..i0 + len).map(|i| rows.row_scale(i)).collect();
+                    assert_eq!(got, want, "rows {i0}..{} with {rps} rows per scale", i0 + len);
+                }
             }
         }
     }
@@ -633,7 +685,7 @@ mod tests {
             .into_iter()
             .filter(|i| i.is_available() && (*i != Isa::Avx512 || super::super::avx512_int16::available()))
             .collect();
-        for &(m, k, n) in &[(1, 3, 1), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64), (23, 72, 8), (11, 9, 5), (24, 20, 40)] {
+        for &(m, k, n) in &[(1, 3, 1), (13, 41, 33), (26, 128, 96), (37, 70, 16), (50, 588, 64), (23, 72, 8), (11, 9, 5), (24, 20, 40), (7, 4, 1), (25, 8, 3), (14, 136, 72)] {
             let a = values(m * k, 31);
             let w = values(k * n, 32);
             let (bias, scale, c0) = (values(n, 33), values(n, 34), values(m * n, 35));
@@ -651,6 +703,10 @@ mod tests {
                     gemm(isa, Rows { data: &a, lda: k, m, taps: &[0] }, &packed, Out::Dense { c: &mut c, ldc: n }, ep, &mut GemmScratch::default());
                     c
                 };
+                // The AVX-512 kernel's narrow path serves a last panel of ≤ 8
+                // columns when the pairs come in whole quads.
+                let narrow = PackedWeights::new(&w, k, n, Isa::Portable, Precision::Int16).int16.expect("int16 panels").narrow().is_some();
+                assert_eq!(narrow, n % 32 <= NARROW && n % 32 > 0 && k.div_ceil(2) % 2 == 0, "{m}x{k}x{n}: narrow panel");
                 let p = run(Isa::Portable);
                 for &isa in &simd {
                     let v = run(isa);
