@@ -111,9 +111,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         (DepthSource::Model, Some(w)) => format!("DepthColNet depth {}", w.display()),
         _ => "ground-truth depth".to_string(),
     };
-    println!("evaluated {} episodes on {} with {depth} (policy version {})", a.episodes, cfg.colon.label(), ckpt.learner.updates);
-    println!("{summary}");
-    Ok(())
+    super::write_stdout(&format!("evaluated {} episodes on {} with {depth} (policy version {})\n{summary}\n", a.episodes, cfg.colon.label(), ckpt.learner.updates))
 }
 
 /// `--expert`: the scripted expert through the same task and metrics.
@@ -124,17 +122,16 @@ fn run_expert(a: &EvalArgs) -> anyhow::Result<()> {
     let run = evaluate_controller(&cfg, &mut expert, a.episodes as usize, a.seed, 0)?;
     write_episodes(a.out.as_deref(), &run.metrics)?;
     let e = &cfg.baseline.expert;
-    println!(
-        "evaluated {} episodes of the scripted expert on {} (delay {} steps, noise σ {}, look-ahead {} mm, gain {})",
+    super::write_stdout(&format!(
+        "evaluated {} episodes of the scripted expert on {} (delay {} steps, noise σ {}, look-ahead {} mm, gain {})\n{}\n",
         a.episodes,
         cfg.colon.label(),
         e.delay_steps,
         e.noise_std,
         e.lookahead_mm,
-        e.gain
-    );
-    println!("{}", run.summary);
-    Ok(())
+        e.gain,
+        run.summary
+    ))
 }
 
 /// `--trace`: episode 0 step by step (see [`EvalArgs::trace`]).

@@ -15,6 +15,5 @@ pub struct InspectArgs {
 /// optimizer state and normalisers.
 pub fn run(a: InspectArgs) -> anyhow::Result<()> {
     let s = colonav::checkpoint::inspect(&a.checkpoint)?;
-    println!("{s}");
-    Ok(())
+    super::write_stdout(&format!("{s}\n"))
 }

@@ -157,3 +157,16 @@ fn ensure_parent(path: &Path) -> anyhow::Result<PathBuf> {
     }
     Ok(path.to_path_buf())
 }
+
+/// Writes `text` to stdout: the one writer of the listings a user pipes into
+/// another program (`sweep --list`, `inspect`, `eval`'s summary). A reader
+/// that has gone (`EPIPE`, e.g. `| head`) is not an error — `println!` would
+/// panic on it — and any other write error names stdout.
+pub(crate) fn write_stdout(text: &str) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing to stdout"),
+        _ => Ok(()),
+    }
+}

@@ -470,7 +470,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
                 describe(&mut text, &spec.name, &ColonModel::procedural(&spec)?);
             }
         }
-        write_or_closed(&text)?;
+        super::write_stdout(&text)?;
         return Ok(());
     }
     println!("{header}");
@@ -858,17 +858,6 @@ fn record_invocation(out: &Path, a: &SweepArgs, sweep: &SweepFile, wall_s: f64, 
 #[cfg(test)]
 #[path = "../../../tests/integration/mutate/mod.rs"]
 mod mutate;
-
-/// Writes `text` to stdout; a reader that has gone (`EPIPE`, e.g. `| head`)
-/// is not an error.
-fn write_or_closed(text: &str) -> anyhow::Result<()> {
-    use std::io::Write as _;
-    let mut out = std::io::stdout().lock();
-    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
-        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e).context("writing the listing to stdout"),
-        _ => Ok(()),
-    }
-}
 
 #[cfg(test)]
 mod tests {

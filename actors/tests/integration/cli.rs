@@ -163,6 +163,11 @@ fn weights_hash(ckpt: &Path) -> String {
     assert!(o.status.success(), "{}", stderr(&o));
     let text = String::from_utf8_lossy(&o.stdout).into_owned();
     assert!(text.contains("format version") && text.contains("config hash"), "{text}");
+    // A reader gone before the listing is written (`| head`) ends it quietly.
+    let mut child = colonav_cmd(&["inspect", ckpt.to_str().unwrap()]).stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let closed = child.wait_with_output().unwrap();
+    assert!(closed.status.success() && !stderr(&closed).contains("panicked"), "inspect into a closed pipe: {:?}: {}", closed.status, stderr(&closed));
     text.lines().find(|l| l.starts_with("weights hash")).expect("weights hash line").to_string()
 }
 
