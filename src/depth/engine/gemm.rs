@@ -73,15 +73,37 @@ pub struct PackedWeights {
     tiles: Vec<u16>,
     /// The operands are bf16-rounded ([`Precision::Bf16`]).
     pub bf16: bool,
-    /// Integer panels and column scales ([`Precision::Int16`]; `panels` is
-    /// then empty).
-    pub int16: Option<QWeights>,
-    /// 8-bit panels, column scales and offsets ([`Precision::Int8`]; `panels`
-    /// is then empty).
-    pub int8: Option<QWeights8>,
+    /// The integer panels of [`Precision::Int16`] or [`Precision::Int8`]
+    /// (`panels` is then empty); `None` for f32 and bf16.
+    int: Option<IntPanels>,
+}
+
+/// The integer panels of one layer: one precision or the other, never both.
+#[derive(Debug, Clone)]
+enum IntPanels {
+    /// Panels and column scales of [`Precision::Int16`].
+    Int16(QWeights),
+    /// 8-bit panels, column scales and offsets of [`Precision::Int8`].
+    Int8(QWeights8),
 }
 
 impl PackedWeights {
+    /// The int16 panels ([`Precision::Int16`] weights), else `None`.
+    pub fn int16(&self) -> Option<&QWeights> {
+        match &self.int {
+            Some(IntPanels::Int16(q)) => Some(q),
+            _ => None,
+        }
+    }
+
+    /// The int8 panels ([`Precision::Int8`] weights), else `None`.
+    pub fn int8(&self) -> Option<&QWeights8> {
+        match &self.int {
+            Some(IntPanels::Int8(q)) => Some(q),
+            _ => None,
+        }
+    }
+
     /// Packs row-major `w [k, n]` (one segment) for `isa` at `precision`.
     ///
     /// # Panics
@@ -105,11 +127,11 @@ impl PackedWeights {
         assert!(k > 0 && n > 0, "weights: empty {k}×{n}");
         if precision == Precision::Int16 {
             let q = QWeights::pack(w, segments, seg_len, n);
-            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int16: Some(q), int8: None };
+            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int: Some(IntPanels::Int16(q)) };
         }
         if precision == Precision::Int8 {
             let q = QWeights8::pack(w, segments, seg_len, n);
-            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int16: None, int8: Some(q) };
+            return Self { k, n, segments, seg_len, panels: Vec::new(), tiles: Vec::new(), bf16: false, int: Some(IntPanels::Int8(q)) };
         }
         let bf16 = precision == Precision::Bf16;
         let round = |v: f32| if bf16 { math::bf16_round(v) } else { v };
@@ -122,7 +144,7 @@ impl PackedWeights {
             }
         }
         let tiles = if isa == Isa::Amx && bf16 { amx::pack_tiles(w, segments, seg_len, n) } else { Vec::new() };
-        Self { k, n, segments, seg_len, panels: packed, tiles, bf16, int16: None, int8: None }
+        Self { k, n, segments, seg_len, panels: packed, tiles, bf16, int: None }
     }
 
     /// Packs PyTorch-layout weights `w [n, k]` (`out × in`, e.g. `nn.Linear`
@@ -470,12 +492,12 @@ pub fn gemm(isa: Isa, a: Rows<f32>, w: &PackedWeights, mut out: Out, ep: &Epilog
     if a.m == 0 {
         return;
     }
-    if let Some(q) = &w.int16 {
+    if let Some(q) = w.int16() {
         let rows = int16::quantize_rows(isa, &a, w.k, &mut s.a_i16, &mut s.a_scale);
         int16::gemm(isa, rows, q, w.segments, out, ep, &mut s.acc);
         return;
     }
-    if let Some(q) = &w.int8 {
+    if let Some(q) = w.int8() {
         let rows = int8::quantize_rows(isa, &a, w.k, &mut s.a_u8, &mut s.a_scale);
         int8::gemm(isa, rows, q, w.segments, out, ep, &mut s.acc);
         return;

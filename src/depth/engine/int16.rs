@@ -620,7 +620,7 @@ mod tests {
         let seg = 3 * c; // odd (27): the last pair reads one value past the segment
         for isa in isas() {
             let packed = PackedWeights::segmented(&wt, 3, seg, n, isa, Precision::Int16);
-            let qw = packed.int16.as_ref().unwrap();
+            let qw = packed.int16().unwrap();
             let mut stacked = vec![f32::NAN; b * h * w * n];
             let rows = QRows { data: &q, lda: c, m: b * hp * wp, taps: &taps, scale: &s, rows_per_scale: hp * wp };
             super::gemm(isa, rows, qw, 3, Out::Padded { c: &mut stacked, ldc: n, wp, w, hp, h }, &ep, &mut Vec::new());
@@ -705,7 +705,7 @@ mod tests {
                 };
                 // The AVX-512 kernel's narrow path serves a last panel of ≤ 8
                 // columns when the pairs come in whole quads.
-                let narrow = PackedWeights::new(&w, k, n, Isa::Portable, Precision::Int16).int16.expect("int16 panels").narrow().is_some();
+                let narrow = PackedWeights::new(&w, k, n, Isa::Portable, Precision::Int16).int16().expect("int16 panels").narrow().is_some();
                 assert_eq!(narrow, n % 32 <= NARROW && n % 32 > 0 && k.div_ceil(2) % 2 == 0, "{m}x{k}x{n}: narrow panel");
                 let p = run(Isa::Portable);
                 for &isa in &simd {
@@ -723,7 +723,7 @@ mod tests {
                     let packed = PackedWeights::segmented(&wt, 3, 3 * c, n, isa, Precision::Int16);
                     let mut out = c0.clone();
                     let rows = QRows { data: &q, lda: c, m: b * (h + 2) * wp, taps: &taps, scale: &s, rows_per_scale: (h + 2) * wp };
-                    super::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w, hp: h + 2, h }, &ep, &mut Vec::new());
+                    super::gemm(isa, rows, packed.int16().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w, hp: h + 2, h }, &ep, &mut Vec::new());
                     out
                 };
                 let p = run(Isa::Portable);
@@ -792,7 +792,7 @@ mod timing {
                     let t = Instant::now();
                     for _ in 0..reps {
                         let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
-                        super::gemm(Isa::Avx512, rows, pq.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+                        super::gemm(Isa::Avx512, rows, pq.int16().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
                     }
                     tv = tv.min(t.elapsed().as_secs_f64());
                 }
@@ -804,7 +804,7 @@ mod timing {
                 let t = Instant::now();
                 for _ in 0..reps {
                     let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
-                    super::gemm(Isa::Avx2, rows, pq.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+                    super::gemm(Isa::Avx2, rows, pq.int16().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
                 }
                 ti = ti.min(t.elapsed().as_secs_f64());
                 let t = Instant::now();

@@ -399,7 +399,7 @@ mod tests {
         let ep = Epilogue::bias_act(&bias, Act::Relu);
         for isa in isas() {
             let packed = PackedWeights::segmented(&wt, 3, 3 * c, n, isa, Precision::Int8);
-            let qw = packed.int8.as_ref().unwrap();
+            let qw = packed.int8().unwrap();
             let mut stacked = vec![f32::NAN; b * h * w * n];
             let rows = QRows { data: &q, lda: c, m: b * hp * wp, taps: &taps, scale: &s, rows_per_scale: hp * wp };
             super::gemm(isa, rows, qw, 3, Out::Padded { c: &mut stacked, ldc: n, wp, w, hp, h }, &ep, &mut Vec::new());
@@ -473,14 +473,14 @@ mod tests {
                 for _ in 0..reps {
                     let rows = QRows { data: &q16, lda: c, m: rows_n, taps: &taps, scale: &s16, rows_per_scale: rps };
                     let o = if dense { Out::Dense { c: &mut y, ldc: n } } else { Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h } };
-                    int16::gemm(Isa::Avx512, rows, p16.int16.as_ref().unwrap(), segments, o, &ep, &mut acc);
+                    int16::gemm(Isa::Avx512, rows, p16.int16().unwrap(), segments, o, &ep, &mut acc);
                 }
                 t16 = t16.min(t.elapsed().as_secs_f64());
                 let t = Instant::now();
                 for _ in 0..reps {
                     let rows = QRows { data: &q8, lda: c, m: rows_n, taps: &taps, scale: &s8, rows_per_scale: rps };
                     let o = if dense { Out::Dense { c: &mut y, ldc: n } } else { Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h } };
-                    super::gemm(Isa::Avx512, rows, p8.int8.as_ref().unwrap(), segments, o, &ep, &mut acc);
+                    super::gemm(Isa::Avx512, rows, p8.int8().unwrap(), segments, o, &ep, &mut acc);
                 }
                 t8 = t8.min(t.elapsed().as_secs_f64());
             }

@@ -222,7 +222,7 @@ impl Conv {
         let tail = (32 + 2 * wp + 2 * p) * c + 32;
         let len = b * hp * wp * c + tail;
         let taps: Vec<usize> = (0..k).map(|ky| ky * wp * c).collect();
-        if let Some(q) = &self.w.int16 {
+        if let Some(q) = self.w.int16() {
             let buf = ops::grow(&mut s.padded_i16, len);
             let scales = ops::grow(&mut s.scales, b);
             int16::pad_map(isa, x, b, h, w, c, p, relu, buf, scales);
@@ -234,7 +234,7 @@ impl Conv {
             }
             return;
         }
-        if let Some(q) = &self.w.int8 {
+        if let Some(q) = self.w.int8() {
             let buf = ops::grow(&mut s.padded_u8, len);
             let scales = ops::grow(&mut s.scales, b);
             int8::pad_map(isa, x, b, h, w, c, p, relu, buf, scales);

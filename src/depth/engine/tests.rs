@@ -262,7 +262,7 @@ fn engine_fingerprint() {
                     let mut s = vec![0.0; b];
                     int16::pad_map(isa, &x, b, h, wd, c, 1, true, &mut q[..b * hp * wp * c], &mut s);
                     let rows = int16::QRows { data: &q, lda: c, m: b * hp * wp, taps: &taps, scale: &s, rows_per_scale: hp * wp };
-                    int16::gemm(isa, rows, packed.int16.as_ref().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w: wd, hp, h }, &ep, &mut Vec::new());
+                    int16::gemm(isa, rows, packed.int16().unwrap(), 3, Out::Padded { c: &mut out, ldc: n, wp, w: wd, hp, h }, &ep, &mut Vec::new());
                 } else {
                     let mut pf = vec![0.0f32; len];
                     ops::pad_map(isa, &x, b, h, wd, c, 1, true, precision == Precision::Bf16, &mut pf[..b * hp * wp * c]);
@@ -371,7 +371,7 @@ fn gemm_timing() {
                     let out = Out::Padded { c: &mut y, ldc: co, wp, w, hp: h, h };
                     if precision == Precision::Int16 {
                         let rows = int16::QRows { data: &pq, lda: ch, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
-                        int16::gemm(isa, rows, cpacked.int16.as_ref().unwrap(), 3, out, &cep, s.acc());
+                        int16::gemm(isa, rows, cpacked.int16().unwrap(), 3, out, &cep, s.acc());
                     } else {
                         gemm(isa, Rows { data: &pf, lda: ch, m: h * wp, taps: &taps }, &cpacked, out, &cep, &mut s);
                     }
