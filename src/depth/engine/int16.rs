@@ -228,6 +228,13 @@ impl QWeights {
         &self.scale[j0..j0 + width]
     }
 
+    /// The same panels without the narrow copy (the kernels then read the
+    /// last panel pair by pair): the A/B of `int16_kernel_timing`.
+    #[cfg(test)]
+    pub(super) fn without_narrow(&self) -> Self {
+        Self { narrow: Vec::new(), ..self.clone() }
+    }
+
     /// The integer weight `q_w[kk, j]` of reduction row `kk` (segment-major, as packed).
     ///
     /// Invariant: reads the layout [`Self::pack`] wrote (the same panel walk).
@@ -757,9 +764,9 @@ mod timing {
     use std::time::Instant;
 
     /// Not a test: single-thread GMAC/s of the f32 and int16 AVX2 products
-    /// (and the AVX-512 VNNI int16 one where it runs) on the decoder's 3 × 3
-    /// convolution shapes (ReLU epilogue), alternated five times, fastest of
-    /// each kept:
+    /// (and the AVX-512 VNNI int16 one where it runs, for ≤ 8 columns with
+    /// and without the narrow panel) on the decoder's 3 × 3 convolution
+    /// shapes (ReLU epilogue), alternated five times, fastest of each kept:
     /// `cargo test --profile bench -p colonav --lib int16_kernel_timing -- --ignored --nocapture`.
     #[test]
     #[ignore]
@@ -785,8 +792,10 @@ mod timing {
             let mut sc = vec![0.0f32; 1];
             pad_map(Isa::Avx2, &x, 1, h, w, c, 1, false, &mut q[..hp * wp * c], &mut sc);
             let mut acc = Vec::new();
-            let (mut tf, mut ti, mut tp, mut tv) = (f64::MAX, f64::MAX, f64::MAX, f64::MAX);
+            let (mut tf, mut ti, mut tp, mut tv, mut tw) = (f64::MAX, f64::MAX, f64::MAX, f64::MAX, f64::MAX);
             let vnni = super::super::avx512_int16::available();
+            let wide = pq.int16().unwrap().without_narrow();
+            let narrow = pq.int16().unwrap().narrow().is_some();
             for _ in 0..5 {
                 if vnni {
                     let t = Instant::now();
@@ -795,6 +804,14 @@ mod timing {
                         super::gemm(Isa::Avx512, rows, pq.int16().unwrap(), 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
                     }
                     tv = tv.min(t.elapsed().as_secs_f64());
+                }
+                if vnni && narrow {
+                    let t = Instant::now();
+                    for _ in 0..reps {
+                        let rows = QRows { data: &q, lda: c, m: h * wp, taps: &taps, scale: &sc, rows_per_scale: hp * wp };
+                        super::gemm(Isa::Avx512, rows, &wide, 3, Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h }, &ep, &mut acc);
+                    }
+                    tw = tw.min(t.elapsed().as_secs_f64());
                 }
                 let t = Instant::now();
                 for _ in 0..reps {
@@ -816,6 +833,9 @@ mod timing {
             println!("{h}x{w} c{c}→{n}: f32 {:.1}, int16 {:.1} GMAC/s ({:.2}×; min of 5 alternations, 1 thread); pad + quantize {:.1} % of the int16 product", macs / tf / 1e9, macs / ti / 1e9, tf / ti, 100.0 * tp / ti);
             if vnni {
                 println!("  int16 AVX-512 VNNI {:.1} GMAC/s ({:.2}× the AVX2 int16 product)", macs / tv / 1e9, ti / tv);
+            }
+            if vnni && narrow {
+                println!("  narrow panel: {:.1} GMAC/s with it, {:.1} without ({:.2}×)", macs / tv / 1e9, macs / tw / 1e9, tw / tv);
             }
         }
     }
