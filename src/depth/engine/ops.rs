@@ -586,6 +586,34 @@ mod tests {
         assert!((out[1] - (10.0 * (1.0 - p) + 20.0 * p)).abs() < 1e-4);
     }
 
+    /// The eight-channel projection (the fast models' head) gives each
+    /// pixel's sum in channel order, bit for bit, at every instruction-set
+    /// level. (A 16-pixel-block version of it, the same bits, was slower on
+    /// a Zen 5: 2.0–2.1 → 2.9–3.1 % of the fast model's engine samples.)
+    #[test]
+    fn eight_channel_projection_is_the_per_pixel_sum_bit_for_bit() {
+        let v = |n: usize, k: usize| -> Vec<f32> { (0..n).map(|i| ((i * 37 + k * 11) % 101) as f32 / 50.0 - 1.0).collect() };
+        let (x, w) = (v(37 * 8, 7), v(8, 8));
+        let want: Vec<u32> = x
+            .chunks_exact(8)
+            .map(|px| {
+                let mut s = 0.0f32;
+                for (&a, &k) in px.iter().zip(&w) {
+                    s += a * k;
+                }
+                (s + 0.1).max(0.0).to_bits()
+            })
+            .collect();
+        assert!(want.iter().any(|&b| b == 0) && want.iter().any(|&b| b != 0), "both signs before the ReLU");
+        for isa in [Isa::Portable, Isa::Avx2, Isa::Avx512].into_iter().filter(|i| i.is_available()) {
+            for n in [37, 32, 16, 5] {
+                let mut y = vec![f32::NAN; n];
+                project_relu(isa, &x, 8, &w, 0.1, &mut y);
+                assert_eq!(y.iter().map(|v| v.to_bits()).collect::<Vec<_>>(), want[..n], "{isa:?}, {n} pixels");
+            }
+        }
+    }
+
     #[test]
     fn hand_vectorised_ops_agree_with_the_portable_ones() {
         if !crate::depth::engine::isa::avx512_available() {
