@@ -41,7 +41,7 @@
 //!   hold them.
 
 use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
-use super::int16::{QRows, pad_map_with, quantize, quantize_rows_with, scale_of};
+use super::int16::{NARROW, QRows, pad_map_with, quantize, quantize_rows_with, scale_of};
 use super::isa::Isa;
 use super::ops::{grow, multiversion};
 
@@ -84,6 +84,11 @@ pub struct QWeights8 {
     scale: Vec<f32>,
     /// `128·Σ_k q_w[k, j]` for every panel column (0 past `n`).
     offset: Vec<i32>,
+    /// The last panel again, as pairs of quads, when it has at most
+    /// [`NARROW`] columns and the segments an even number of quads (else
+    /// empty): `[quads/2][8][2][4]`, as [`super::int16::QWeights`]'s narrow
+    /// copy with quads for pairs ([`Self::narrow`]).
+    narrow: Vec<i8>,
 }
 
 impl QWeights8 {
@@ -128,7 +133,40 @@ impl QWeights8 {
                 }
             }
         }
-        Self { n, seg_quads, quads, panels: packed, scale, offset }
+        // The narrow copy of a last panel of ≤ 8 columns (see `int16`).
+        let narrow = match panels(n, 4 * quads).last() {
+            Some(last) if last.cols <= NARROW && seg_quads % 2 == 0 => {
+                let panel = &packed[last.off..last.off + quads * 4 * last.width];
+                let mut narrow = vec![0i8; quads * 4 * NARROW];
+                for p in 0..quads {
+                    for j in 0..last.cols {
+                        for v in 0..4 {
+                            narrow[((p / 2) * NARROW + j) * 8 + (p % 2) * 4 + v] = panel[(p * last.width + j) * 4 + v];
+                        }
+                    }
+                }
+                narrow
+            }
+            _ => Vec::new(),
+        };
+        Self { n, seg_quads, quads, panels: packed, scale, offset, narrow }
+    }
+
+    /// The last panel as pairs of quads, or `None`: when `Some`, pair `P`
+    /// (quads `2P`, `2P + 1`, never split by a segment) is the 64 bytes at
+    /// `64·P`, i32 lane `2j + e` holding quad `2P + e` of column `j < 8` and
+    /// the lanes past the last column zero.
+    ///
+    /// Invariant: the same integers as the last panel, rearranged (so lanes
+    /// `2j` and `2j + 1` summed are column `j`'s exact sum).
+    pub(super) fn narrow(&self) -> Option<&[i8]> {
+        (!self.narrow.is_empty()).then_some(&self.narrow[..])
+    }
+
+    /// The same panels without the narrow copy: the A/B of `int8_kernel_timing`.
+    #[cfg(test)]
+    pub(super) fn without_narrow(&self) -> Self {
+        Self { narrow: Vec::new(), ..self.clone() }
     }
 
     /// The panel of `width` columns starting at offset `off`.
@@ -308,7 +346,7 @@ mod tests {
     #[test]
     fn the_int8_product_is_the_exact_product_of_the_quantized_integers_on_every_kernel() {
         for isa in isas() {
-            for &(m, k, n) in &[(1, 1, 1), (5, 3, 17), (13, 41, 33), (26, 128, 96), (37, 70, 16), (64, 33, 65), (7, 588, 64), (12, 72, 8)] {
+            for &(m, k, n) in &[(1, 1, 1), (5, 3, 17), (13, 41, 33), (26, 128, 96), (37, 70, 16), (64, 33, 65), (7, 588, 64), (12, 72, 8), (9, 16, 3), (10, 24, 40), (3, 12, 8)] {
                 let mut a = values(m * k, 1);
                 // Rows of very different magnitudes (each has its own scale), one all zero.
                 for (i, v) in a.iter_mut().enumerate() {
@@ -317,6 +355,10 @@ mod tests {
                 let w = values(k * n, 2);
                 let (bias, scale, c0) = (values(n, 3), values(n, 4), values(m * n, 5));
                 let packed = PackedWeights::new(&w, k, n, isa, Precision::Int8);
+                // The AVX-512 kernel's narrow path serves a last panel of ≤ 8
+                // columns when the quads come in whole pairs per segment.
+                let narrow = packed.int8().expect("int8 panels").narrow().is_some();
+                assert_eq!(narrow, n % 32 <= NARROW && n % 32 > 0 && k.div_ceil(4) % 2 == 0, "{m}x{k}x{n}: narrow panel");
                 for ep in [
                     Epilogue::default(),
                     Epilogue::bias_act(&bias, Act::Relu),
@@ -430,7 +472,8 @@ mod tests {
 
     /// Not a test: single-thread GMAC/s of the AVX-512 VNNI int16 and int8
     /// products on the decoder's 3 × 3 convolution shapes and two dense
-    /// encoder shapes (ReLU epilogue), alternated five times, fastest kept:
+    /// encoder shapes (ReLU epilogue; int8 with and without the narrow panel
+    /// where it has one), alternated five times, fastest kept:
     /// `cargo test --profile bench -p colonav --lib int8_kernel_timing -- --ignored --nocapture`.
     #[test]
     #[ignore]
@@ -467,8 +510,19 @@ mod tests {
             }
             let rps = if dense { 1 } else { hp * wp };
             let mut acc = Vec::new();
-            let (mut t16, mut t8) = (f64::MAX, f64::MAX);
+            let (mut t16, mut t8, mut t8w) = (f64::MAX, f64::MAX, f64::MAX);
+            let wide = p8.int8().unwrap().without_narrow();
+            let narrow = p8.int8().unwrap().narrow().is_some();
             for _ in 0..5 {
+                if narrow {
+                    let t = Instant::now();
+                    for _ in 0..reps {
+                        let rows = QRows { data: &q8, lda: c, m: rows_n, taps: &taps, scale: &s8, rows_per_scale: rps };
+                        let o = if dense { Out::Dense { c: &mut y, ldc: n } } else { Out::Padded { c: &mut y, ldc: n, wp, w, hp: h, h } };
+                        super::gemm(Isa::Avx512, rows, &wide, segments, o, &ep, &mut acc);
+                    }
+                    t8w = t8w.min(t.elapsed().as_secs_f64());
+                }
                 let t = Instant::now();
                 for _ in 0..reps {
                     let rows = QRows { data: &q16, lda: c, m: rows_n, taps: &taps, scale: &s16, rows_per_scale: rps };
@@ -486,6 +540,9 @@ mod tests {
             }
             let shape = if dense { format!("dense {w}x{c}→{n}") } else { format!("{h}x{w} {c}→{n} 3x3") };
             println!("{shape}: int16 VNNI {:.1} GMAC/s, int8 VNNI {:.1} GMAC/s ({:.2}×)", macs / t16 / 1e9, macs / t8 / 1e9, t16 / t8);
+            if narrow {
+                println!("  int8 narrow panel: {:.1} GMAC/s with it, {:.1} without ({:.2}×)", macs / t8 / 1e9, macs / t8w / 1e9, t8w / t8);
+            }
         }
     }
 
