@@ -147,6 +147,34 @@ pub struct QWeights {
 /// so two pairs of each column fill one.
 pub const NARROW: usize = 8;
 
+/// The narrow copy of both integer precisions (`QWeights::narrow`,
+/// `int8::QWeights8::narrow`): the last panel of `packed` (panels of
+/// [`panels`]`(n, g·groups)`, `[groups][width][g]`, a group = `g` integers
+/// of one column: a pair of i16 or a quad of u8 products) rearranged as
+/// `[groups/2][NARROW][2][g]` — group `2P + e` of column `j` at lane
+/// `2j + e` of block `P` — when that panel has at most [`NARROW`] columns
+/// and every segment an even number of groups (`seg_groups`), else empty.
+///
+/// Invariant: the same integers, so a kernel adding lanes `2j` and `2j + 1`
+/// gets column `j`'s exact sum.
+pub(super) fn narrow_copy<T: Copy + Default>(packed: &[T], n: usize, groups: usize, seg_groups: usize, g: usize) -> Vec<T> {
+    match panels(n, g * groups).last() {
+        Some(last) if last.cols <= NARROW && seg_groups % 2 == 0 => {
+            let panel = &packed[last.off..last.off + groups * g * last.width];
+            let mut narrow = vec![T::default(); groups * g * NARROW];
+            for p in 0..groups {
+                for j in 0..last.cols {
+                    for v in 0..g {
+                        narrow[((p / 2) * NARROW + j) * 2 * g + (p % 2) * g + v] = panel[(p * last.width + j) * g + v];
+                    }
+                }
+            }
+            narrow
+        }
+        _ => Vec::new(),
+    }
+}
+
 impl QWeights {
     /// Packs row-major `w [segments·seg_len, n]`.
     ///
@@ -188,21 +216,7 @@ impl QWeights {
         }
         // The narrow copy of a last panel of ≤ 8 columns (its 16-column
         // panel read pair by pair leaves half of every vector zero).
-        let narrow = match panels(n, 2 * pairs).last() {
-            Some(last) if last.cols <= NARROW && seg_pairs % 2 == 0 => {
-            let panel = &packed[last.off..last.off + pairs * 2 * last.width];
-            let mut narrow = vec![0i16; pairs * 2 * NARROW];
-            for p in 0..pairs {
-                for j in 0..last.cols {
-                    for v in 0..2 {
-                        narrow[((p / 2) * NARROW + j) * 4 + (p % 2) * 2 + v] = panel[(p * last.width + j) * 2 + v];
-                    }
-                }
-            }
-            narrow
-            }
-            _ => Vec::new(),
-        };
+        let narrow = narrow_copy(&packed, n, pairs, seg_pairs, 2);
         Self { n, seg_pairs, pairs, panels: packed, scale, narrow }
     }
 

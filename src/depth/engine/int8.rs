@@ -41,7 +41,7 @@
 //!   hold them.
 
 use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
-use super::int16::{NARROW, QRows, pad_map_with, quantize, quantize_rows_with, scale_of};
+use super::int16::{NARROW, QRows, narrow_copy, pad_map_with, quantize, quantize_rows_with, scale_of};
 use super::isa::Isa;
 use super::ops::{grow, multiversion};
 
@@ -134,21 +134,7 @@ impl QWeights8 {
             }
         }
         // The narrow copy of a last panel of ≤ 8 columns (see `int16`).
-        let narrow = match panels(n, 4 * quads).last() {
-            Some(last) if last.cols <= NARROW && seg_quads % 2 == 0 => {
-                let panel = &packed[last.off..last.off + quads * 4 * last.width];
-                let mut narrow = vec![0i8; quads * 4 * NARROW];
-                for p in 0..quads {
-                    for j in 0..last.cols {
-                        for v in 0..4 {
-                            narrow[((p / 2) * NARROW + j) * 8 + (p % 2) * 4 + v] = panel[(p * last.width + j) * 4 + v];
-                        }
-                    }
-                }
-                narrow
-            }
-            _ => Vec::new(),
-        };
+        let narrow = narrow_copy(&packed, n, quads, seg_quads, 4);
         Self { n, seg_quads, quads, panels: packed, scale, offset, narrow }
     }
 
