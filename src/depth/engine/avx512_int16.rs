@@ -123,10 +123,7 @@ unsafe fn group<const R: usize, const V: usize>(a: &QRows, base: usize, pairs: u
         // SAFETY: see the function's contract; the group pointers stay
         // inside `a.data` for the groups that have rows (q < R).
         let at = unsafe { ap.add(2 * (base + tap)) };
-        let mut g = [at; 4];
-        for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
-            *gt = at.wrapping_add(3 * t * l);
-        }
+        let mut g = row_groups::<R>(at, l);
         for _ in 0..pairs {
             let mut b = [_mm512_setzero_si512(); V];
             for (v, bv) in b.iter_mut().enumerate() {
@@ -207,10 +204,7 @@ unsafe fn group_narrow<const R: usize>(a: &QRows, base: usize, quads: usize, col
     for &tap in a.taps {
         // SAFETY: see the function's contract.
         let at = unsafe { ap.add(2 * (base + tap)) };
-        let mut g = [at; 4];
-        for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
-            *gt = at.wrapping_add(3 * t * l);
-        }
+        let mut g = row_groups::<R>(at, l);
         for _ in 0..quads {
             // SAFETY: 32 i16 of this quad (contract).
             let bv = unsafe { _mm512_loadu_si512(bp.cast()) };
@@ -243,12 +237,35 @@ unsafe fn group_narrow<const R: usize>(a: &QRows, base: usize, quads: usize, col
     // SAFETY: `sw` holds 8 scales (contract).
     let swv = unsafe { _mm256_loadu_ps(sw.as_ptr()) };
     for (q, x) in c.iter().enumerate() {
-        // Lane 2j + 1 onto lane 2j, then the low i32 of every i64: the 8 sums.
-        let sums = _mm512_cvtepi64_epi32(_mm512_add_epi32(*x, _mm512_srli_epi64::<32>(*x)));
+        let sums = narrow_sums(*x);
         let f = _mm256_mul_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sums), _mm256_set1_ps(sa[q])), swv);
         // SAFETY: `acc` holds row q's 8 values (contract).
         unsafe { _mm256_storeu_ps(acc.as_mut_ptr().add(q * NR), f) };
     }
+}
+
+/// The four row-group pointers of an `R`-row block whose first row's
+/// operand is at `at` (`l` = the row stride in bytes): row `q` is read at
+/// `g[q / 3] + (q % 3)·l`, so `[g]`, `[g + l]`, `[g + l*2]` address all 12
+/// rows with no per-row arithmetic (the groups past `R` stay at `at`, never read).
+#[cfg(target_arch = "x86_64")]
+#[inline(always)]
+pub(super) fn row_groups<const R: usize>(at: *const u8, l: usize) -> [*const u8; 4] {
+    let mut g = [at; 4];
+    for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
+        *gt = at.wrapping_add(3 * t * l);
+    }
+    g
+}
+
+/// The 8 column sums of a narrow panel's accumulator: lane `2j + 1` added
+/// onto lane `2j`, then the low i32 of every i64 (`group_narrow`, both
+/// integer precisions).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[inline]
+pub(super) fn narrow_sums(x: __m512i) -> __m256i {
+    _mm512_cvtepi64_epi32(_mm512_add_epi32(x, _mm512_srli_epi64::<32>(x)))
 }
 
 /// Not on x86-64: never called ([`available`] is false).

@@ -113,10 +113,7 @@ unsafe fn group_narrow<const R: usize>(a: &QRows<u8>, base: usize, pairs: usize,
     for &tap in a.taps {
         // SAFETY: see the function's contract.
         let at = unsafe { ap.add(base + tap) };
-        let mut g = [at; 4];
-        for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
-            *gt = at.wrapping_add(3 * t * l);
-        }
+        let mut g = super::avx512_int16::row_groups::<R>(at, l);
         for _ in 0..pairs {
             // SAFETY: 64 bytes of this pair of quads (contract).
             let bv = unsafe { _mm512_loadu_si512(bp.cast()) };
@@ -147,8 +144,8 @@ unsafe fn group_narrow<const R: usize>(a: &QRows<u8>, base: usize, pairs: usize,
     // SAFETY: `sw` and `zo` hold 8 values (contract).
     let (swv, zov) = unsafe { (_mm256_loadu_ps(sw.as_ptr()), _mm256_loadu_si256(zo.as_ptr().cast())) };
     for (q, x) in c.iter().enumerate() {
-        // Lane 2j + 1 onto lane 2j, the low i32 of every i64, the offset out.
-        let sums = _mm256_sub_epi32(_mm512_cvtepi64_epi32(_mm512_add_epi32(*x, _mm512_srli_epi64::<32>(*x))), zov);
+        // The column sums, the offset out.
+        let sums = _mm256_sub_epi32(super::avx512_int16::narrow_sums(*x), zov);
         let f = _mm256_mul_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sums), _mm256_set1_ps(sa[q])), swv);
         // SAFETY: `acc` holds row q's 8 values (contract).
         unsafe { _mm256_storeu_ps(acc.as_mut_ptr().add(q * NR), f) };
@@ -184,10 +181,7 @@ unsafe fn group<const R: usize, const V: usize>(a: &QRows<u8>, base: usize, quad
         // SAFETY: see the function's contract; the group pointers stay
         // inside `a.data` for the groups that have rows (q < R).
         let at = unsafe { ap.add(base + tap) };
-        let mut g = [at; 4];
-        for (t, gt) in g.iter_mut().enumerate().take(R.div_ceil(3)) {
-            *gt = at.wrapping_add(3 * t * l);
-        }
+        let mut g = super::avx512_int16::row_groups::<R>(at, l);
         for _ in 0..quads {
             let mut b = [_mm512_setzero_si512(); V];
             for (v, bv) in b.iter_mut().enumerate() {
