@@ -7,7 +7,8 @@
 //! Register blocks (32 zmm): up to 12 rows × one whole panel (2 vectors of
 //! 16 columns for a 32-column panel, 1 for the last ≤ 16-column one), each
 //! row's `A` pair broadcast from memory: 24 accumulators, two weight vectors
-//! and a broadcast. `vpdpwssd` does not saturate, and every partial sum is
+//! and a broadcast (a last panel of ≤ 8 columns: two pairs per instruction,
+//! [`group_narrow`]). `vpdpwssd` does not saturate, and every partial sum is
 //! bounded as in [`super::int16`] (`|acc| ≤ k·Q_A·Q_W < 2³¹`), so the sums are
 //! the AVX2 and portable kernels' exact integers and the result is theirs
 //! bit for bit: `(acc as f32)·s_a·s_w`, then [`super::gemm::store_rows`].

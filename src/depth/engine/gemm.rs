@@ -636,7 +636,7 @@ pub(super) fn store_rows(offs: &[usize], cols: usize, acc: &[f32], stride: usize
     }
 }
 
-/// [`store_rows`] for the rows at `offs` (`None`: a dropped row), `cols ≤ NR`
+/// [`store_rows`] for the rows at `offs` ([`DROPPED`]: a dropped row), `cols ≤ NR`
 /// columns wide.
 #[inline(always)]
 fn store_row_block(offs: &[usize], cols: usize, acc: &[f32], stride: usize, out: &mut Out, j0: usize, ep: &Epilogue) {

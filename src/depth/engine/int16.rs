@@ -150,7 +150,7 @@ pub const NARROW: usize = 8;
 /// The narrow copy of both integer precisions (`QWeights::narrow`,
 /// `int8::QWeights8::narrow`): the last panel of `packed` (panels of
 /// [`panels`]`(n, g·groups)`, `[groups][width][g]`, a group = `g` integers
-/// of one column: a pair of i16 or a quad of u8 products) rearranged as
+/// of one column: a pair of i16 or a quad of i8 weights) rearranged as
 /// `[groups/2][NARROW][2][g]` — group `2P + e` of column `j` at lane
 /// `2j + e` of block `P` — when that panel has at most [`NARROW`] columns
 /// and every segment an even number of groups (`seg_groups`), else empty.
