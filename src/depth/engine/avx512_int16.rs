@@ -85,7 +85,7 @@ pub unsafe fn blocked(a: QRows, w: &QWeights, mut out: Out, ep: &Epilogue, acc: 
                             // SAFETY: as above; `nw` holds `pairs/2` quads of
                             // 32 i16, and every quad's 8 bytes of a row lie
                             // inside its segment (`seg_pairs` is even).
-                            $($r => unsafe { group_narrow::<$r>(&a, base, w.seg_pairs / 2, nw, &sa, sw, acc) },)+
+                            $($r => unsafe { group_narrow::<$r, false>(a.data.as_ptr().cast(), 2, a.lda, a.taps, base, w.seg_pairs / 2, panel_bytes(nw), &sa, sw, None, acc) },)+
                             _ => unreachable!("a block has 1..=MR rows"),
                         }
                     };
@@ -178,50 +178,75 @@ unsafe fn group<const R: usize, const V: usize>(a: &QRows, base: usize, pairs: u
     }
 }
 
-/// `R` rows × a narrow panel (≤ [`NARROW`] columns, [`QWeights::narrow`]):
-/// the sums of [`group`] with two pairs per `vpdpwssd`. Per quad `Q` the
-/// row's 8 bytes (pairs `2Q`, `2Q + 1`) are broadcast as a qword, so lane
-/// `2j + e` multiplies pair `2Q + e` by column `j`'s; at the end lanes `2j`
-/// and `2j + 1` are added. The i32 sums are exact and bounded as in
-/// [`super::int16`], so column `j`'s is [`group`]'s (and the portable
-/// kernel's) integer, and its `(acc as f32)·sa·sw` the same bits — with half
-/// the multiply instructions and broadcasts of the 16-column panel, half of
-/// whose lanes would multiply zero columns.
+/// `R` rows × a narrow panel (≤ [`NARROW`] columns), for both integer
+/// precisions: [`QWeights::narrow`] with `U8 = false` (`vpdpwssd`, two i16
+/// pairs per step), `int8::QWeights8::narrow` with `U8 = true` (`vpdpbusd`,
+/// two offset-byte quads per step). Per step the row's 8 bytes are
+/// broadcast as a qword, so lane `2j + e` multiplies group `2P + e` by
+/// column `j`'s; at the end lanes `2j` and `2j + 1` are added
+/// ([`narrow_sums`]), the weights' offset sums `zo` taken out (int8), and
+/// `(acc as f32)·sa·sw` stored. The i32 sums are exact and bounded as in
+/// [`super::int16`] / [`super::int8`], so column `j`'s is the pair / quad
+/// kernels' (and the portable kernels') integer and the result the same
+/// bits — with half the multiply instructions and broadcasts of a
+/// 16-column panel, half of whose lanes would multiply zero columns.
+///
+/// Row `q`'s operand of tap `t` starts at byte `elem·(base + q·lda + taps[t])`
+/// of `data` (`elem` = 2 for i16, 1 for bytes).
 ///
 /// # Safety
 /// AVX-512 VNNI; every row `base + q·lda` (q < R) holds each tap's
-/// `4·quads` values; `cols` holds `taps·quads·32` values, `sw` 8, `acc`
-/// `(R − 1)·NR + 8`.
+/// `8·steps` bytes; `cols` holds `taps·steps·64` bytes, `sw` (and `zo`) 8
+/// values, `acc` `(R − 1)·NR + 8`.
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
 #[inline]
-unsafe fn group_narrow<const R: usize>(a: &QRows, base: usize, quads: usize, cols: &[i16], sa: &[f32; MR], sw: &[f32], acc: &mut [f32]) {
-    debug_assert!(cols.len() >= a.taps.len() * quads * 32 && sw.len() >= NARROW && acc.len() >= (R - 1) * NR + NARROW && R <= MR && MR == 12);
+#[allow(clippy::too_many_arguments)]
+pub(super) unsafe fn group_narrow<const R: usize, const U8: bool>(
+    data: *const u8,
+    elem: usize,
+    lda: usize,
+    taps: &[usize],
+    base: usize,
+    steps: usize,
+    cols: &[u8],
+    sa: &[f32; MR],
+    sw: &[f32],
+    zo: Option<&[i32]>,
+    acc: &mut [f32],
+) {
+    debug_assert!(
+        cols.len() >= taps.len() * steps * 64 && sw.len() >= NARROW && zo.is_none_or(|z| z.len() >= NARROW) && acc.len() >= (R - 1) * NR + NARROW && R <= MR && MR == 12
+    );
     let mut c = [_mm512_setzero_si512(); R];
     // Row addressing as in `group`: row q at `g[q / 3] + (q % 3)·l`.
-    let l = a.lda * 2;
-    let ap = a.data.as_ptr().cast::<u8>();
+    let l = lda * elem;
     let mut bp = cols.as_ptr();
-    for &tap in a.taps {
+    for &tap in taps {
         // SAFETY: see the function's contract.
-        let at = unsafe { ap.add(2 * (base + tap)) };
+        let at = unsafe { data.add(elem * (base + tap)) };
         let mut g = row_groups::<R>(at, l);
-        for _ in 0..quads {
-            // SAFETY: 32 i16 of this quad (contract).
+        for _ in 0..steps {
+            // SAFETY: 64 bytes of this step's weights (contract).
             let bv = unsafe { _mm512_loadu_si512(bp.cast()) };
+            // One copy per row literal and per instruction (`U8` is a
+            // constant), as asm: see `group` (and, for the broadcast
+            // addressing, `avx512_int8::group`).
             macro_rules! row {
                 ($($q:literal)+) => {$(
                     if $q < R {
                         let gq = g[$q / 3];
                         let x = &mut c[$q];
-                        // The row's two pairs broadcast as a qword, then one
-                        // `vpdpwssd` (as asm: see `group`).
-                        // SAFETY: reads the 8 bytes of row q's quad (contract).
+                        // SAFETY: reads the 8 bytes of row q's step (contract).
                         unsafe {
-                            match $q % 3 {
-                                0 => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g}]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
-                                1 => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
-                                _ => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}*2]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                            match ($q % 3, U8) {
+                                (0, false) => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g}]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
+                                (1, false) => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                (_, false) => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}*2]", "vpdpwssd {x}, {b}, {t}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                // `vpdpbusd`: the unsigned (activation) bytes first.
+                                (0, true) => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g}]", "vpdpbusd {x}, {t}, {b}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
+                                (1, true) => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}]", "vpdpbusd {x}, {t}, {b}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
+                                (_, true) => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}*2]", "vpdpbusd {x}, {t}, {b}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
                             }
                         }
                     }
@@ -231,18 +256,36 @@ unsafe fn group_narrow<const R: usize>(a: &QRows, base: usize, quads: usize, col
             for gt in g.iter_mut() {
                 *gt = gt.wrapping_add(8);
             }
-            // SAFETY: the next quad (or one past the panel's end, not read).
-            bp = unsafe { bp.add(32) };
+            // SAFETY: the next step (or one past the panel's end, not read).
+            bp = unsafe { bp.add(64) };
         }
     }
-    // SAFETY: `sw` holds 8 scales (contract).
+    // SAFETY: `sw` (and `zo`) hold 8 values (contract); no offsets: zero.
     let swv = unsafe { _mm256_loadu_ps(sw.as_ptr()) };
+    let zov = match zo {
+        Some(z) => unsafe { _mm256_loadu_si256(z.as_ptr().cast()) },
+        None => _mm256_setzero_si256(),
+    };
     for (q, x) in c.iter().enumerate() {
-        let sums = narrow_sums(*x);
+        // The column sums less the weights' offset sums (exact: x − 0 = x).
+        let sums = _mm256_sub_epi32(narrow_sums(*x), zov);
         let f = _mm256_mul_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sums), _mm256_set1_ps(sa[q])), swv);
         // SAFETY: `acc` holds row q's 8 values (contract).
         unsafe { _mm256_storeu_ps(acc.as_mut_ptr().add(q * NR), f) };
     }
+}
+
+/// Integers whose every byte is initialised (no padding), so their memory
+/// can be read as bytes ([`panel_bytes`]).
+pub(super) trait PanelInt: Copy {}
+impl PanelInt for i16 {}
+impl PanelInt for i8 {}
+
+/// The bytes of an i16 or i8 weight panel, the form [`group_narrow`] reads.
+pub(super) fn panel_bytes<T: PanelInt>(p: &[T]) -> &[u8] {
+    // SAFETY: i16 and i8 have no padding and any alignment suits u8; the
+    // bytes are those of `p`, borrowed for as long.
+    unsafe { std::slice::from_raw_parts(p.as_ptr().cast::<u8>(), std::mem::size_of_val(p)) }
 }
 
 /// The four row-group pointers of an `R`-row block whose first row's
@@ -260,12 +303,11 @@ pub(super) fn row_groups<const R: usize>(at: *const u8, l: usize) -> [*const u8;
 }
 
 /// The 8 column sums of a narrow panel's accumulator: lane `2j + 1` added
-/// onto lane `2j`, then the low i32 of every i64 (`group_narrow`, both
-/// integer precisions).
+/// onto lane `2j`, then the low i32 of every i64 ([`group_narrow`]).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 #[inline]
-pub(super) fn narrow_sums(x: __m512i) -> __m256i {
+fn narrow_sums(x: __m512i) -> __m256i {
     _mm512_cvtepi64_epi32(_mm512_add_epi32(x, _mm512_srli_epi64::<32>(x)))
 }
 

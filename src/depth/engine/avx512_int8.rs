@@ -77,7 +77,7 @@ pub unsafe fn blocked(a: QRows<u8>, w: &QWeights8, mut out: Out, ep: &Epilogue, 
                             // SAFETY: as above; `nw` holds `quads/2` pairs of
                             // 64 bytes, and every pair's 8 bytes of a row lie
                             // inside its segment (`seg_quads` is even).
-                            $($r => unsafe { group_narrow::<$r>(&a, base, w.seg_quads / 2, nw, &sa, sw, zo, acc) },)+
+                            $($r => unsafe { super::avx512_int16::group_narrow::<$r, true>(a.data.as_ptr(), 1, a.lda, a.taps, base, w.seg_quads / 2, super::avx512_int16::panel_bytes(nw), &sa, sw, Some(zo), acc) },)+
                             _ => unreachable!("a block has 1..=MR rows"),
                         }
                     };
@@ -87,69 +87,6 @@ pub unsafe fn blocked(a: QRows<u8>, w: &QWeights8, mut out: Out, ep: &Epilogue, 
             _ => dispatch!(1; 12 11 10 9 8 7 6 5 4 3 2 1),
         }
     });
-}
-
-/// `R` rows × a narrow panel (≤ [`NARROW`] columns, `QWeights8::narrow`):
-/// [`group`]'s sums with two quads per `vpdpbusd` — the row's 8 bytes
-/// (quads `2P`, `2P + 1`) broadcast as a qword, so lane `2j + e` multiplies
-/// quad `2P + e` by column `j`'s, and lanes `2j`, `2j + 1` added at the end
-/// (as `avx512_int16::group_narrow` with quads for pairs). Exact sums, so
-/// the same integers and bits as [`group`] and the portable kernel.
-///
-/// # Safety
-/// AVX-512 VNNI; every row `base + q·lda` (q < R) holds each tap's
-/// `8·pairs` bytes; `cols` holds `taps·pairs·64` values, `sw` and `zo` 8,
-/// `acc` `(R − 1)·NR + 8`.
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx512bw,avx512vnni")]
-#[inline]
-#[allow(clippy::too_many_arguments)]
-unsafe fn group_narrow<const R: usize>(a: &QRows<u8>, base: usize, pairs: usize, cols: &[i8], sa: &[f32; MR], sw: &[f32], zo: &[i32], acc: &mut [f32]) {
-    debug_assert!(cols.len() >= a.taps.len() * pairs * 64 && sw.len() >= NARROW && zo.len() >= NARROW && acc.len() >= (R - 1) * NR + NARROW && R <= MR && MR == 12);
-    let mut c = [_mm512_setzero_si512(); R];
-    let l = a.lda;
-    let ap = a.data.as_ptr();
-    let mut bp = cols.as_ptr();
-    for &tap in a.taps {
-        // SAFETY: see the function's contract.
-        let at = unsafe { ap.add(base + tap) };
-        let mut g = super::avx512_int16::row_groups::<R>(at, l);
-        for _ in 0..pairs {
-            // SAFETY: 64 bytes of this pair of quads (contract).
-            let bv = unsafe { _mm512_loadu_si512(bp.cast()) };
-            macro_rules! row {
-                ($($q:literal)+) => {$(
-                    if $q < R {
-                        let gq = g[$q / 3];
-                        let x = &mut c[$q];
-                        // SAFETY: reads the 8 bytes of row q's two quads (contract).
-                        unsafe {
-                            match $q % 3 {
-                                0 => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g}]", "vpdpbusd {x}, {t}, {b}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, options(pure, readonly, nostack, preserves_flags)),
-                                1 => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}]", "vpdpbusd {x}, {t}, {b}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
-                                _ => std::arch::asm!("vpbroadcastq {t}, qword ptr [{g} + {l}*2]", "vpdpbusd {x}, {t}, {b}", x = inout(zmm_reg) *x, b = in(zmm_reg) bv, t = out(zmm_reg) _, g = in(reg) gq, l = in(reg) l, options(pure, readonly, nostack, preserves_flags)),
-                            }
-                        }
-                    }
-                )+};
-            }
-            row!(0 1 2 3 4 5 6 7 8 9 10 11);
-            for gt in g.iter_mut() {
-                *gt = gt.wrapping_add(8);
-            }
-            // SAFETY: the next pair (or one past the panel's end, not read).
-            bp = unsafe { bp.add(64) };
-        }
-    }
-    // SAFETY: `sw` and `zo` hold 8 values (contract).
-    let (swv, zov) = unsafe { (_mm256_loadu_ps(sw.as_ptr()), _mm256_loadu_si256(zo.as_ptr().cast())) };
-    for (q, x) in c.iter().enumerate() {
-        // The column sums, the offset out.
-        let sums = _mm256_sub_epi32(super::avx512_int16::narrow_sums(*x), zov);
-        let f = _mm256_mul_ps(_mm256_mul_ps(_mm256_cvtepi32_ps(sums), _mm256_set1_ps(sa[q])), swv);
-        // SAFETY: `acc` holds row q's 8 values (contract).
-        unsafe { _mm256_storeu_ps(acc.as_mut_ptr().add(q * NR), f) };
-    }
 }
 
 /// `R` rows × `16·V` columns (the whole panel, `V` = 1 or 2 vectors):
