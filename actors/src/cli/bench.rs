@@ -157,7 +157,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
         anyhow::ensure!(a.only.as_deref().map(str::trim) == Some("ppo"), "--only ppo runs alone (got --only {})", a.only.unwrap_or_default());
         let start_load = crate::cli::load_average();
         let rows = super::bench_ppo::run(&base.ppo, a.seconds)?;
-        println!("load average: {start_load}\n\n{}\nload average: {}", super::bench_ppo::markdown(&rows), crate::cli::load_average());
+        outln!("load average: {start_load}\n\n{}\nload average: {}", super::bench_ppo::markdown(&rows), crate::cli::load_average());
         if let Some(p) = &a.json {
             let doc = serde_json::json!({
                 "commit": super::train::current_commit(),
@@ -224,7 +224,7 @@ pub fn run(a: BenchArgs) -> anyhow::Result<()> {
     text.push_str(&split_text);
     text.push_str(&two_host_text);
     text.push_str(&lat_text);
-    println!("{text}");
+    outln!("{text}");
     if let Some(p) = &a.json {
         let doc = serde_json::json!({
             "commit": super::train::current_commit(),

@@ -162,7 +162,7 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
         eprintln!("bench-depth: RAYON_NUM_THREADS is {rayon:?}; the burn rows use rayon, so set it to --threads = {}", a.threads);
     }
     anyhow::ensure!(a.rounds >= 1, "--rounds: must be ≥ 1");
-    println!("load average: {}", crate::cli::load_average());
+    outln!("load average: {}", crate::cli::load_average());
     let batches: Vec<usize> = a.batches.split(',').map(|s| s.trim().parse()).collect::<Result<_, _>>().context("--batches")?;
     let (w, h) = (64usize, 64usize);
     let max_b = batches.iter().copied().max().unwrap_or(1);
@@ -230,15 +230,18 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
     let mut stages = vec![vec![None; batches.len()]; cases.len()];
     let header = |round: Option<usize>| {
         if let Some(r) = round {
-            println!("\nround {} of {}", r + 1, a.rounds);
+            outln!("\nround {} of {}", r + 1, a.rounds);
         }
-        println!("| model | implementation | kernels | head | batch | threads | MMAC/frame | frames/s |");
-        println!("|---|---|---|---|---|---|---|---|");
+        outln!("| model | implementation | kernels | head | batch | threads | MMAC/frame | frames/s |");
+        outln!("|---|---|---|---|---|---|---|---|");
+        anyhow::Ok(())
     };
     for round in 0..a.rounds {
-        header((a.rounds > 1).then_some(round));
+        header((a.rounds > 1).then_some(round))?;
         if round == 0 {
-            skipped.iter().for_each(|l| println!("{l}"));
+            for l in &skipped {
+                outln!("{l}");
+            }
         }
         for (ci, c) in cases.iter().enumerate() {
             let m = &models[c.model];
@@ -255,7 +258,7 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
                     }
                 };
                 let head = c.head_size.map_or("–".to_string(), |h| h.to_string());
-                println!("| {} | {} | {} | {head} | {b} | {} | {:.2} | {rate:.1} |", c.name, c.implementation, c.kernels, a.threads, c.multiply_adds as f64 / 1e6);
+                outln!("| {} | {} | {} | {head} | {b} | {} | {:.2} | {rate:.1} |", c.name, c.implementation, c.kernels, a.threads, c.multiply_adds as f64 / 1e6);
                 rates[ci][bi].push(rate);
             }
         }
@@ -266,9 +269,9 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
         if v.len() % 2 == 1 { v[v.len() / 2] } else { (v[v.len() / 2 - 1] + v[v.len() / 2]) / 2.0 }
     };
     if a.rounds > 1 {
-        println!("\nover the {} rounds (each model's rows interleaved with the others'):", a.rounds);
-        println!("| model | implementation | kernels | head | batch | threads | MMAC/frame | median frames/s | min | max |");
-        println!("|---|---|---|---|---|---|---|---|---|---|");
+        outln!("\nover the {} rounds (each model's rows interleaved with the others'):", a.rounds);
+        outln!("| model | implementation | kernels | head | batch | threads | MMAC/frame | median frames/s | min | max |");
+        outln!("|---|---|---|---|---|---|---|---|---|---|");
     }
     let mut rows = Vec::new();
     for (ci, c) in cases.iter().enumerate() {
@@ -278,7 +281,7 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
             if a.rounds > 1 {
                 let (lo, hi) = (r.iter().copied().fold(f64::INFINITY, f64::min), r.iter().copied().fold(0.0, f64::max));
                 let head = c.head_size.map_or("–".to_string(), |h| h.to_string());
-                println!("| {} | {} | {} | {head} | {b} | {} | {:.2} | {med:.1} | {lo:.1} | {hi:.1} |", c.name, c.implementation, c.kernels, a.threads, c.multiply_adds as f64 / 1e6);
+                outln!("| {} | {} | {} | {head} | {b} | {} | {:.2} | {med:.1} | {lo:.1} | {hi:.1} |", c.name, c.implementation, c.kernels, a.threads, c.multiply_adds as f64 / 1e6);
             }
             rows.push(Row {
                 model: c.name.clone(),
@@ -294,20 +297,20 @@ pub fn run(a: BenchDepthArgs) -> anyhow::Result<()> {
             });
         }
     }
-    println!("\nwhere the engine's time goes (first thread, share of its time):");
-    println!("| model | impl | head | batch | frames | embed | attention | mlp | cdeb | reassemble | fusion | head | output |");
-    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
+    outln!("\nwhere the engine's time goes (first thread, share of its time):");
+    outln!("| model | impl | head | batch | frames | embed | attention | mlp | cdeb | reassemble | fusion | head | output |");
+    outln!("|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     for r in rows.iter().filter(|r| r.stages.is_some()) {
         let t = r.stages.expect("filtered");
         let total = t.frames + t.encoder + t.decoder + t.output;
         let p = |v: f64| format!("{:.1} %", 100.0 * v / total);
-        println!(
+        outln!(
             "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
             r.model, r.implementation, r.head_size.map_or("–".to_string(), |h| h.to_string()), r.batch, p(t.frames), p(t.enc_embed), p(t.enc_attention), p(t.enc_mlp),
             p(t.dec_cdeb), p(t.dec_reassemble), p(t.dec_fusion), p(t.dec_head), p(t.output)
         );
     }
-    println!("load average: {}", crate::cli::load_average());
+    outln!("load average: {}", crate::cli::load_average());
     if let Some(path) = &a.json {
         let doc = serde_json::json!({
             "commit": super::train::current_commit(),

@@ -161,7 +161,7 @@ fn generate(cfg: &colonav::config::ExperimentConfig, count: usize, seed: u64, ou
     })?;
     writer.finish()?;
     bar.finish_and_clear();
-    println!(
+    outln!(
         "wrote {} samples of {} ({}×{}, seed {}) to {}",
         header.count,
         model_name,

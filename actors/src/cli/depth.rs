@@ -129,12 +129,12 @@ pub fn predict(a: PredictArgs) -> anyhow::Result<()> {
     };
     let out = super::ensure_parent(&a.out)?;
     write_atomic(&out, &encode_f32(&[h, w], &depth))?;
-    println!("wrote {} ({w}x{h}, {:?} output)", out.display(), model.model.cfg.output);
+    outln!("wrote {} ({w}x{h}, {:?} output)", out.display(), model.model.cfg.output);
     if a.png {
         let png = out.with_extension("png");
         let colours = colorize(&depth, model.model.cfg.output == OutputKind::Depth);
         write_atomic(&png, &encode_rgb_png(w as u32, h as u32, &colours))?;
-        println!("wrote {}", png.display());
+        outln!("wrote {}", png.display());
     }
     Ok(())
 }
@@ -151,7 +151,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     let val = cfg.data.val.as_ref().map(|v| DepthSet::open(v)).transpose()?;
     let mut tr = DepthTrainer::new(cfg)?;
     let pc = tr.param_count();
-    println!(
+    outln!(
         "depth-train: {} mode, {} of {} parameters trainable ({:.2} %), {} steps/epoch, {} epochs",
         serde_json::to_string(&tr.cfg.train.mode)?.trim_matches('"'),
         pc.trainable,
@@ -162,7 +162,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     );
     if let (Some(r), Some(init)) = (&tr.init_report, &tr.cfg.train.init_weights) {
         let line = format!("depth-train: train.init_partial from {}: {}", init.display(), r.summary());
-        println!("{line}");
+        outln!("{line}");
         write_atomic(&out_dir.join("init_partial.txt"), format!("{line}\n").as_bytes())?;
     }
     let stop = Arc::new(AtomicBool::new(false));
@@ -210,7 +210,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     }
     let p = tr.save()?;
     bar.finish_and_clear();
-    println!("step {} of {}: checkpoint {}", tr.state.step, tr.total_steps(), p.display());
+    outln!("step {} of {}: checkpoint {}", tr.state.step, tr.total_steps(), p.display());
     Ok(())
 }
 
@@ -267,7 +267,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         Some(e) => e.predict(rgb, w, h, out, &mut ws),
         None => model.predict_batch(rgb, w, h, out),
     };
-    println!(
+    outln!(
         "{:<28} {:>6} {:>8} {:>8} {:>9} {:>9} {:>7} {:>7} {:>7} {:>8} {:>8} {:>6}",
         "set", "images", "AbsRel", "SqRel", "RMSE(mm)", "RMSElog", "d1", "d2", "d3", "tgt_err", "tgt_p90", "gate"
     );
@@ -276,7 +276,7 @@ pub fn eval(a: EvalArgs) -> anyhow::Result<()> {
         let set = DepthSet::open(dir)?;
         let (m, t) = evaluate_predictor(model.model.cfg.output, &set, a.max_images, a.batch, Some(&nav), &mut predict)?;
         let t = t.expect("asked for target agreement");
-        println!(
+        outln!(
             "{:<28} {:>6} {:>8.4} {:>8.4} {:>9.3} {:>9.4} {:>7.4} {:>7.4} {:>7.4} {:>8.4} {:>8.4} {:>6.3}",
             dir.display().to_string(),
             m.images,

@@ -103,7 +103,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     if let Some(file) = &a.video {
         crate::video::VideoFormat::of(file)?;
         let r = crate::video::record_episode(&cfg, &mut policy, a.seed, file)?;
-        println!("video of episode 0 ({} frames, {}): {}", r.frames, if r.success { "success" } else { "no success" }, file.display());
+        outln!("video of episode 0 ({} frames, {}): {}", r.frames, if r.success { "success" } else { "no success" }, file.display());
     }
     let (episodes, summary) = evaluate(&cfg, &mut policy, a.episodes as usize, a.seed)?;
     write_episodes(a.out.as_deref(), &episodes)?;
@@ -185,7 +185,7 @@ fn trace_episode(cfg: &ExperimentConfig, policy: &mut Policy, seed: u64, dir: &s
         colonav::datagen::write_atomic(&path, &png)?;
     }
     colonav::datagen::write_atomic(&dir.join("trace.csv"), csv.as_bytes())?;
-    println!("trace of episode 0 ({step} steps): {}", dir.display());
+    outln!("trace of episode 0 ({step} steps): {}", dir.display());
     Ok(())
 }
 

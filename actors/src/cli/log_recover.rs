@@ -32,8 +32,8 @@ pub fn run(a: LogRecoverArgs) -> anyhow::Result<()> {
     }
     for f in files {
         match mcap_log::recover(&f)? {
-            None => println!("{}: complete", f.display()),
-            Some(r) => println!(
+            None => outln!("{}: complete", f.display()),
+            Some(r) => outln!(
                 "{}: recovered {} messages{}",
                 f.display(),
                 r.messages,

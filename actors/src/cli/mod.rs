@@ -1,6 +1,16 @@
 //! Subcommands of `colonav`. Each module turns its arguments into a validated
 //! configuration in one step and calls the domain library to do the work.
 
+/// `println!` for a command's own output, through [`write_stdout`]: a reader
+/// that has gone (`| head`) drops the text instead of panicking, any other
+/// write error returns from the enclosing function (which returns
+/// `anyhow::Result`).
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::cli::write_stdout(&format!("{}\n", format_args!($($arg)*)))?
+    };
+}
+
 mod actor;
 mod bench;
 mod bench_depth;
@@ -159,7 +169,8 @@ fn ensure_parent(path: &Path) -> anyhow::Result<PathBuf> {
 }
 
 /// Writes `text` to stdout: the one writer of the listings a user pipes into
-/// another program (`sweep --list`, `inspect`, `eval`'s summary). A reader
+/// another program (`sweep --list`, `inspect`, `eval`'s summary, and every
+/// command's tables and messages through `outln!`). A reader
 /// that has gone (`EPIPE`, e.g. `| head`) is not an error — `println!` would
 /// panic on it — and any other write error names stdout.
 pub(crate) fn write_stdout(text: &str) -> anyhow::Result<()> {

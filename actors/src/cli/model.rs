@@ -83,20 +83,20 @@ pub fn inspect(a: InspectModelArgs) -> anyhow::Result<()> {
         let n = (len.ceil() as usize).max(1);
         (0..=n).map(|i| model.local_radius(i as f32 * len / n as f32)).sum::<f32>() / (n + 1) as f32
     };
-    println!("model {} ({kind})", model.name);
+    outln!("model {} ({kind})", model.name);
     let source = match report.as_ref().map(|r| &r.centerline) {
         Some(CenterlineSource::File(p)) => format!("from {}", p.display()),
         Some(CenterlineSource::Traced { stations }) => format!("computed from the mesh, {stations} stations"),
         None => "analytic".into(),
     };
-    println!("  centerline length L_c  {len:.1} mm ({source})");
-    println!("  lumen radius           min {rmin:.1} mm, mean {mean:.1} mm, max {rmax:.1} mm");
+    outln!("  centerline length L_c  {len:.1} mm ({source})");
+    outln!("  lumen radius           min {rmin:.1} mm, mean {mean:.1} mm, max {rmax:.1} mm");
     let m = &model.mesh;
-    println!("  ring mesh              {} triangles ({} rings × {} vertices + cap)", m.triangle_count(), m.ring_s.len(), m.per_ring);
+    outln!("  ring mesh              {} triangles ({} rings × {} vertices + cap)", m.triangle_count(), m.ring_s.len(), m.per_ring);
     let (verts, tris): (&[glam::Vec3], &[[u32; 3]]) = match &report {
         Some(r) => {
             let (lo, hi) = r.surface.bounding_box();
-            println!(
+            outln!(
                 "  mesh file              {}: {} triangles, {} vertices, {} open end{}",
                 r.file.display(),
                 r.surface.triangles.len(),
@@ -104,13 +104,13 @@ pub fn inspect(a: InspectModelArgs) -> anyhow::Result<()> {
                 r.open_ends,
                 if r.open_ends == 1 { " (far end capped)" } else { "s (far end capped by the simulator)" }
             );
-            print_bbox(lo, hi);
-            println!("  resampling error       max {:.3} mm, mean {:.3} mm (ring mesh vs file surface)", r.resample_max_mm, r.resample_mean_mm);
+            print_bbox(lo, hi)?;
+            outln!("  resampling error       max {:.3} mm, mean {:.3} mm (ring mesh vs file surface)", r.resample_max_mm, r.resample_mean_mm);
             (&r.surface.vertices, &r.surface.triangles)
         }
         None => {
             let (lo, hi) = m.vertices.iter().fold((glam::Vec3::INFINITY, glam::Vec3::NEG_INFINITY), |(a, b), &p| (a.min(p), b.max(p)));
-            print_bbox(lo, hi);
+            print_bbox(lo, hi)?;
             (&m.vertices, &m.indices)
         }
     };
@@ -119,16 +119,17 @@ pub fn inspect(a: InspectModelArgs) -> anyhow::Result<()> {
     let out = a.png.unwrap_or_else(|| PathBuf::from(format!("{}-top.png", model.name)));
     let out = super::ensure_parent(&out)?;
     write_atomic(&out, &encode_rgb_png(img.width, img.height, &img.rgb)).with_context(|| format!("writing {}", out.display()))?;
-    println!("  top-down view          {} ({}×{} px; centerline red, entry green, far end blue)", out.display(), img.width, img.height);
+    outln!("  top-down view          {} ({}×{} px; centerline red, entry green, far end blue)", out.display(), img.width, img.height);
     Ok(())
 }
 
-fn print_bbox(lo: glam::Vec3, hi: glam::Vec3) {
+fn print_bbox(lo: glam::Vec3, hi: glam::Vec3) -> anyhow::Result<()> {
     let d = hi - lo;
-    println!(
+    outln!(
         "  bounding box           ({:.1}, {:.1}, {:.1}) .. ({:.1}, {:.1}, {:.1}) mm, size {:.1} × {:.1} × {:.1} mm",
         lo.x, lo.y, lo.z, hi.x, hi.y, hi.z, d.x, d.y, d.z
     );
+    Ok(())
 }
 
 /// Writes the model's ring mesh (wall and cap) to `--out`.
@@ -136,6 +137,6 @@ pub fn export(a: ExportModelArgs) -> anyhow::Result<()> {
     let Loaded { model, .. } = load(&a.model)?;
     let out = super::ensure_parent(&a.out)?;
     write_mesh_file(&model.mesh.vertices, &model.mesh.indices, &out)?;
-    println!("wrote {} ({} triangles, {} vertices) to {}", model.name, model.mesh.triangle_count(), model.mesh.vertices.len(), out.display());
+    outln!("wrote {} ({} triangles, {} vertices) to {}", model.name, model.mesh.triangle_count(), model.mesh.vertices.len(), out.display());
     Ok(())
 }

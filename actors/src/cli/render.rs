@@ -58,7 +58,7 @@ pub fn run(a: RenderArgs) -> anyhow::Result<()> {
     let out = super::ensure_parent(&a.out)?;
     write_atomic(&out, &encode_rgb_png((2 * w) as u32, h as u32, &side)).with_context(|| format!("writing {}", out.display()))?;
     let centre = depth[(h / 2) * w + w / 2];
-    println!("{name} at s = {s:.1} mm of {:.1} mm: centre depth {centre:.1} mm -> {}", model.length(), out.display());
+    outln!("{name} at s = {s:.1} mm of {:.1} mm: centre depth {centre:.1} mm -> {}", model.length(), out.display());
     Ok(())
 }
 

@@ -195,7 +195,7 @@ pub fn run(a: ReportArgs) -> anyhow::Result<()> {
         trajectory_plot_3d(&plots.join(format!("trajectories3d_{m}.png")), &a.dir, m, &vars)?;
     }
     write_atomic(&a.dir.join("report.md"), md.as_bytes())?;
-    println!("wrote {} and {}", a.dir.join("report.md").display(), plots.display());
+    outln!("wrote {} and {}", a.dir.join("report.md").display(), plots.display());
     Ok(())
 }
 

@@ -88,7 +88,7 @@ pub fn run(a: RolloutHostArgs) -> anyhow::Result<()> {
         },
     };
     let s = host::run(&opts).with_context(|| format!("rollout host for {}", a.connect))?;
-    println!(
+    outln!(
         "run {} done: env actors {}..{}; sent {} messages ({} bytes) to the learner, received {} ({} bytes); joined {} time(s)",
         s.run_id, s.actors.start, s.actors.end, s.sent.0, s.sent.1, s.received.0, s.received.1, s.joins
     );

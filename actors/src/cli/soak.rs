@@ -161,7 +161,7 @@ pub fn run(base: &ExperimentConfig, o: &SoakOptions) -> anyhow::Result<()> {
     lines.push(format!("files: {}", ["memory.csv", "memory.png", "faults.csv", "metrics.csv", "summary.txt"].join(", ")));
     let text = lines.join("\n") + "\n";
     write_atomic(&dir.join("summary.txt"), text.as_bytes())?;
-    print!("{text}");
+    super::write_stdout(&text)?;
     if !failed.is_empty() {
         bail!("soak checks failed: {}", failed.join("; "));
     }

@@ -473,7 +473,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
         super::write_stdout(&text)?;
         return Ok(());
     }
-    println!("{header}");
+    outln!("{header}");
     std::fs::create_dir_all(&out).with_context(|| format!("cannot create {}", out.display()))?;
     let models = eval_models(&sweep, &a.file);
     write_centerlines(&out, &models, &sweep.eval)?;
@@ -500,7 +500,9 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
                         Ok(Some(c)) if !is_done(r) => c,
                         Ok(Some(_)) => continue,
                         Ok(None) => {
-                            println!("{} seed {}: running elsewhere ({}), skipped", r.variant.name, r.seed, holder_of(&r.dir.join(CLAIM_FILE)).unwrap_or_default());
+                            // A progress line: a stdout error must not stop the other cells.
+                            let line = format!("{} seed {}: running elsewhere ({}), skipped\n", r.variant.name, r.seed, holder_of(&r.dir.join(CLAIM_FILE)).unwrap_or_default());
+                            super::write_stdout(&line).ok();
                             continue;
                         }
                         Err(e) => {
@@ -538,7 +540,7 @@ pub fn run(a: SweepArgs) -> anyhow::Result<()> {
     if let Some(first) = errors.first() {
         bail!("{first}");
     }
-    println!("sweep {} finished in {:.1} s; results in {}", sweep.name, started.elapsed().as_secs_f64(), out.join("results.csv").display());
+    outln!("sweep {} finished in {:.1} s; results in {}", sweep.name, started.elapsed().as_secs_f64(), out.join("results.csv").display());
     Ok(())
 }
 

@@ -305,7 +305,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
     let s = loop {
         let start_updates = start.learner.updates();
         if start_updates >= total_updates {
-            println!("the run is already at update {start_updates} of {total_updates}; nothing to do");
+            outln!("the run is already at update {start_updates} of {total_updates}; nothing to do");
             if let Some(l) = link {
                 l.close();
             }
@@ -352,7 +352,7 @@ fn run_actors(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
     }
     let w = s.outcome.window;
-    println!(
+    outln!(
         "{} updates, {} env steps in {:.1} s ({:.0} steps/s); last {} episodes: return {:.2}, success {:.0}%, progress {:.0}%; restarts {}; checkpoint {}",
         s.outcome.updates,
         s.outcome.counters.env_steps,
@@ -496,7 +496,7 @@ fn run_sync(a: TrainArgs, cfg: ExperimentConfig) -> anyhow::Result<()> {
         eprintln!("interrupted: checkpoint written; continue with --resume latest");
     }
     let w = last.map(|l| l.window).unwrap_or_default();
-    println!(
+    outln!(
         "{} updates, {} env steps in {:.1} s; last {} episodes: return {:.2}, success {:.0}%, progress {:.0}%; checkpoint {}",
         trainer.updates(),
         trainer.counters().env_steps,

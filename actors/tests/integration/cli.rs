@@ -842,3 +842,19 @@ fn the_test_runner_starts_integration_tests_only_after_the_binaries_are_built() 
     assert_eq!(fs::read_to_string(d.join("unit.log")).unwrap(), "before\n");
     assert!(out.contains("waiting for colonav") && out.contains("2 test binaries"), "{out}");
 }
+
+/// `colonav bench-depth` prints its tables as it measures; a reader that has
+/// gone (`| head`) ends it quietly — exit 0, no panic (before `outln!`, the
+/// first table row panicked on the closed pipe, exit 101).
+#[test]
+fn bench_depth_into_a_closed_pipe_is_not_a_panic() {
+    let args = ["bench-depth", "--threads", "1", "--models", "cpu_base", "--impls", "int16", "--batches", "1", "--seconds", "0.02", "--repeats", "1"];
+    let o = colonav_cmd(&args).env("RAYON_NUM_THREADS", "1").output().unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.starts_with("load average:") && text.contains("| cpu_base | int16 |"), "{text}");
+    let mut child = colonav_cmd(&args).env("RAYON_NUM_THREADS", "1").stdout(std::process::Stdio::piped()).stderr(std::process::Stdio::piped()).spawn().unwrap();
+    drop(child.stdout.take());
+    let closed = child.wait_with_output().unwrap();
+    assert!(closed.status.success() && !stderr(&closed).contains("panicked"), "bench-depth into a closed pipe: {:?}: {}", closed.status, stderr(&closed));
+}

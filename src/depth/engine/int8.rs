@@ -41,7 +41,7 @@
 //!   hold them.
 
 use super::gemm::{Epilogue, MR, NR, Out, Rows, for_each_block, panels};
-use super::int16::{NARROW, QRows, narrow_copy, pad_map_with, quantize, quantize_rows_with, scale_of};
+use super::int16::{QRows, narrow_copy, pad_map_with, quantize, quantize_rows_with, scale_of};
 use super::isa::Isa;
 use super::ops::{grow, multiversion};
 
@@ -85,7 +85,7 @@ pub struct QWeights8 {
     /// `128·Σ_k q_w[k, j]` for every panel column (0 past `n`).
     offset: Vec<i32>,
     /// The last panel again, as pairs of quads, when it has at most
-    /// [`NARROW`] columns and the segments an even number of quads (else
+    /// [`NARROW`](super::int16::NARROW) columns and the segments an even number of quads (else
     /// empty): `[quads/2][8][2][4]`, as [`super::int16::QWeights`]'s narrow
     /// copy with quads for pairs ([`Self::narrow`]).
     narrow: Vec<i8>,
@@ -284,7 +284,7 @@ fn blocked_portable(a: QRows<u8>, w: &QWeights8, mut out: Out, ep: &Epilogue, ac
 mod tests {
     use super::super::Precision;
     use super::super::gemm::{Act, GemmScratch, PackedWeights, gemm};
-    use super::super::int16::max_abs;
+    use super::super::int16::{NARROW, max_abs};
     use super::*;
 
     fn values(n: usize, seed: u32) -> Vec<f32> {
