@@ -168,36 +168,35 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 /// 4. the bytes of covered wall lanes, black elsewhere (the end cap is an
 ///    opening, see `mod.rs`).
 ///
-/// Steps 2–3a of a block ([`block_surface`]) run one block ahead of the
-/// rest ([`shade_block`]), so its texels can be prefetched while the block
-/// before is lit ([`MucosaTexture::prefetch_lanes`]); the corners and
-/// triangles are prefetched two and three blocks ahead
-/// ([`prefetch_corners`], [`prefetch_triangles`]). The pixels after the last
-/// whole block take [`shade_pixel`].
+/// Steps 2–3a of a block ([`block_corners`], [`block_surface`]) run one
+/// block ahead of the rest ([`shade_block`]), so its texels can be
+/// prefetched while the block before is lit
+/// ([`MucosaTexture::prefetch_lanes`]); the corners and triangles are
+/// prefetched one and two blocks ahead of their loads ([`prefetch_corners`],
+/// [`prefetch_triangles`]). The per-block records are reused across blocks
+/// (no per-block zeroing or moves of ≈ 1 KB records; the raster weights are
+/// read in place). The pixels after the last whole block take [`shade_pixel`].
 #[inline(always)]
 fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
-    let view = f.view;
-    let n = view.intr.width * view.intr.height;
-    write_depth(&f.g, view, depth);
+    let n = f.view.intr.width * f.view.intr.height;
+    write_depth(&f.g, f.view, depth);
     let blocks = n / BLOCK;
-    // A software pipeline of the dependent loads id → triangle → corners →
-    // texels (prefetches change no value): while block b is lit, the
-    // surface of block b + 1 is already interpolated and its texels
-    // prefetched, the corners of block b + 2 and the triangles of b + 3 are
-    // on their way.
-    let mut next = (blocks > 0).then(|| block_surface(f, 0, depth));
-    for b in 0..blocks {
-        prefetch_triangles(f.mesh, &f.g.ids[..n], (b + 3) * BLOCK);
-        prefetch_corners(f.mesh, &f.g.ids[..n], (b + 2) * BLOCK);
-        let surface = next.take().expect("block b's surface");
-        if b + 1 < blocks {
-            let ahead = block_surface(f, (b + 1) * BLOCK, depth);
-            if ahead.any_lit {
-                f.texture.prefetch_lanes(&ahead.texels);
+    let ids = &f.g.ids[..n];
+    let (mut corners, mut surfaces) = (BlockCorners::default(), [BlockSurface::default(); 2]);
+    for b in 0..=blocks {
+        prefetch_triangles(f.mesh, ids, (b + 2) * BLOCK);
+        prefetch_corners(f.mesh, ids, (b + 1) * BLOCK);
+        if b < blocks {
+            let surface = &mut surfaces[b % 2];
+            block_corners(f, b * BLOCK, depth, &mut corners);
+            block_surface(f, &corners, surface);
+            if surface.any_lit {
+                f.texture.prefetch_lanes(&surface.texels);
             }
-            next = Some(ahead);
         }
-        shade_block(f, b * BLOCK, &surface, rgb, depth);
+        if let Some(k) = b.checked_sub(1) {
+            shade_block(f, k * BLOCK, &surfaces[k % 2], rgb, depth);
+        }
     }
     for px in blocks * BLOCK..n {
         shade_pixel(f, px, rgb, depth);
@@ -281,10 +280,25 @@ unsafe fn depth_only_avx2(g: &GBuffer, view: &View, depth: &mut [f32]) {
     write_depth(g, view, depth)
 }
 
+/// What step 2 and the corner loads of step 3a ([`block_corners`]) give
+/// [`block_surface`] for one block.
+#[derive(Clone, Copy, Default)]
+struct BlockCorners {
+    lit: [bool; BLOCK],
+    any_lit: bool,
+    cap: [bool; BLOCK],
+    /// Barycentrics `λ₀, λ₁, λ₂` of every lane.
+    l: [[f32; BLOCK]; 3],
+    /// Per corner k (a, b, c): normal components `n[k][component][lane]`.
+    n: [[[f32; BLOCK]; 3]; 3],
+    /// Per corner k: surface coordinates `uv[k][coordinate][lane]`.
+    uv: [[[f32; BLOCK]; 2]; 3],
+}
+
 /// What steps 2–3a of [`shade_blocks`] give the rest for one block: which
 /// lanes are lit and, where any is, their interpolated normals and where
 /// their surface coordinates fall in the texture.
-#[derive(Clone, Copy)]
+#[derive(Clone, Copy, Default)]
 struct BlockSurface {
     lit: [bool; BLOCK],
     any_lit: bool,
@@ -292,18 +306,19 @@ struct BlockSurface {
     texels: LaneTexels<BLOCK>,
 }
 
-/// Steps 2–3a of [`shade_blocks`] for pixels `p0 .. p0 + BLOCK` (all inside
-/// the image) whose depth is already written.
+/// Step 2 and the corner loads of step 3a of [`shade_blocks`] for pixels
+/// `p0 .. p0 + BLOCK` (all inside the image) whose depth is already written
+/// (nothing but the flags where no lane is lit).
 #[inline(always)]
-fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
+fn block_corners(f: &ShadeInputs, p0: usize, depth: &[f32], out: &mut BlockCorners) {
     const N: usize = BLOCK;
     let mesh = f.mesh;
     let lanes = |v: &[f32]| -> [f32; N] { v[p0..p0 + N].try_into().expect("block inside the image") };
     let ids: [u32; N] = f.g.ids[p0..p0 + N].try_into().expect("block inside the image");
-    let q: [[f32; 2]; N] = f.g.weights[p0..p0 + N].try_into().expect("block inside the image");
+    let q: &[[f32; 2]; N] = f.g.weights[p0..p0 + N].try_into().expect("block inside the image");
     let (z, dx, dy) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy));
     // Indices are clamped into range (a no-op on valid meshes) so the
-    // gathers below are in bounds whatever the mesh holds.
+    // loads below are in bounds whatever the mesh holds.
     let (last_tri, last_vert) = (mesh.indices.len() - 1, mesh.vertices.len().min(mesh.normals.len()).min(mesh.surface_uv.len()) - 1);
 
     // 2. Triangle, cap flag and barycentrics per lane (integer and float
@@ -313,23 +328,17 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
     let cap_start = mesh.cap_start.min(u32::MAX as usize) as u32;
     let mut covered = [false; N];
     let (mut ia, mut ib, mut ic) = ([0u32; N], [0u32; N], [0u32; N]);
-    let (mut l0, mut l1, mut l2) = ([0f32; N], [0f32; N], [0f32; N]);
-    let mut cap = [false; N];
     let mut tri_ids = [0u32; N];
     for l in 0..N {
         let c = ids[l] != NO_TRIANGLE;
         covered[l] = c;
         let id = if c { ids[l].min(last_tri) } else { 0 };
         tri_ids[l] = id;
-        cap[l] = id >= cap_start;
+        out.cap[l] = id >= cap_start;
     }
     // SAFETY: every `tri_ids[l] ≤ last_tri < indices.len()`.
-    unsafe { fetch_triangles(&mesh.indices, &tri_ids, [&mut ia, &mut ib, &mut ic]) };
-    for l in 0..N {
-        ia[l] = ia[l].min(last_vert);
-        ib[l] = ib[l].min(last_vert);
-        ic[l] = ic[l].min(last_vert);
-    }
+    unsafe { fetch_triangles(&mesh.indices, &tri_ids, last_vert, [&mut ia, &mut ib, &mut ic]) };
+    let [l0, l1, l2] = &mut out.l;
     for l in 0..N {
         // `interpolation_weights(q1·z, q2·z)`; NaN weights (ray-cast lanes) read as 0 here.
         let nan = q[l][0].is_nan();
@@ -338,34 +347,45 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
         let b = clamp(q2 * z[l], 0.0, 1.0 - a);
         (l0[l], l1[l], l2[l]) = (1.0 - a - b, a, b);
     }
-    let mut lit = [false; N];
+    let mut cast = [false; N];
     for l in 0..N {
-        lit[l] = covered[l] & !cap[l];
+        out.lit[l] = covered[l] & !out.cap[l];
+        cast[l] = covered[l] & q[l][0].is_nan();
     }
-    let any_lit = lit.iter().any(|&x| x);
-    if !any_lit {
+    out.any_lit = out.lit.iter().any(|&x| x);
+    if !out.any_lit {
         // Only background and end-cap pixels (all black: step 4's result).
-        return BlockSurface { lit, any_lit, n: [[0.0; N]; 3], texels: LaneTexels::default() };
+        return;
     }
-    for l in 0..N {
-        if covered[l] && q[l][0].is_nan() {
-            // Clipped or coarse triangle: the scalar ray cast.
-            let (tri, w) = surface_triangle(mesh, f.verts, ids[l], q[l], Vec3::new(dx[l], dy[l], 1.0), z[l]);
-            let v = |k: u32| k.min(last_vert);
-            (ia[l], ib[l], ic[l]) = (v(tri[0]), v(tri[1]), v(tri[2]));
-            (l0[l], l1[l], l2[l]) = (w[0], w[1], w[2]);
+    if cast.iter().any(|&x| x) {
+        for l in 0..N {
+            if cast[l] {
+                // Clipped or coarse triangle: the scalar ray cast.
+                let (tri, w) = surface_triangle(mesh, f.verts, ids[l], q[l], Vec3::new(dx[l], dy[l], 1.0), z[l]);
+                let v = |k: u32| k.min(last_vert);
+                (ia[l], ib[l], ic[l]) = (v(tri[0]), v(tri[1]), v(tri[2]));
+                (l0[l], l1[l], l2[l]) = (w[0], w[1], w[2]);
+            }
         }
     }
+    // 3a. The corners' normals and surface coordinates.
+    // SAFETY: `ia, ib, ic ≤ last_vert`, within the normals and surface coordinates.
+    unsafe { fetch_corners(mesh, [&ia, &ib, &ic], &mut out.n, &mut out.uv) };
+}
 
-    // 3a. Interpolated normal and surface coordinates (`surface_sample`, `surface_coords`).
+/// Step 3a of [`shade_blocks`] for a block from its [`block_corners`]:
+/// interpolated normal and surface coordinates (`surface_sample`,
+/// `surface_coords`) and where they fall in the texture.
+#[inline(always)]
+fn block_surface(f: &ShadeInputs, c: &BlockCorners, out: &mut BlockSurface) {
+    const N: usize = BLOCK;
+    (out.lit, out.any_lit) = (c.lit, c.any_lit);
+    if !c.any_lit {
+        return;
+    }
+    let ([na, nb, nc], [ua, ub, uc], [l0, l1, l2], cap) = (&c.n, &c.uv, &c.l, &c.cap);
     let (mut nx, mut ny, mut nz) = ([0f32; N], [0f32; N], [0f32; N]);
     let (mut s, mut u) = ([0f32; N], [0f32; N]);
-    // Per corner k (a, b, c): normal components and surface coordinates of every lane.
-    let mut vn = [[[0f32; N]; 3]; 3];
-    let mut vuv = [[[0f32; N]; 2]; 3];
-    // SAFETY: `ia, ib, ic ≤ last_vert`, within the normals and surface coordinates.
-    unsafe { fetch_corners(mesh, [&ia, &ib, &ic], &mut vn, &mut vuv) };
-    let ([na, nb, nc], [ua, ub, uc]) = (&vn, &vuv);
     for l in 0..N {
         nx[l] = na[0][l] * l0[l] + nb[0][l] * l1[l] + nc[0][l] * l2[l];
         ny[l] = na[1][l] * l0[l] + nb[1][l] * l1[l] + nc[1][l] * l2[l];
@@ -375,7 +395,8 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
         s[l] = ua[0][l] * l0[l] + ub[0][l] * l1[l] + uc[0][l] * l2[l];
         u[l] = ua[1][l] * l0[l] + ub1 * l1[l] + uc1 * l2[l];
     }
-    BlockSurface { lit, any_lit, n: [nx, ny, nz], texels: f.texture.lane_texels(&s, &u) }
+    out.n = [nx, ny, nz];
+    out.texels = f.texture.lane_texels(&s, &u);
 }
 
 /// Steps 3a (the albedo) to 4 of [`shade_blocks`] for pixels `p0 .. p0 +
@@ -384,7 +405,8 @@ fn block_surface(f: &ShadeInputs, p0: usize, depth: &[f32]) -> BlockSurface {
 fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8], depth: &[f32]) {
     const N: usize = BLOCK;
     let (view, sh) = (f.view, f.sh);
-    let BlockSurface { lit, any_lit, n: [nx, ny, nz], texels } = *surface;
+    let BlockSurface { lit, any_lit, n: [nx, ny, nz], texels } = surface;
+    let (lit, any_lit) = (*lit, *any_lit);
     if !any_lit {
         // Only background and end-cap pixels: all black (step 4's result).
         rgb[3 * p0..3 * (p0 + N)].fill(0);
@@ -393,7 +415,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8
     let lanes = |v: &[f32]| -> [f32; N] { v[p0..p0 + N].try_into().expect("block inside the image") };
     let (z, dx, dy, len, vig) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy), lanes(&f.pixels.len), lanes(&f.pixels.vignette));
     let mut albedo = [[0f32; N]; 3];
-    f.texture.blend_lanes(&texels, &mut albedo);
+    f.texture.blend_lanes(texels, &mut albedo);
 
     // 3b. Lighting (`surface_radiance`), vignetting and tone mapping (`Shading::encode`).
     let w = &view.to_world;
@@ -449,8 +471,9 @@ fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8
     }
 }
 
-/// The vertex indices of triangles `ids` into `out` (corner k of lane l in
-/// `out[k][l]`), by one scalar load per lane: kept out of line, so it is
+/// The vertex indices of triangles `ids`, each at most `last_vert`, into
+/// `out` (corner k of lane l in `out[k][l]`), by one scalar load per lane:
+/// kept out of line, so it is
 /// compiled for the baseline target and not turned into gathers. With this
 /// and [`fetch_corners`] and the texture's texel fetch, `shade_avx512` went
 /// from 45 gather instructions to 1 and the shading stage's median time fell
@@ -461,12 +484,12 @@ fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8
 /// # Safety
 /// Every `ids[l] < indices.len()`.
 #[inline(never)]
-unsafe fn fetch_triangles<const N: usize>(indices: &[[u32; 3]], ids: &[u32; N], out: [&mut [u32; N]; 3]) {
+unsafe fn fetch_triangles<const N: usize>(indices: &[[u32; 3]], ids: &[u32; N], last_vert: u32, out: [&mut [u32; N]; 3]) {
     let [a, b, c] = out;
     for l in 0..N {
         // SAFETY: the caller's.
         let t = unsafe { *indices.get_unchecked(ids[l] as usize) };
-        (a[l], b[l], c[l]) = (t[0], t[1], t[2]);
+        (a[l], b[l], c[l]) = (t[0].min(last_vert), t[1].min(last_vert), t[2].min(last_vert));
     }
 }
 
