@@ -186,14 +186,33 @@ impl MucosaTexture {
     }
 
     /// The bilinear albedo of the points `texels` locates (`texels` from
-    /// this texture's [`Self::lane_texels`]; panics for another size).
+    /// this texture's [`Self::lane_texels`]; panics for another size):
+    /// [`Self::fetch_lanes`] then [`Self::blend_fetched`].
     #[inline(always)]
     pub fn blend_lanes<const N: usize>(&self, texels: &LaneTexels<N>, out: &mut [[f32; N]; 3]) {
+        let mut values = LaneTexelValues::default();
+        self.fetch_lanes(texels, &mut values);
+        self.blend_fetched(texels, &values, out);
+    }
+
+    /// The four texels of every lane of `texels` (from this texture's
+    /// [`Self::lane_texels`]; panics for another size), read for
+    /// [`Self::blend_fetched`] — apart, so that a caller can read them a
+    /// while before it blends them (a vector load of bytes that scalar
+    /// stores have only just written waits for those stores).
+    #[inline(always)]
+    pub fn fetch_lanes<const N: usize>(&self, texels: &LaneTexels<N>, out: &mut LaneTexelValues<N>) {
         assert_eq!(texels.len, self.data.len(), "texel indices of another texture");
-        let LaneTexels { at, fx, fy, .. } = texels;
-        let mut t = [[[0u8; 4]; N]; 4];
         // SAFETY: `lane_texels` gives indices below `len`, which is `data.len()`.
-        unsafe { fetch_texels(&self.data, at, &mut t) };
+        unsafe { fetch_texels(&self.data, &texels.at, &mut out.0) };
+    }
+
+    /// The bilinear albedo (channel `c` of lane `l` in `out[c][l]`) of the
+    /// texels `values` that [`Self::fetch_lanes`] read for `texels`.
+    #[inline(always)]
+    pub fn blend_fetched<const N: usize>(&self, texels: &LaneTexels<N>, values: &LaneTexelValues<N>, out: &mut [[f32; N]; 3]) {
+        let LaneTexels { fx, fy, .. } = texels;
+        let t = &values.0;
         for l in 0..N {
             let (t00, t10, t01, t11) = (t[0][l], t[1][l], t[2][l], t[3][l]);
             for c in 0..3 {
@@ -264,6 +283,18 @@ impl<const N: usize> Default for LaneTexels<N> {
     /// [`MucosaTexture::blend_lanes`] refuses it).
     fn default() -> Self {
         Self { at: [[0; N]; 4], fx: [0.0; N], fy: [0.0; N], len: 0 }
+    }
+}
+
+/// The texels of `N` bilinear lookups ([`MucosaTexture::fetch_lanes`]):
+/// per lane the RGBA bytes of (x0, y0), (x1, y0), (x0, y1), (x1, y1).
+#[derive(Debug, Clone, Copy)]
+pub struct LaneTexelValues<const N: usize>([[[u8; 4]; N]; 4]);
+
+impl<const N: usize> Default for LaneTexelValues<N> {
+    /// All texels zero.
+    fn default() -> Self {
+        Self([[[0; 4]; N]; 4])
     }
 }
 

@@ -10,7 +10,7 @@ use super::transform::CamVertex;
 use super::view::{Intrinsics, View};
 use crate::config::CameraConfig;
 use crate::sim::mesh::TubeMesh;
-use crate::sim::texture::{LaneTexels, MucosaTexture, prefetch, saturating_i32};
+use crate::sim::texture::{LaneTexelValues, LaneTexels, MucosaTexture, prefetch, saturating_i32};
 
 /// Distance at which the light gives nominal exposure, mm.
 pub(super) const NOMINAL_DISTANCE_MM: f32 = 20.0;
@@ -164,38 +164,66 @@ fn shade_pixel(f: &ShadeInputs, px: usize, rgb: &mut [u8], depth: &mut [f32]) {
 ///    weights; lanes of clipped or coarse triangles (rare) take the scalar
 ///    ray cast of [`surface_sample`];
 /// 3. interpolated normal and surface coordinates (gathers), the albedo
-///    ([`MucosaTexture::lane_texels`], [`MucosaTexture::blend_lanes`]), the lighting and tone mapping;
+///    ([`MucosaTexture::lane_texels`], [`MucosaTexture::fetch_lanes`],
+///    [`MucosaTexture::blend_fetched`]), the lighting and tone mapping;
 /// 4. the bytes of covered wall lanes, black elsewhere (the end cap is an
 ///    opening, see `mod.rs`).
 ///
-/// Steps 2–3a of a block ([`block_corners`], [`block_surface`]) run one
-/// block ahead of the rest ([`shade_block`]), so its texels can be
-/// prefetched while the block before is lit
-/// ([`MucosaTexture::prefetch_lanes`]); the corners and triangles are
-/// prefetched one and two blocks ahead of their loads ([`prefetch_corners`],
-/// [`prefetch_triangles`]). The per-block records are reused across blocks
-/// (no per-block zeroing or moves of ≈ 1 KB records; the raster weights are
-/// read in place). The pixels after the last whole block take [`shade_pixel`].
+/// Steps 2–4 are a software pipeline of four stages over the blocks, each a
+/// block behind the one before: iteration `b` loads block `b`'s triangles
+/// and corners ([`block_corners`]), interpolates block `b − 1`'s surface and
+/// prefetches its texels ([`block_surface`],
+/// [`MucosaTexture::prefetch_lanes`]), reads block `b − 2`'s texels
+/// ([`MucosaTexture::fetch_lanes`]) and lights block `b − 3`
+/// ([`shade_block`]); the triangles and corners are prefetched two and one
+/// blocks ahead of their loads ([`prefetch_triangles`],
+/// [`prefetch_corners`]). The loads are scalar (out of line) and their
+/// results are read as vectors a stage later, not at once: a vector load of
+/// values that scalar stores have only just written waits for those stores
+/// (store-to-load forwarding does not combine them) — the largest stalls in
+/// `perf annotate` of the schedule before. The stages' records live in
+/// rings reused across blocks (no per-block zeroing or moves of ≈ 1 KB
+/// records). Session 25 (`experiments/perf/results/shade_stages/`, the
+/// same frames): the shading's samples per raster sample (the raster code
+/// unchanged, so a measure within each run) fell from a median 0.318 to
+/// 0.286 with these stages read at once and to 0.268 pipelined (−16 %) in
+/// 4 alternating `perf record`s of `camera_probe`; the probe's own wall
+/// times moved as much between rounds as between builds. The pixels after
+/// the last whole block take [`shade_pixel`].
 #[inline(always)]
 fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     let n = f.view.intr.width * f.view.intr.height;
     write_depth(&f.g, f.view, depth);
     let blocks = n / BLOCK;
     let ids = &f.g.ids[..n];
-    let (mut corners, mut surfaces) = (BlockCorners::default(), [BlockSurface::default(); 2]);
-    for b in 0..=blocks {
+    // Rings of the stages' outputs, indexed by block: a slot is rewritten
+    // only after the stages that read it have run (corners: read one
+    // iteration later; surfaces: one, two and three later; texels: one later).
+    let mut corners = [BlockCorners::default(); 2];
+    let mut surfaces = [BlockSurface::default(); 3];
+    let mut texels = [LaneTexelValues::default(); 2];
+    let stage = |b: usize, behind: usize| b.checked_sub(behind).filter(|&k| k < blocks);
+    for b in 0..blocks + 3 {
         prefetch_triangles(f.mesh, ids, (b + 2) * BLOCK);
         prefetch_corners(f.mesh, ids, (b + 1) * BLOCK);
         if b < blocks {
-            let surface = &mut surfaces[b % 2];
-            block_corners(f, b * BLOCK, depth, &mut corners);
-            block_surface(f, &corners, surface);
+            block_corners(f, b * BLOCK, depth, &mut corners[b % 2]);
+        }
+        if let Some(k) = stage(b, 1) {
+            let surface = &mut surfaces[k % 3];
+            block_surface(f, &corners[k % 2], surface);
             if surface.any_lit {
                 f.texture.prefetch_lanes(&surface.texels);
             }
         }
-        if let Some(k) = b.checked_sub(1) {
-            shade_block(f, k * BLOCK, &surfaces[k % 2], rgb, depth);
+        if let Some(k) = stage(b, 2) {
+            let surface = &surfaces[k % 3];
+            if surface.any_lit {
+                f.texture.fetch_lanes(&surface.texels, &mut texels[k % 2]);
+            }
+        }
+        if let Some(k) = stage(b, 3) {
+            shade_block(f, k * BLOCK, &surfaces[k % 3], &texels[k % 2], rgb, depth);
         }
     }
     for px in blocks * BLOCK..n {
@@ -400,9 +428,10 @@ fn block_surface(f: &ShadeInputs, c: &BlockCorners, out: &mut BlockSurface) {
 }
 
 /// Steps 3a (the albedo) to 4 of [`shade_blocks`] for pixels `p0 .. p0 +
-/// BLOCK` from their [`block_surface`].
+/// BLOCK` from their [`block_surface`] and the texels
+/// [`MucosaTexture::fetch_lanes`] read for it.
 #[inline(always)]
-fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8], depth: &[f32]) {
+fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, values: &LaneTexelValues<BLOCK>, rgb: &mut [u8], depth: &[f32]) {
     const N: usize = BLOCK;
     let (view, sh) = (f.view, f.sh);
     let BlockSurface { lit, any_lit, n: [nx, ny, nz], texels } = surface;
@@ -415,7 +444,7 @@ fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, rgb: &mut [u8
     let lanes = |v: &[f32]| -> [f32; N] { v[p0..p0 + N].try_into().expect("block inside the image") };
     let (z, dx, dy, len, vig) = (lanes(depth), lanes(&f.pixels.dx), lanes(&f.pixels.dy), lanes(&f.pixels.len), lanes(&f.pixels.vignette));
     let mut albedo = [[0f32; N]; 3];
-    f.texture.blend_lanes(texels, &mut albedo);
+    f.texture.blend_fetched(texels, values, &mut albedo);
 
     // 3b. Lighting (`surface_radiance`), vignetting and tone mapping (`Shading::encode`).
     let w = &view.to_world;
