@@ -502,8 +502,8 @@ fn shade_block(f: &ShadeInputs, p0: usize, surface: &BlockSurface, values: &Lane
 
 /// The vertex indices of triangles `ids`, each at most `last_vert`, into
 /// `out` (corner k of lane l in `out[k][l]`), by one scalar load per lane:
-/// kept out of line, so it is
-/// compiled for the baseline target and not turned into gathers. With this
+/// kept out of line, so it is compiled for the baseline target and not
+/// turned into gathers. With this
 /// and [`fetch_corners`] and the texture's texel fetch, `shade_avx512` went
 /// from 45 gather instructions to 1 and the shading stage's median time fell
 /// ≈ 4 % on a Zen 5, within one round's noise
