@@ -88,6 +88,19 @@
 //! "Success" for `r_succ` and `r_step` is the alignment condition
 //! `|u| < τ ∧ |v| < τ` of this step, evaluated whether or not `r_succ` is
 //! switched on. τ is not given in the paper; default 0.1.
+//!
+//! # No success on contact steps (extension, off by default)
+//!
+//! With `reward.succ_on_contact = false`, a step whose motion touched the
+//! wall (tip or body, what `N_col` counts) is not a success: no `r_succ`,
+//! `r_step` paid. Not in the paper; the default (`true`) leaves the resolved
+//! config, and every reward, bitwise what they were. Why: with the
+//! depth-quantile target a tip pressed into a tilted wall can see its target
+//! within τ of the image centre — in the ground-truth depth too — so the
+//! paper's `r_succ` pays 300 on every contact step until the collision limit
+//! ends the episode, a local optimum one of the paper preset's 16 validation
+//! seeds converged on (`experiments/nav_seed9/`). The paper's reward has no
+//! collision term; this removes that optimum's pay without adding one.
 
 use std::collections::VecDeque;
 
@@ -174,6 +187,11 @@ pub struct RewardConfig {
     /// config while `false`.
     #[serde(skip_serializing_if = "is_false")]
     pub end_bootstrap: bool,
+    /// Whether a step whose motion touched the wall can be a success (pay
+    /// `r_succ`): `true` (default, the paper); `false` is the extension of
+    /// the module docs. Left out of the resolved config while `true`.
+    #[serde(skip_serializing_if = "is_true")]
+    pub succ_on_contact: bool,
     /// Episode ends (failure) once this many steps had a wall contact, in [1, 10⁷].
     pub max_collisions: usize,
     /// Episode ends (truncated) after this many steps, in [1, 10⁸].
@@ -205,6 +223,7 @@ impl Default for RewardConfig {
             target: RewardTarget::Perceived,
             end_margin_mm: 20.0,
             end_bootstrap: false,
+            succ_on_contact: true,
             max_collisions: 50,
             horizon_steps: 5000,
         }
@@ -325,6 +344,10 @@ fn is_false(x: &bool) -> bool {
     !*x
 }
 
+fn is_true(x: &bool) -> bool {
+    *x
+}
+
 fn is_zero(x: &f32) -> bool {
     *x == 0.0
 }
@@ -425,19 +448,20 @@ impl RewardState {
     /// action `a = (pitch, yaw, axial)` (clamped to [−1, 1], e.g. from
     /// `nav::gate_action`; the paper's terms use only pitch and yaw, the
     /// action-rate extension all three), with the lost-target rule of the
-    /// module docs.
-    pub fn step(&mut self, cfg: &RewardConfig, target: &NavTarget, action: [f32; 3]) -> RewardTerms {
+    /// module docs; `contact`: the step's motion touched the wall (read only
+    /// with `succ_on_contact = false`).
+    pub fn step(&mut self, cfg: &RewardConfig, target: &NavTarget, action: [f32; 3], contact: bool) -> RewardTerms {
         let (u, v) = normalized_target(target);
-        self.step_inner(cfg, u, v, action, target.source.is_centre_fallback())
+        self.step_inner(cfg, u, v, action, target.source.is_centre_fallback(), contact)
     }
 
-    /// The paper's reward from `(u, v)` directly (no lost-target rule).
+    /// The paper's reward from `(u, v)` directly (no lost-target rule, no contact).
     pub fn step_uv(&mut self, cfg: &RewardConfig, u: f32, v: f32, action: [f32; 3]) -> RewardTerms {
-        self.step_inner(cfg, u, v, action, false)
+        self.step_inner(cfg, u, v, action, false, false)
     }
 
-    fn step_inner(&mut self, cfg: &RewardConfig, u: f32, v: f32, action: [f32; 3], lost: bool) -> RewardTerms {
-        let success = !lost && is_success(u, v, cfg.tau);
+    fn step_inner(&mut self, cfg: &RewardConfig, u: f32, v: f32, action: [f32; 3], lost: bool, contact: bool) -> RewardTerms {
+        let success = !lost && is_success(u, v, cfg.tau) && (cfg.succ_on_contact || !contact);
         let on = |b: bool, w: f32, r: f32| if b { w * r } else { 0.0 };
         // A lost target is scored as if it sat in an image corner.
         let (du, dv) = if lost { (1.0, 1.0) } else { (u, v) };
@@ -448,7 +472,9 @@ impl RewardState {
                 t.dis = on(cfg.use_dis, cfg.w_dis, r_dis(du, dv, cfg.eps));
                 if !lost {
                     t.dir = on(cfg.use_dir, cfg.w_dir, r_dir(u, v, a_lr, a_ud, cfg.eps));
-                    t.succ = on(cfg.use_succ, cfg.w_succ, r_succ(u, v, cfg.tau, cfg.succ_reward));
+                    // No success on a contact step under the extension (module docs).
+                    let succ = if cfg.succ_on_contact || !contact { r_succ(u, v, cfg.tau, cfg.succ_reward) } else { 0.0 };
+                    t.succ = on(cfg.use_succ, cfg.w_succ, succ);
                 }
                 t.step = on(cfg.use_step, cfg.w_step, r_step(success, cfg.step_reward));
             }
@@ -745,13 +771,46 @@ mod tests {
         use crate::nav::TargetSource;
         let cfg = RewardConfig::default();
         let lost = NavTarget::centre(64, 64, TargetSource::DepthConstant, 0);
-        let t = RewardState::new().step(&cfg, &lost, [1.0, 1.0, 0.0]);
+        let t = RewardState::new().step(&cfg, &lost, [1.0, 1.0, 0.0], false);
         assert!(t.lost && !t.success && t.succ == 0.0 && t.dir == 0.0, "{t:?}");
         assert!(close(t.dis, 1.0 - 2.000001f32.sqrt()) && close(t.step, -0.015), "{t:?}");
         // A real centred target is aligned.
         let seen = NavTarget { source: TargetSource::DepthLevel, ..lost };
-        let t = RewardState::new().step(&cfg, &seen, [0.0; 3]);
+        let t = RewardState::new().step(&cfg, &seen, [0.0; 3], false);
         assert!(!t.lost && t.success && t.succ == 300.0);
+    }
+
+    /// `succ_on_contact = false` (extension): an aligned step that touched
+    /// the wall is no success — `r_succ = 0`, `r_step = −0.015` paid, the
+    /// penalty window counts its pre-penalty total — while without contact,
+    /// and with the default on any step, the reward is bitwise the paper's.
+    #[test]
+    fn no_success_on_contact_steps_when_switched_off() {
+        use crate::nav::TargetSource;
+        let paper = RewardConfig::default();
+        let ext = RewardConfig { succ_on_contact: false, ..RewardConfig::default() };
+        let aligned = NavTarget { source: TargetSource::DepthLevel, ..NavTarget::centre(64, 64, TargetSource::DepthConstant, 0) };
+        let (u, v) = normalized_target(&aligned);
+        assert!(is_success(u, v, paper.tau), "the centred target is aligned");
+        // The default ignores contact: the same bits with and without it.
+        let (a, b) = (RewardState::new().step(&paper, &aligned, [0.2, -0.1, 0.5], true), RewardState::new().step(&paper, &aligned, [0.2, -0.1, 0.5], false));
+        assert_eq!(a.total.to_bits(), b.total.to_bits());
+        assert!(a.success && a.succ == 300.0 && a.step == 0.0);
+        // The extension without contact: the paper's reward, bitwise.
+        let c = RewardState::new().step(&ext, &aligned, [0.2, -0.1, 0.5], false);
+        assert_eq!(c.total.to_bits(), b.total.to_bits());
+        // With contact: r_dis and r_dir as before, no r_succ, r_step paid.
+        let mut s = RewardState::new();
+        let d = s.step(&ext, &aligned, [0.2, -0.1, 0.5], true);
+        assert!(!d.success && d.succ == 0.0 && close(d.step, -0.015), "{d:?}");
+        assert_eq!((d.dis.to_bits(), d.dir.to_bits()), (b.dis.to_bits(), b.dir.to_bits()));
+        assert!(close(d.total, b.total - 300.0 - 0.015), "{d:?} vs {b:?}");
+        assert_eq!(s.history().last(), Some(d.pre_penalty()));
+        // Resolved configs: the default leaves the field out (hashes as before), the extension writes it.
+        assert!(!serde_json::to_string(&paper).unwrap().contains("succ_on_contact"));
+        assert!(serde_json::to_string(&ext).unwrap().contains("\"succ_on_contact\":false"));
+        let back: RewardConfig = toml::from_str("succ_on_contact = false").unwrap();
+        assert_eq!(back, ext);
     }
 
     #[test]

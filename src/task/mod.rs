@@ -344,9 +344,9 @@ impl NavTask {
             RewardTarget::Perceived => &self.target,
             RewardTarget::GroundTruth => &self.truth,
         };
-        let reward = self.reward.step(&self.reward_cfg, paid_on, a);
-        self.steps += 1;
         let contact = out.robot.tip_contact || out.robot.body_contacts > 0;
+        let reward = self.reward.step(&self.reward_cfg, paid_on, a, contact);
+        self.steps += 1;
         self.collision_steps += contact as usize;
         self.episode_return += reward.total as f64;
         let termination =
