@@ -1,7 +1,7 @@
 """Two variants of a sweep compared on one per-seed metric of its results.csv: the
 Mann-Whitney U statistic and its exact two-sided p-value (over every split of the pooled
 seeds into two groups of the same sizes: counted by U's null recurrence when no two values
-tie, else by enumerating the splits with ties counted as half), with each variant's
+tie, else by the first group's sum of midranks, ties counted as half), with each variant's
 seeds, median and range. One results.csv row per (variant, seed); rows of other
 evaluation models are ignored unless --eval-model picks one. Markdown on stdout.
 
@@ -10,7 +10,6 @@ evaluation models are ignored unless --eval-model picks one. Markdown on stdout.
 """
 import argparse
 import csv
-import itertools
 import statistics
 
 
@@ -38,8 +37,8 @@ def exact_tail(pooled, n1, u, mean_u):
     """(splits at least as extreme as `u`, all splits) of the pooled values into
     groups of n1 and the rest. Without ties U's null distribution is counted
     exactly by the recurrence f(m, n, u) = f(m − 1, n, u − n) + f(m, n − 1, u)
-    (the largest value in the first group or not); with ties every split is
-    enumerated (feasible for the sizes of a sweep's seeds up to 8 + 8)."""
+    (the largest value in the first group or not); with ties, by the first
+    group's sum of midranks (a subset-sum count over the doubled midranks)."""
     n2 = len(pooled) - n1
     if len(set(pooled)) == len(pooled):
         f = {}
@@ -59,14 +58,19 @@ def exact_tail(pooled, n1, u, mean_u):
         total = sum(dist.values())
         extreme = sum(c for k, c in dist.items() if abs(k - mean_u) >= abs(u - mean_u) - 1e-9)
         return extreme, total
-    extreme = total = 0
-    for idx in itertools.combinations(range(len(pooled)), n1):
-        chosen = set(idx)
-        ga = [pooled[i] for i in idx]
-        gb = [pooled[i] for i in range(len(pooled)) if i not in chosen]
-        total += 1
-        if abs(u_statistic(ga, gb) - mean_u) >= abs(u - mean_u) - 1e-9:
-            extreme += 1
+    # Ties: U = R − n1(n1 + 1)/2 with R the first group's sum of midranks, so
+    # counting the splits by that sum (doubled midranks are integers) is exact:
+    # ways[k][s] = subsets of k of the pooled values whose doubled ranks sum to s.
+    order = sorted(pooled)
+    doubled = [2 * order.index(x) + order.count(x) + 1 for x in pooled]  # 2 × midrank (1-based)
+    ways = [dict() for _ in range(n1 + 1)]
+    ways[0][0] = 1
+    for r in doubled:
+        for k in range(n1, 0, -1):
+            for s, c in ways[k - 1].items():
+                ways[k][s + r] = ways[k].get(s + r, 0) + c
+    total = sum(ways[n1].values())
+    extreme = sum(c for s, c in ways[n1].items() if abs(s / 2 - n1 * (n1 + 1) / 2 - mean_u) >= abs(u - mean_u) - 1e-9)
     return extreme, total
 
 
