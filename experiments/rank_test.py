@@ -1,7 +1,7 @@
 """Two variants of a sweep compared on one per-seed metric of its results.csv: the
 Mann-Whitney U statistic and its exact two-sided p-value (over every split of the pooled
-seeds into two groups of the same sizes: counted by U's null recurrence when no two values
-tie, else by the first group's sum of midranks, ties counted as half), with each variant's
+seeds into two groups of the same sizes, counted by the first group's sum of midranks,
+ties counted as half), with each variant's
 seeds, median and range. One results.csv row per (variant, seed); rows of other
 evaluation models are ignored unless --eval-model picks one. Markdown on stdout.
 
@@ -35,32 +35,10 @@ def u_statistic(a, b):
 
 def exact_tail(pooled, n1, u, mean_u):
     """(splits at least as extreme as `u`, all splits) of the pooled values into
-    groups of n1 and the rest. Without ties U's null distribution is counted
-    exactly by the recurrence f(m, n, u) = f(m − 1, n, u − n) + f(m, n − 1, u)
-    (the largest value in the first group or not); with ties, by the first
-    group's sum of midranks (a subset-sum count over the doubled midranks)."""
-    n2 = len(pooled) - n1
-    if len(set(pooled)) == len(pooled):
-        f = {}
-
-        def count(m, n):
-            if (m, n) not in f:
-                if m == 0 or n == 0:
-                    f[(m, n)] = {0: 1}
-                else:
-                    d = dict(count(m, n - 1))
-                    for k, c in count(m - 1, n).items():
-                        d[k + n] = d.get(k + n, 0) + c
-                    f[(m, n)] = d
-            return f[(m, n)]
-
-        dist = count(n1, n2)
-        total = sum(dist.values())
-        extreme = sum(c for k, c in dist.items() if abs(k - mean_u) >= abs(u - mean_u) - 1e-9)
-        return extreme, total
-    # Ties: U = R − n1(n1 + 1)/2 with R the first group's sum of midranks, so
-    # counting the splits by that sum (doubled midranks are integers) is exact:
-    # ways[k][s] = subsets of k of the pooled values whose doubled ranks sum to s.
+    groups of n1 and the rest, counted exactly: U = R − n1(n1 + 1)/2 with R the
+    first group's sum of midranks (ties counted as half), so the splits are
+    counted by that sum — ways[k][s], the subsets of k pooled values whose
+    doubled midranks (integers) sum to s."""
     order = sorted(pooled)
     doubled = [2 * order.index(x) + order.count(x) + 1 for x in pooled]  # 2 × midrank (1-based)
     ways = [dict() for _ in range(n1 + 1)]

@@ -461,7 +461,9 @@ impl RewardState {
     }
 
     fn step_inner(&mut self, cfg: &RewardConfig, u: f32, v: f32, action: [f32; 3], lost: bool, contact: bool) -> RewardTerms {
-        let success = !lost && is_success(u, v, cfg.tau) && (cfg.succ_on_contact || !contact);
+        // Under the extension a contact step is no success (module docs).
+        let may_succeed = cfg.succ_on_contact || !contact;
+        let success = !lost && is_success(u, v, cfg.tau) && may_succeed;
         let on = |b: bool, w: f32, r: f32| if b { w * r } else { 0.0 };
         // A lost target is scored as if it sat in an image corner.
         let (du, dv) = if lost { (1.0, 1.0) } else { (u, v) };
@@ -472,8 +474,7 @@ impl RewardState {
                 t.dis = on(cfg.use_dis, cfg.w_dis, r_dis(du, dv, cfg.eps));
                 if !lost {
                     t.dir = on(cfg.use_dir, cfg.w_dir, r_dir(u, v, a_lr, a_ud, cfg.eps));
-                    // No success on a contact step under the extension (module docs).
-                    let succ = if cfg.succ_on_contact || !contact { r_succ(u, v, cfg.tau, cfg.succ_reward) } else { 0.0 };
+                    let succ = if may_succeed { r_succ(u, v, cfg.tau, cfg.succ_reward) } else { 0.0 };
                     t.succ = on(cfg.use_succ, cfg.w_succ, succ);
                 }
                 t.step = on(cfg.use_step, cfg.w_step, r_step(success, cfg.step_reward));

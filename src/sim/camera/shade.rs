@@ -198,7 +198,8 @@ fn shade_blocks(f: &ShadeInputs, rgb: &mut [u8], depth: &mut [f32]) {
     let ids = &f.g.ids[..n];
     // Rings of the stages' outputs, indexed by block: a slot is rewritten
     // only after the stages that read it have run (corners: read one
-    // iteration later; surfaces: one, two and three later; texels: one later).
+    // iteration later; surfaces: one and two later, so a third slot is the
+    // one written meanwhile; texels: one later).
     let mut corners = [BlockCorners::default(); 2];
     let mut surfaces = [BlockSurface::default(); 3];
     let mut texels = [LaneTexelValues::default(); 2];
